@@ -1,0 +1,1 @@
+"""rolldeck pipelines: sim tasks, models, training, rollouts, experiments, CLI."""

@@ -1,0 +1,5 @@
+"""The recorder's exception hierarchy."""
+
+
+class RecorderError(Exception):
+    """Base class of every recorder error."""

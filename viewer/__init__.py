@@ -1,0 +1,1 @@
+"""rolldeck viewer: the viser web app (episode browser, 3D scene, timeline)."""
