@@ -1,0 +1,99 @@
+"""Offscreen rendering of the scene cameras: RGB, depth and true instance segmentation.
+
+Rendering uses MuJoCo's EGL backend (`MUJOCO_GL=egl`, Mesa llvmpipe on a CPU). Shadows
+and reflections are off; one `update_scene` serves the three render passes of a camera.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from pipelines.sim.config import TaskConfig  # noqa: E402
+from recorder.records import CameraFrame, CameraInfo  # noqa: E402
+
+_MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
+"""MuJoCo cameras look along -Z with +Y up; OpenCV looks along +Z with +Y down."""
+
+
+class CameraRig:
+    """Renders every configured camera of one model.
+
+    Args:
+        model: The compiled scene.
+        config: Which cameras, resolution, mesh set and passes.
+        segmentation_lut: (ngeom,) geom id -> instance id.
+    """
+
+    def __init__(self, model: mujoco.MjModel, config: TaskConfig, segmentation_lut: np.ndarray):
+        self.model = model
+        self.config = config
+        size = config.resolution
+        self._renderer = mujoco.Renderer(model, size, size)
+        self._option = mujoco.MjvOption()
+        groups = (0, 2) if config.mesh == "visual" else (2, 3)
+        self._option.geomgroup[:] = 0
+        for group in groups:
+            self._option.geomgroup[group] = 1
+        scene = self._renderer.scene
+        scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        # Segmentation ids index the scene's geoms; keep a lookup padded for "no geom".
+        self._lut = np.concatenate([segmentation_lut, np.zeros(1, np.uint16)])
+
+    def close(self) -> None:
+        """Releases the GL context; safe to call twice."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None  # type: ignore[assignment]
+
+    def camera_info(self, data: mujoco.MjData, name: str) -> CameraInfo:
+        """Intrinsics and the OpenCV-convention world pose of camera `name`."""
+        size = self.config.resolution
+        cam = self.model.camera(name)
+        fovy = math.radians(float(cam.fovy[0]))
+        focal = (size / 2.0) / math.tan(fovy / 2.0)
+        R_world_cv = data.cam(name).xmat.reshape(3, 3) @ _MJ_TO_CV
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, R_world_cv.reshape(-1))
+        pos = data.cam(name).xpos
+        return CameraInfo(
+            name=name,
+            width=size,
+            height=size,
+            fx=focal,
+            fy=focal,
+            cx=size / 2.0,
+            cy=size / 2.0,
+            position=(float(pos[0]), float(pos[1]), float(pos[2])),
+            wxyz=(float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])),
+            mesh=self.config.mesh,
+        )
+
+    def render(self, data: mujoco.MjData, name: str) -> CameraFrame:
+        """Renders camera `name`: RGB always, depth and segmentation if configured."""
+        renderer = self._renderer
+        renderer.update_scene(data, name, self._option)
+        rgb = renderer.render()
+        depth = seg = None
+        if self.config.depth:
+            renderer.enable_depth_rendering()
+            depth = renderer.render().astype(np.float32, copy=False)
+            renderer.disable_depth_rendering()
+        if self.config.segmentation:
+            renderer.enable_segmentation_rendering()
+            raw = renderer.render()
+            renderer.disable_segmentation_rendering()
+            geom_ids = np.where(raw[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), raw[..., 0], -1)
+            seg = self._lut[geom_ids]
+        return CameraFrame(camera=name, rgb=rgb, depth=depth, segmentation=seg)
+
+    def render_all(self, data: mujoco.MjData) -> list[CameraFrame]:
+        """Renders every configured camera."""
+        return [self.render(data, name) for name in self.config.cameras]

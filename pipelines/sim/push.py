@@ -1,0 +1,218 @@
+"""Task `push` (study B): push 1 to 3 objects (cube, can, bottle) to a goal arrangement.
+
+Each object has a random start and goal position on the table. A macro action pushes
+from table point A to point B: the Panda, fingers closed and pointing down, goes above A,
+descends, slides to B and lifts. Score per object: exp(-ln(4) d / 0.10) of its distance d
+(m) to its goal (0.25 at 10 cm); the episode score is the mean over objects and the
+reward is 100 x score. Success: final score >= 0.5.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from pipelines.sim import scene as scene_lib
+from pipelines.sim.ik import SiteIK
+from pipelines.sim.objects import get_kind
+from pipelines.sim.panda import PandaPhysics
+from pipelines.sim.scene import ObjectSpec, SceneXml
+from pipelines.sim.task import Evaluation, Expert, PlannedExpert, Task, min_jerk, register
+
+KIND_NAMES = ("cube", "can", "bottle")
+REGION = ((0.38, 0.64), (-0.20, 0.20))
+"""(x range, y range) of object starts and goals, metres."""
+MIN_SEPARATION = 0.11
+DOWN_SEED = np.array([0.0, 0.2, 0.0, -2.2, 0.0, 1.0, 0.785])
+"""IK seed for the hand pointing down over the table."""
+R_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+"""Fingertip frame pointing straight down (approach = -Z world)."""
+HOVER = np.array([0.5, 0.0, 0.20])
+"""Fingertip position of the start pose."""
+SCORE_LENGTH = 0.10
+SUCCESS_SCORE = 0.5
+
+
+def score(distance: np.ndarray) -> np.ndarray:
+    """Per-object score exp(-ln 4 * d / 0.10) of distances d (m) to goal."""
+    return np.exp(-math.log(4.0) * np.asarray(distance) / SCORE_LENGTH)
+
+
+def _footprint(kind_name: str) -> float:
+    kind = get_kind(kind_name)
+    return float(kind.size[0]) if kind.shape != "box" else float(np.hypot(*kind.size[:2]))
+
+
+@register
+class PushTask(Task):
+    """Push every object to its goal position."""
+
+    name = "push"
+
+    def __init__(self, config: Any) -> None:
+        super().__init__(config)
+        self.kinds = KIND_NAMES[: config.n_objects]
+        self.names = tuple(f"{kind}_{i}" for i, kind in enumerate(self.kinds))
+        self.goals = np.zeros((len(self.names), 2))
+        self.starts = np.zeros((len(self.names), 2))
+        self._ik: SiteIK | None = None
+        self._last_score = np.zeros(len(self.names))
+
+    def scene(self) -> SceneXml:
+        bodies, objects = [], []
+        for name, kind_name in zip(self.names, self.kinds, strict=True):
+            spec = ObjectSpec(name, get_kind(kind_name))
+            height = spec.kind.size[-1] if spec.kind.shape != "sphere" else spec.kind.size[0]
+            bodies.append(
+                f'<body name="{name}" pos="0.5 0 {height:.4f}"><freejoint/>{scene_lib.object_geoms(spec, touches_robot=True)}</body>'
+            )
+            objects.append(spec)
+        hand = '<site name="fingertip" pos="0 0 0.262" size="0.004" group="5"/>'
+        return scene_lib.build_scene(
+            "rolldeck_push",
+            world_bodies="\n".join(bodies),
+            hand_bodies=hand,
+            objects=tuple(objects),
+            offscreen_size=self.config.resolution,
+            antialias=self.config.antialias,
+        )
+
+    def _solver(self, model: mujoco.MjModel) -> SiteIK:
+        if self._ik is None or self._ik.model is not model:
+            self._ik = SiteIK(model, "fingertip")
+        return self._ik
+
+    def _sample_layout(self, rng: np.random.Generator, avoid: np.ndarray | None = None) -> np.ndarray:
+        (x0, x1), (y0, y1) = REGION
+        for _ in range(1000):
+            pts = np.stack([rng.uniform([x0, y0], [x1, y1]) for _ in self.names])
+            dists = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(len(pts))
+            if np.all(dists > MIN_SEPARATION) and (
+                avoid is None or np.all(np.linalg.norm(pts - avoid, axis=1) > 0.08)
+            ):
+                return pts
+        raise RuntimeError("could not place the push objects")  # pragma: no cover
+
+    def initialize_episode(self, physics: PandaPhysics, rng: np.random.Generator) -> None:
+        model, data = physics.model, physics.data
+        self.starts = self._sample_layout(rng)
+        self.goals = self._sample_layout(rng, avoid=self.starts)
+        for name, xy in zip(self.names, self.starts, strict=True):
+            self._place(physics, name, xy, rng.uniform(-np.pi, np.pi))
+        q_home, _ = self._solver(model).solve(DOWN_SEED, HOVER, R_DOWN, iterations=200)
+        q0 = q_home + rng.normal(0.0, 0.05, 7)
+        physics.set_joint_pos(q0, gripper=0.0)
+        physics.set_command(q0, 0.0)
+        mujoco.mj_forward(model, data)
+        for _ in range(int(0.2 / model.opt.timestep)):
+            mujoco.mj_step(model, data)
+        self._last_score = self._scores(physics)
+
+    def _place(self, physics: PandaPhysics, name: str, xy: np.ndarray, yaw: float) -> None:
+        model, data = physics.model, physics.data
+        joint = model.joint(model.body(name).jntadr[0])
+        adr = joint.qposadr[0]
+        kind = get_kind(name.rsplit("_", 1)[0])
+        height = kind.size[-1] if kind.shape != "sphere" else kind.size[0]
+        data.qpos[adr : adr + 3] = (xy[0], xy[1], height + 0.001)
+        data.qpos[adr + 3 : adr + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        data.qvel[joint.dofadr[0] : joint.dofadr[0] + 6] = 0.0
+
+    def object_positions(self, physics: PandaPhysics) -> np.ndarray:
+        """(n, 3) object centres in the world frame."""
+        return np.stack([physics.data.body(n).xpos for n in self.names])
+
+    def _scores(self, physics: PandaPhysics) -> np.ndarray:
+        dist = np.linalg.norm(self.object_positions(physics)[:, :2] - self.goals, axis=1)
+        return score(dist)
+
+    def evaluate(self, physics: PandaPhysics) -> Evaluation:
+        scores = self._scores(physics)
+        dist = np.linalg.norm(self.object_positions(physics)[:, :2] - self.goals, axis=1)
+        events = tuple(
+            f"object_at_goal:{self.names[i]}"
+            for i in np.flatnonzero((scores >= 0.8) & (self._last_score < 0.8))
+        )
+        self._last_score = scores
+        terms = {f"score:{n}": float(s) for n, s in zip(self.names, scores, strict=True)}
+        terms.update({f"distance:{n}": float(d) for n, d in zip(self.names, dist, strict=True)})
+        mean = float(scores.mean())
+        return Evaluation(reward=100.0 * mean, success=mean >= SUCCESS_SCORE, terms=terms, events=events)
+
+    def facts(self) -> dict[str, Any]:
+        return {
+            "objects": list(self.names),
+            "start_xy": self.starts.round(5).tolist(),
+            "goal_xy": self.goals.round(5).tolist(),
+        }
+
+    def set_goal_state(self, physics: PandaPhysics) -> None:
+        """Moves every object to its goal (for rendering the goal image)."""
+        for name, xy in zip(self.names, self.goals, strict=True):
+            self._place(physics, name, xy, 0.0)
+        mujoco.mj_forward(physics.model, physics.data)
+
+    def make_expert(self, physics: PandaPhysics, rng: np.random.Generator) -> Expert:
+        return PushExpert.plan(self, physics)
+
+
+class PushExpert(PlannedExpert):
+    """One straight macro push per object, farthest from its goal first.
+
+    Attributes:
+        macro_actions: The (A, B) table points of each push, metres.
+    """
+
+    SAFE_Z = 0.16
+    PUSH_Z = 0.022
+    SPEED = 0.12
+    """Sliding speed, m/s."""
+
+    macro_actions: list[tuple[np.ndarray, np.ndarray]]
+
+    @classmethod
+    def plan(cls, task: PushTask, physics: PandaPhysics) -> PushExpert:
+        hz = task.config.control_hz
+        ik = task._solver(physics.model)
+        q = physics.joint_pos()
+        R_down = R_DOWN
+        tip, _ = ik.site_pose(q)
+        positions = task.object_positions(physics)[:, :2]
+        order = np.argsort(-np.linalg.norm(positions - task.goals, axis=1))
+        plan: list[np.ndarray] = [np.repeat(q[None], 2, axis=0)]
+        macros = []
+        for i in order:
+            start, goal = positions[i], task.goals[i]
+            delta = goal - start
+            if np.linalg.norm(delta) < 0.02:
+                continue
+            direction = delta / np.linalg.norm(delta)
+            radius = _footprint(task.kinds[i])
+            a = start - direction * (radius + 0.035)
+            b = goal - direction * (radius + 0.008)
+            macros.append((a, b))
+            path = [
+                (np.array([*a, cls.SAFE_Z]), 1.2),
+                (np.array([*a, cls.PUSH_Z]), 0.7),
+                (np.array([*b, cls.PUSH_Z]), float(np.linalg.norm(b - a)) / cls.SPEED),
+                (np.array([*b, cls.SAFE_Z]), 0.7),
+            ]
+            for waypoint, seconds in path:
+                steps = max(int(round(seconds * hz)), 1)
+                seg = []
+                for w in min_jerk(steps):
+                    q, _ = ik.solve(q, tip + w * (waypoint - tip), R_down, iterations=30)
+                    seg.append(q)
+                plan.append(np.array(seg))
+                tip = waypoint
+        full = np.concatenate(plan)
+        total = task.config.max_steps
+        if len(full) < total:
+            full = np.concatenate([full, np.repeat(full[-1:], total - len(full), axis=0)])
+        low, high = ik.physics.joint_limits()
+        expert = cls(np.clip(full[:total], low, high), 0.0)
+        expert.macro_actions = macros
+        return expert

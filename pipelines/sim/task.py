@@ -1,0 +1,150 @@
+"""The task interface and registry: each task fills in fixed hooks (dm_control style)."""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import numpy as np
+
+from pipelines.sim.config import TaskConfig
+from pipelines.sim.errors import ConfigError
+from pipelines.sim.panda import PandaPhysics
+from pipelines.sim.scene import SceneXml
+
+CHUNK = 10
+"""Length of an action chunk (future joint targets), as in study A's policy."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """The task's verdict on the current state.
+
+    Attributes:
+        reward: Reward in [0, 100] (pour: % of spheres in the target; push: 100 x score).
+        success: Whether the state counts as success.
+        terms: Named reward components.
+        events: What happened since the previous evaluation.
+    """
+
+    reward: float
+    success: bool
+    terms: dict[str, float]
+    events: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionChunk:
+    """A policy output: the command for this step and the planned future.
+
+    Attributes:
+        action: (8,) 7 joint targets (rad) and the gripper opening (m).
+        chunk: (CHUNK, 7) joint targets for this and the next CHUNK - 1 steps.
+    """
+
+    action: np.ndarray
+    chunk: np.ndarray
+
+
+class Task(abc.ABC):
+    """A Panda task: its scene, episode initialisation, reward and scripted expert."""
+
+    name: ClassVar[str]
+
+    def __init__(self, config: TaskConfig) -> None:
+        self.config = config
+
+    @abc.abstractmethod
+    def scene(self) -> SceneXml:
+        """Builds the scene (called once per environment)."""
+
+    @abc.abstractmethod
+    def initialize_episode(self, physics: PandaPhysics, rng: np.random.Generator) -> None:
+        """Randomises the episode's initial state in place."""
+
+    @abc.abstractmethod
+    def evaluate(self, physics: PandaPhysics) -> Evaluation:
+        """Scores the current state; also tracks events since the previous call."""
+
+    @abc.abstractmethod
+    def make_expert(self, physics: PandaPhysics, rng: np.random.Generator) -> Expert:
+        """Returns a scripted expert for the episode just initialised."""
+
+    def facts(self) -> dict[str, Any]:
+        """Episode facts for the record (target position, goals, ...), JSON-serialisable."""
+        return {}
+
+
+class Expert(abc.ABC):
+    """A scripted policy with privileged access to the simulation."""
+
+    @abc.abstractmethod
+    def act(self, physics: PandaPhysics, step: int) -> ActionChunk:
+        """Returns the command to apply at control step `step` (0-based)."""
+
+
+class PlannedExpert(Expert):
+    """An expert that planned every joint target up front.
+
+    Args:
+        plan: (T, 7) joint targets, one per control step.
+        gripper: Gripper opening command, metres.
+    """
+
+    def __init__(self, plan: np.ndarray, gripper: np.ndarray | float) -> None:
+        self.plan = np.asarray(plan, dtype=float)
+        self.gripper = np.broadcast_to(np.asarray(gripper, dtype=float), (len(self.plan),))
+
+    def act(self, physics: PandaPhysics, step: int) -> ActionChunk:
+        last = len(self.plan) - 1
+        idx = np.minimum(np.arange(step, step + CHUNK), last)
+        chunk = self.plan[idx]
+        action = np.concatenate([chunk[0], [self.gripper[min(step, last)]]])
+        return ActionChunk(action=action, chunk=chunk.copy())
+
+
+_TASKS: dict[str, type[Task]] = {}
+
+
+def register(cls: type[Task]) -> type[Task]:
+    """Class decorator adding a task to the registry under `cls.name`."""
+    _TASKS[cls.name] = cls
+    return cls
+
+
+def make_task(config: TaskConfig) -> Task:
+    """Builds the task `config.task` names."""
+    _load_builtin_tasks()
+    try:
+        cls = _TASKS[config.task]
+    except KeyError:
+        raise ConfigError(f"unknown task {config.task!r} (known: {', '.join(_TASKS)})") from None
+    return cls(config)
+
+
+def task_names() -> tuple[str, ...]:
+    """Names of every registered task."""
+    _load_builtin_tasks()
+    return tuple(_TASKS)
+
+
+def _load_builtin_tasks() -> None:
+    import importlib
+
+    for module in ("pour", "push"):
+        try:
+            importlib.import_module(f"pipelines.sim.{module}")
+        except ModuleNotFoundError as err:
+            if err.name != f"pipelines.sim.{module}":
+                raise
+
+
+def min_jerk(n: int) -> np.ndarray:
+    """(n,) min-jerk interpolation weights from 0 (exclusive) to 1 (inclusive)."""
+    s = np.arange(1, n + 1) / n
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+MakeExpert = Callable[[PandaPhysics, np.random.Generator], Expert]
