@@ -41,6 +41,12 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return (AnalysisError, SimError, RecorderError, OSError, ValueError)
 
 
+def _usage_errors() -> tuple[type[BaseException], ...]:
+    from pipelines.sim.errors import ConfigError
+
+    return (ConfigError,)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the CLI and returns the process exit code."""
     parser = build_parser()
@@ -50,6 +56,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("rolldeck: interrupted\n")
         return 130
+    except _usage_errors() as err:
+        sys.stderr.write(f"rolldeck {args.command}: error: {err}\n")
+        return 2
     except _user_errors() as err:
         sys.stderr.write(f"rolldeck {args.command}: error: {err}\n")
         return 1

@@ -44,6 +44,7 @@ class CameraRig:
         scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        self._far = np.float32(0.999 * model.vis.map.zfar * model.stat.extent)
         # Segmentation ids index the scene's geoms; keep a lookup padded for "no geom".
         self._lut = np.concatenate([segmentation_lut, np.zeros(1, np.uint16)])
 
@@ -77,7 +78,10 @@ class CameraRig:
         )
 
     def render(self, data: mujoco.MjData, name: str) -> CameraFrame:
-        """Renders camera `name`: RGB always, depth and segmentation if configured."""
+        """Renders camera `name`: RGB always, depth and segmentation if configured.
+
+        Depth is metres along the optical axis, 0 where the ray hits nothing.
+        """
         renderer = self._renderer
         renderer.update_scene(data, name, self._option)
         rgb = renderer.render()
@@ -86,6 +90,7 @@ class CameraRig:
             renderer.enable_depth_rendering()
             depth = renderer.render().astype(np.float32, copy=False)
             renderer.disable_depth_rendering()
+            depth[depth >= self._far] = 0.0  # nothing hit: 0, as depth cameras report it
         if self.config.segmentation:
             renderer.enable_segmentation_rendering()
             raw = renderer.render()

@@ -193,6 +193,7 @@ class PandaTaskEnv(gym.Env):
         return {
             "step": self._step,
             "sim_time_ns": self.sim_time_ns,
+            "reward": float(evaluation.reward),
             "success": evaluation.success,
             "reward_terms": dict(evaluation.terms),
             "events": tuple(evaluation.events),

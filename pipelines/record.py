@@ -1,0 +1,136 @@
+"""`rolldeck record`: roll out a policy for N episodes and record each to MCAP."""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as futures
+import multiprocessing
+import pathlib
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from pipelines import rollout
+from pipelines.sim.config import CAMERA_NAMES, MESH_MODES, TASK_NAMES, TaskConfig, default_config
+from recorder.run import RunWriter
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def register(subparsers: Any) -> None:
+    """Adds the `record` subcommand."""
+    parser = subparsers.add_parser("record", help="roll out a policy and record episodes to MCAP")
+    parser.add_argument("--task", required=True, choices=TASK_NAMES)
+    parser.add_argument("--episodes", type=_positive, default=1, help="number of episodes")
+    parser.add_argument("--policy", default="expert", choices=rollout.POLICIES)
+    parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder to create")
+    parser.add_argument("--seed", type=int, default=0, help="seed of episode 0; episode i uses seed+i")
+    parser.add_argument("--workers", type=_positive, default=1, help="parallel worker processes")
+    parser.add_argument("--camera", action="append", choices=CAMERA_NAMES,
+                        help="camera to record (repeat for several; default: front and top)")
+    parser.add_argument("--resolution", type=int, default=None, help="image side in pixels (default 96)")
+    parser.add_argument("--mesh", choices=MESH_MODES, default=None,
+                        help="meshes the cameras render (collision: ~5x cheaper)")
+    parser.add_argument("--objects", type=int, default=None, help="push: number of objects (1-3)")
+    parser.add_argument("--seconds", type=float, default=None, help="simulated episode length")
+    parser.add_argument("--image-format", choices=("png", "jpeg"), default="png")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="add to an existing run folder (finished episodes are never overwritten)")
+    parser.set_defaults(handler=run)
+
+
+def config_from_args(args: argparse.Namespace) -> TaskConfig:
+    """The task config the flags describe."""
+    overrides: dict[str, Any] = {}
+    if args.camera:
+        overrides["cameras"] = tuple(args.camera)
+    if args.resolution is not None:
+        overrides["resolution"] = args.resolution
+    if args.mesh is not None:
+        overrides["mesh"] = args.mesh
+    if args.objects is not None:
+        overrides["n_objects"] = args.objects
+    if args.seconds is not None:
+        overrides["episode_seconds"] = args.seconds
+    return default_config(args.task, **overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Records the episodes; returns the exit code."""
+    config = config_from_args(args)
+    run_config = {
+        "task_config": config.as_dict(),
+        "policy": args.policy,
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "image_format": args.image_format,
+    }
+    run_writer = RunWriter(args.out, run_config, overwrite=args.overwrite)
+    console = Console(stderr=True)
+    jobs = [(i, args.seed + i) for i in range(args.episodes)]
+    successes = 0
+    done = 0
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("success {task.fields[success]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=False,
+    ) as progress:
+        bar = progress.add_task(f"record {config.task}", total=len(jobs), success="-")
+
+        def finished(result: rollout.EpisodeResult) -> None:
+            nonlocal successes, done
+            run_writer.add_episode(result.index, result.summary, result.seed)
+            done += 1
+            successes += int(result.summary.success)
+            progress.update(bar, advance=1, success=f"{successes}/{done}")
+            s = result.summary
+            progress.console.print(
+                f"episode {result.index:04d} seed {result.seed}: "
+                f"{'success' if s.success else 'failure'}, reward {s.reward:.1f}, {s.length} steps"
+            )
+
+        if args.workers == 1:
+            from pipelines.sim.env import PandaTaskEnv
+
+            env = PandaTaskEnv(config)
+            try:
+                for index, seed in jobs:
+                    finished(
+                        rollout.run_episode(
+                            env, seed=seed, index=index, policy=args.policy,
+                            path=run_writer.episode_path(index), image_format=args.image_format,
+                        )
+                    )
+            finally:
+                env.close()
+        else:
+            options = {"policy": args.policy, "image_format": args.image_format}
+            with futures.ProcessPoolExecutor(
+                max_workers=args.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=rollout.worker_init,
+                initargs=(config.as_dict(), options),
+            ) as pool:
+                pending = [
+                    pool.submit(rollout.worker_episode, index, seed, str(run_writer.episode_path(index)))
+                    for index, seed in jobs
+                ]
+                for future in futures.as_completed(pending):
+                    finished(future.result())
+    console.print(f"recorded {done} episode(s) to {args.out} ({successes} successful)")
+    return 0

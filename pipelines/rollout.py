@@ -1,0 +1,155 @@
+"""The rollout loop: run a policy in a task environment and record every step.
+
+`pipelines/sim` knows nothing of recording; this loop is where the two meet. One call
+records one episode into one MCAP file through `recorder.EpisodeWriter`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from pipelines.sim.config import TaskConfig
+from pipelines.sim.env import PandaTaskEnv
+from pipelines.sim.panda import ARM_JOINTS
+from recorder.mcap_sink import EpisodeWriter
+from recorder.records import EpisodeInfo, EpisodeSummary, Step
+
+POLICIES: tuple[str, ...] = ("expert",)
+"""Policies `record` can roll out (learned ones arrive with the models)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeResult:
+    """What a recorded episode came to.
+
+    Attributes:
+        index: Episode index within the run.
+        seed: The seed it was reset with.
+        summary: Its closing facts.
+        path: The finished MCAP file, or None if it was not recorded.
+    """
+
+    index: int
+    seed: int
+    summary: EpisodeSummary
+    path: pathlib.Path | None
+
+
+def _step_record(env: PandaTaskEnv, info: dict[str, Any], reward: float, action: np.ndarray,
+                 chunk: np.ndarray | None) -> Step:
+    physics = env.physics
+    return Step(
+        index=env.step_index,
+        sim_time_ns=env.sim_time_ns,
+        joint_pos=physics.joint_pos(),
+        joint_vel=physics.joint_vel(),
+        gripper=physics.gripper_opening(),
+        action=np.asarray(action, dtype=float),
+        action_chunk=chunk,
+        reward=float(reward),
+        reward_terms=dict(info["reward_terms"]),
+        events=tuple(info["events"]),
+    )
+
+
+def run_episode(
+    env: PandaTaskEnv,
+    *,
+    seed: int,
+    index: int = 0,
+    policy: str = "expert",
+    path: pathlib.Path | None = None,
+    image_format: str = "png",
+    on_step: Callable[[Step], None] | None = None,
+) -> EpisodeResult:
+    """Rolls out one episode, recording it to `path` when given.
+
+    Args:
+        env: The task environment (reused across episodes).
+        seed: Reset seed; the same seed and config give the same trajectory.
+        index: Episode index within its run.
+        policy: Policy name, one of POLICIES.
+        path: Destination `.mcap` file, or None to run without recording.
+        image_format: RGB encoding in the file, "png" or "jpeg".
+        on_step: Called with every recorded step (progress, live sinks).
+
+    Raises:
+        ValueError: Unknown policy.
+    """
+    if policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r} (known: {', '.join(POLICIES)})")
+    obs, info = env.reset(seed=seed)
+    expert = env.expert()
+    writer = None
+    if path is not None:
+        episode = EpisodeInfo(
+            task=env.config.task,
+            seed=seed,
+            policy=policy,
+            episode_index=index,
+            control_hz=env.config.control_hz,
+            config={**env.config.as_dict(), "task_facts": info["task"]},
+            objects=env.object_infos(),
+            cameras=env.camera_infos(),
+            joint_names=ARM_JOINTS,
+        )
+        writer = EpisodeWriter(path, episode, env.scene_bundle(), image_format=image_format)
+    try:
+        initial_reward = float(info["reward"])
+        step = _step_record(env, info, initial_reward, np.zeros(8), None)
+        reward, success, terminated, truncated = initial_reward, bool(info["success"]), False, False
+        if writer is not None:
+            writer.write_step(step, env.body_poses(), env.frames())
+        if on_step is not None:
+            on_step(step)
+        while not (terminated or truncated):
+            out = expert.act(env.physics, env.step_index)
+            obs, reward, terminated, truncated, info = env.step(out.action)
+            success = bool(info["success"])
+            step = _step_record(env, info, reward, out.action, out.chunk)
+            if writer is not None:
+                writer.write_step(step, env.body_poses(), env.frames())
+            if on_step is not None:
+                on_step(step)
+        summary = EpisodeSummary(
+            success=success,
+            reward=float(reward),
+            length=env.step_index + 1,
+            terminated=terminated,
+            extra={"initial_reward": initial_reward, **{k: float(v) for k, v in info["reward_terms"].items()}},
+        )
+        final = writer.finish(summary) if writer is not None else None
+        return EpisodeResult(index=index, seed=seed, summary=summary, path=final)
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+# -- parallel workers: one environment per process, built once -------------------------
+_WORKER_ENV: PandaTaskEnv | None = None
+_WORKER_ARGS: dict[str, Any] = {}
+
+
+def worker_init(config: dict[str, Any], options: dict[str, Any]) -> None:
+    """Process-pool initializer: builds this worker's environment."""
+    global _WORKER_ENV, _WORKER_ARGS
+    _WORKER_ENV = PandaTaskEnv(TaskConfig.from_dict(config))
+    _WORKER_ARGS = options
+
+
+def worker_episode(index: int, seed: int, path: str | None) -> EpisodeResult:
+    """Runs one episode in a worker process."""
+    assert _WORKER_ENV is not None, "worker_init was not called"
+    return run_episode(
+        _WORKER_ENV,
+        seed=seed,
+        index=index,
+        policy=_WORKER_ARGS.get("policy", "expert"),
+        path=pathlib.Path(path) if path else None,
+        image_format=_WORKER_ARGS.get("image_format", "png"),
+    )

@@ -1,0 +1,23 @@
+"""Shared pytest setup: headless rendering, no analytics, the repo root."""
+
+import os
+import pathlib
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+os.environ.setdefault("RERUN_ANALYTICS", "off")
+
+import pytest  # noqa: E402
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+RECORDINGS = REPO_ROOT / "recordings"
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> pathlib.Path:
+    return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def recordings_dir() -> pathlib.Path:
+    return RECORDINGS
