@@ -205,3 +205,53 @@ class EpisodeSummary:
     length: int
     terminated: bool
     extra: dict[str, float] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass
+class SlotSet:
+    """Slot attention output for one camera image.
+
+    Attributes:
+        camera: Camera whose image the slots were computed from.
+        slots: (K, D) float32 slot vectors.
+        masks: (K, H, W) float32 soft masks, summing to 1 over K at every pixel.
+        assignment: (K,) int32 merged group of every slot (e.g. 8 slots merged to 4), or
+            None when the slots were not merged.
+    """
+
+    camera: str
+    slots: np.ndarray
+    masks: np.ndarray
+    assignment: np.ndarray | None = None
+
+
+@dataclasses.dataclass
+class AffordancePrediction:
+    """Per-slot affordance probabilities.
+
+    Attributes:
+        camera: Camera whose slots were scored.
+        slot_ids: (K,) int32 indices of the slots the rows refer to.
+        probabilities: (K, 5) float32 probabilities in `AFFORDANCES` order.
+    """
+
+    camera: str
+    slot_ids: np.ndarray
+    probabilities: np.ndarray
+
+
+@dataclasses.dataclass
+class Latent:
+    """A VAE latent and, optionally, what it decodes to.
+
+    Attributes:
+        name: Which model produced it (e.g. "mlp_vae"); also names its topic.
+        mean: (L,) float32 posterior mean.
+        logvar: (L,) float32 posterior log-variance.
+        reconstruction: The decoded image, e.g. (H, W, 3) uint8, or None.
+    """
+
+    name: str
+    mean: np.ndarray
+    logvar: np.ndarray
+    reconstruction: np.ndarray | None = None

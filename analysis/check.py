@@ -1,0 +1,204 @@
+"""Validation of recorded episodes and runs (what `rolldeck check` reports).
+
+Each check returns a list of problems, one line each; an empty list means the recording
+is sound. Nothing is ever modified.
+"""
+
+from __future__ import annotations
+
+import os
+import zlib
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from mcap.records import Channel, DataEnd, Footer, Message
+from mcap.stream_reader import StreamReader
+
+from analysis.errors import AnalysisError
+from analysis.mcap_index import DECODE_ERRORS, MAGIC
+from analysis.replay import Episode, open_episode, open_run
+from recorder import schema
+from recorder.errors import RecorderError
+
+_FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
+
+
+def check_structure(path: Path) -> list[str]:
+    """Reads every record once: magic, chunk and data-section CRCs, summary CRC, indexes.
+
+    Args:
+        path: An MCAP file.
+
+    Returns:
+        Problems found (empty if none).
+    """
+    problems: list[str] = []
+    counts: Counter[int] = Counter()
+    channels: dict[int, str] = {}
+    last_time: dict[int, int] = {}
+    saw_data_end = saw_footer = False
+    try:
+        with open(path, "rb") as f:
+            for record in StreamReader(f, validate_crcs=True).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    counts[record.channel_id] += 1
+                    if record.log_time < last_time.get(record.channel_id, -1):
+                        problems.append(
+                            f"log times go backwards on {channels.get(record.channel_id)}"
+                        )
+                    last_time[record.channel_id] = record.log_time
+                elif isinstance(record, DataEnd):
+                    saw_data_end = True
+                    if record.data_section_crc == 0:
+                        problems.append("data section has no CRC")
+                elif isinstance(record, Footer):
+                    saw_footer = True
+    except DECODE_ERRORS as err:
+        return [f"damaged or truncated MCAP: {type(err).__name__}: {err}".rstrip(": ")]
+    if not (saw_data_end and saw_footer):
+        return ["MCAP has no data end or footer (truncated)"]
+    problems += _check_summary_crc(path)
+    try:
+        from analysis.mcap_index import McapIndex
+
+        with McapIndex.open(path) as index:
+            summary = index.summary
+            if summary is None or summary.statistics is None:
+                problems.append("no summary statistics")
+            elif counts and not summary.chunk_indexes:
+                problems.append("no chunk indexes")
+            else:
+                if any(not ci.message_index_offsets for ci in summary.chunk_indexes):
+                    problems.append("a chunk has no message index")
+                for cid, n in counts.items():
+                    want = summary.statistics.channel_message_counts.get(cid, 0)
+                    if want != n:
+                        problems.append(f"{channels.get(cid)}: {n} messages, statistics say {want}")
+    except (RecorderError, *DECODE_ERRORS) as err:
+        problems.append(f"summary unreadable: {err}")
+    return problems
+
+
+def _check_summary_crc(path: Path) -> list[str]:
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        f.seek(size - len(MAGIC) - _FOOTER_LEN)
+        footer = f.read(_FOOTER_LEN)
+        summary_start = int.from_bytes(footer[9:17], "little")
+        crc = int.from_bytes(footer[25:29], "little")
+        if summary_start == 0:
+            return ["MCAP has no summary section"]
+        if crc == 0:
+            return []
+        f.seek(summary_start)
+        data = f.read(size - len(MAGIC) - 4 - summary_start)
+    return [] if zlib.crc32(data) == crc else ["summary section CRC mismatch"]
+
+
+def check_consistency(ep: Episode) -> list[str]:
+    """Checks the episode's content: every expected topic, one frame per camera per step,
+    contiguous step indices, increasing times, summary agreeing with the data.
+
+    Args:
+        ep: An open episode.
+
+    Returns:
+        Problems found (empty if none).
+    """
+    problems: list[str] = []
+    topics = ep.topics()
+    n = ep.num_steps
+    if schema.STEP_TOPIC not in topics or n == 0:
+        return [f"no steps on {schema.STEP_TOPIC}"]
+    times = ep.step_times()
+    if np.any(np.diff(times) <= 0):
+        problems.append("step times are not strictly increasing")
+    for i, step in enumerate(ep.steps()):
+        if step.index != i:
+            problems.append(f"step indices not contiguous: position {i} holds index {step.index}")
+            break
+        if step.sim_time_ns != times[i]:
+            problems.append(
+                f"step {i}: sim_time_ns {step.sim_time_ns} differs from its log time {times[i]}"
+            )
+            break
+    expected = [schema.TF_TOPIC] + [
+        schema.camera_topic(c.name, s)
+        for c in ep.info.cameras
+        for s in (schema.RGB, schema.CALIBRATION)
+    ]
+    optional = [
+        schema.camera_topic(c.name, s)
+        for c in ep.info.cameras
+        for s in (schema.DEPTH, schema.SEGMENTATION)
+    ]
+    for topic in expected + optional:
+        count = topics[topic].count if topic in topics else 0
+        if topic in optional and count == 0:
+            continue
+        if count != n:
+            problems.append(f"{topic}: {count} messages for {n} steps")
+        elif not np.array_equal(ep._mcap.channel_index(topic).times, times):
+            problems.append(f"{topic}: message times differ from the step times")
+    if ep.summary is not None and ep.summary.length != n:
+        problems.append(f"summary says {ep.summary.length} steps, file has {n}")
+    if len(ep.body_names) == 0:
+        problems.append("scene records no bodies")
+    return problems
+
+
+def check_episode(path: str | os.PathLike[str]) -> list[str]:
+    """Runs every check on one episode file.
+
+    Returns:
+        Problems found; an unfinished (`.partial`) episode is always a problem.
+    """
+    path = Path(path)
+    problems: list[str] = []
+    if path.name.endswith(schema.PARTIAL_SUFFIX):
+        problems.append("incomplete episode: it never finished (.partial), not counted")
+    else:
+        problems += check_structure(path)
+        if problems:
+            return problems
+    try:
+        with open_episode(path) as ep:
+            if path.name.endswith(schema.PARTIAL_SUFFIX):
+                # Its tail is cut by definition; only say how much of it is readable.
+                problems[0] += f" ({ep.num_steps} steps readable)"
+            elif ep.summary is None:
+                problems.append("episode has no summary (never finished)")
+            else:
+                problems += check_consistency(ep)
+    except (RecorderError, AnalysisError) as err:
+        problems.append(str(err).removeprefix(f"{path}: "))
+    return problems
+
+
+def check_run(path: str | os.PathLike[str]) -> dict[Path, list[str]]:
+    """Checks every episode of a run and the manifest against the files.
+
+    Returns:
+        Problems per file (the folder itself for manifest problems); only files with problems.
+    """
+    run = open_run(path)
+    out: dict[Path, list[str]] = {}
+    for p in run.episode_paths + run.incomplete_paths:
+        problems = check_episode(p)
+        if problems:
+            out[p] = problems
+    if run.manifest is not None:
+        listed = {str(e.get("file")) for e in run.manifest["episodes"]}
+        present = {p.name for p in run.episode_paths}
+        run_problems = [
+            f"run.json lists {name}, which is missing" for name in sorted(listed - present)
+        ]
+        run_problems += [
+            f"{name} is finished but not in run.json" for name in sorted(present - listed)
+        ]
+        if run_problems:
+            out[run.path] = run_problems
+    return out

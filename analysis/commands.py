@@ -1,0 +1,155 @@
+"""The `rolldeck info` and `rolldeck check` subcommands. Neither modifies anything.
+
+The readers are imported inside the handlers, so `rolldeck --help` and other subcommands
+do not pay for them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from analysis.errors import PathNotFoundError
+
+if TYPE_CHECKING:
+    from analysis.replay import Episode
+
+
+def register(subparsers: Any) -> None:
+    """Adds `info` and `check` to the CLI's subparsers (each sets `handler(args) -> int`)."""
+    info = subparsers.add_parser(
+        "info", help="topics, counts, duration, size, outcome of an episode or run"
+    )
+    info.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
+    info.add_argument("--json", action="store_true", help="print JSON for machines")
+    info.set_defaults(handler=run_info)
+    check = subparsers.add_parser("check", help="validate an episode or every episode of a run")
+    check.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
+    check.set_defaults(handler=run_check)
+
+
+def _require(path: Path) -> None:
+    if not path.exists():
+        raise PathNotFoundError(f"{path}: no such file or folder")
+
+
+def episode_facts(ep: Episode) -> dict[str, Any]:
+    """Returns what `info` reports about one episode, JSON-ready."""
+    s = ep.summary
+    return {
+        "path": str(ep.path),
+        "status": "complete" if ep.complete else "incomplete",
+        "task": ep.info.task,
+        "seed": ep.info.seed,
+        "policy": ep.info.policy,
+        "episode_index": ep.info.episode_index,
+        "encoder": ep.info.encoder,
+        "cameras": [c.name for c in ep.info.cameras],
+        "steps": ep.num_steps,
+        "duration_s": ep.duration_ns / 1e9,
+        "size_bytes": ep.size_bytes,
+        "outcome": None
+        if s is None
+        else {
+            "success": s.success,
+            "reward": s.reward,
+            "length": s.length,
+            "terminated": s.terminated,
+        },
+        "topics": {t: {"schema": i.schema, "count": i.count} for t, i in ep.topics().items()},
+    }
+
+
+def _outcome(facts: dict[str, Any]) -> str:
+    o = facts["outcome"]
+    if o is None:
+        return "INCOMPLETE (never finished, not counted)"
+    return (
+        f"{'success' if o['success'] else 'failure'}, reward {o['reward']:g}, {o['length']} steps"
+    )
+
+
+def _print_episode(facts: dict[str, Any]) -> None:
+    print(f"{facts['path']}  [{facts['status']}]")
+    print(
+        f"  task {facts['task']}  seed {facts['seed']}  policy {facts['policy']}  "
+        f"episode {facts['episode_index']}  encoder {facts['encoder'] or '-'}"
+    )
+    print(
+        f"  {facts['steps']} steps, {facts['duration_s']:.3f} s simulated, "
+        f"{facts['size_bytes'] / 1e6:.2f} MB"
+    )
+    print(f"  outcome: {_outcome(facts)}")
+    width = max((len(t) for t in facts["topics"]), default=0)
+    for topic, t in facts["topics"].items():
+        print(f"    {topic:<{width}}  {t['count']:>7}  {t['schema']}")
+
+
+def run_info(args: argparse.Namespace) -> int:
+    """Prints an episode's or a run's facts; returns the exit code."""
+    from analysis.replay import open_episode, open_run
+
+    path: Path = args.path
+    _require(path)
+    if not path.is_dir():
+        with open_episode(path) as ep:
+            facts = episode_facts(ep)
+        print(json.dumps(facts, indent=2)) if args.json else _print_episode(facts)
+        return 0
+    run = open_run(path)
+    episodes = []
+    for p in run.episode_paths + run.incomplete_paths:
+        with open_episode(p) as ep:
+            episodes.append(episode_facts(ep))
+    done = [e for e in episodes if e["status"] == "complete"]
+    successes = sum(1 for e in done if e["outcome"]["success"])
+    report = {
+        "path": str(path),
+        "code_version": (run.manifest or {}).get("code_version"),
+        "config": (run.manifest or {}).get("config"),
+        "complete": len(done),
+        "incomplete": len(episodes) - len(done),
+        "successes": successes,
+        "size_bytes": sum(e["size_bytes"] for e in episodes),
+        "episodes": episodes,
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(
+        f"{path}  run: {len(done)} complete episode(s), {successes} successful, "
+        f"{report['incomplete']} incomplete; code {report['code_version'] or '-'}; "
+        f"{report['size_bytes'] / 1e6:.2f} MB"
+    )
+    for e in episodes:
+        print(
+            f"  {Path(e['path']).name:<28} {e['steps']:>6} steps  {e['duration_s']:8.2f} s  "
+            f"{e['size_bytes'] / 1e6:7.2f} MB  {_outcome(e)}"
+        )
+    return 0
+
+
+def run_check(args: argparse.Namespace) -> int:
+    """Validates an episode or a run; prints what is wrong; returns 0 (sound) or 1."""
+    from analysis.check import check_episode, check_run
+
+    path: Path = args.path
+    _require(path)
+    if path.is_dir():
+        results = check_run(path)
+        checked = len(list(path.glob("*.mcap"))) + len(list(path.glob("*.mcap.partial")))
+    else:
+        problems = check_episode(path)
+        results = {path: problems} if problems else {}
+        checked = 1
+    for p, problems in results.items():
+        for problem in problems:
+            sys.stderr.write(f"{p}: {problem}\n")
+    if results:
+        print(f"check: {len(results)} of {checked} item(s) damaged, incomplete or inconsistent")
+        return 1
+    print(f"check: {checked} episode(s) OK")
+    return 0

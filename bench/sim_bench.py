@@ -1,0 +1,158 @@
+"""Sim benchmark: expert success rates, physics steps/s, render cost, episode wall time.
+
+Prints medians measured side by side in one run (these shared machines are noisy):
+    python bench/sim_bench.py [--pour-seeds 50] [--push-seeds 20] [--quick]
+It also measures the recorder's overhead on a recorded episode (same seed, with and
+without writing MCAP, alternated).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from pipelines import rollout  # first: selects the EGL renderer before mujoco loads
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.progress import track  # noqa: E402
+from rich.table import Table  # noqa: E402
+
+from pipelines.sim.config import default_config  # noqa: E402
+from pipelines.sim.env import PandaTaskEnv  # noqa: E402
+
+console = Console()
+
+
+def _expert_rates(task: str, seeds: int, **kw: object) -> tuple[list[float], list[float], list[bool]]:
+    env = PandaTaskEnv(default_config(task, resolution=16, cameras=("top",), mesh="collision",
+                                      depth=False, segmentation=False, **kw))
+    starts, finals, wins = [], [], []
+    for seed in track(range(seeds), description=f"{task} {kw or ''} experts", console=console):
+        result = rollout.run_episode(env, seed=seed)
+        starts.append(result.summary.extra["initial_reward"])
+        finals.append(result.summary.reward)
+        wins.append(result.summary.success)
+    env.close()
+    return starts, finals, wins
+
+
+def bench_experts(pour_seeds: int, push_seeds: int) -> None:
+    table = Table(title="Scripted experts (physics only; images at 16 px)")
+    for col in ("task", "episodes", "success rate", "median reward", "mean reward", "improved"):
+        table.add_column(col)
+    _, finals, wins = _expert_rates("pour", pour_seeds)
+    table.add_row("pour", str(pour_seeds), f"{np.mean(wins):.2f}", f"{np.median(finals):.1f}",
+                  f"{np.mean(finals):.1f}", "-")
+    for n in (1, 2, 3):
+        starts, finals, wins = _expert_rates("push", push_seeds, n_objects=n)
+        improved = np.mean(np.array(finals) > np.array(starts))
+        table.add_row(f"push ({n} obj)", str(push_seeds), f"{np.mean(wins):.2f}",
+                      f"{np.median(finals):.1f}", f"{np.mean(finals):.1f}", f"{improved:.2f}")
+    console.print(table)
+
+
+def bench_physics() -> None:
+    table = Table(title="Physics (no rendering)")
+    table.add_column("scene")
+    table.add_column("steps/s (median of 3)")
+    for task, kw in (("pour", {}), ("push", {"n_objects": 3})):
+        env = PandaTaskEnv(default_config(task, resolution=16, cameras=("top",), **kw))
+        env.reset(seed=0)
+        rates = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(3000):
+                mujoco.mj_step(env.model, env.data)
+            rates.append(3000 / (time.perf_counter() - t0))
+        table.add_row(task, f"{statistics.median(rates):,.0f}")
+        env.close()
+    console.print(table)
+
+
+def bench_render(resolutions: tuple[int, ...], repeats: int) -> None:
+    table = Table(title=f"Render ms/frame (median of {repeats}), pour scene")
+    for col in ("camera", "px", "mesh", "rgb", "rgb (antialias)", "depth", "segmentation"):
+        table.add_column(col)
+    for mesh in ("visual", "collision"):
+        for res in resolutions:
+            times: dict[str, dict[str, list[float]]] = {}
+            for antialias in (False, True):
+                env = PandaTaskEnv(default_config("pour", resolution=res, mesh=mesh, antialias=antialias))
+                env.reset(seed=0)
+                renderer = env._rig._renderer
+                for cam in ("front", "top"):
+                    slot = times.setdefault(cam, {})
+                    for mode in (("rgb_aa",) if antialias else ("rgb", "depth", "seg")):
+                        samples = []
+                        for _ in range(repeats):
+                            t0 = time.perf_counter()
+                            renderer.update_scene(env.data, cam, env._rig._option)
+                            if mode == "depth":
+                                renderer.enable_depth_rendering()
+                            elif mode == "seg":
+                                renderer.enable_segmentation_rendering()
+                            renderer.render()
+                            renderer.disable_depth_rendering()
+                            renderer.disable_segmentation_rendering()
+                            samples.append((time.perf_counter() - t0) * 1e3)
+                        slot[mode] = samples
+                env.close()
+            for cam, slot in times.items():
+                med = {k: f"{statistics.median(v):.1f}" for k, v in slot.items()}
+                table.add_row(cam, str(res), mesh, med["rgb"], med["rgb_aa"], med["depth"], med["seg"])
+    console.print(table)
+
+
+def bench_episode(repeats: int) -> None:
+    table = Table(title=f"Episode wall time, s (median of {repeats}; one camera, rgb+depth+seg)")
+    for col in ("task", "camera", "px", "mesh", "steps", "no recording", "recording", "overhead"):
+        table.add_column(col)
+    cases = [("pour", "front", 96, "visual", {}), ("pour", "front", 64, "collision", {}),
+             ("push", "top", 96, "visual", {"n_objects": 2})]
+    with tempfile.TemporaryDirectory() as tmp:
+        for task, cam, res, mesh, kw in cases:
+            env = PandaTaskEnv(default_config(task, resolution=res, cameras=(cam,), mesh=mesh, **kw))
+            plain, recorded = [], []
+            for r in range(repeats):
+                t0 = time.perf_counter()
+                result = rollout.run_episode(env, seed=0)
+                plain.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                rollout.run_episode(env, seed=0, path=Path(tmp) / f"{task}_{mesh}_{r}.mcap")
+                recorded.append(time.perf_counter() - t0)
+            a, b = statistics.median(plain), statistics.median(recorded)
+            table.add_row(task, cam, str(res), mesh, str(result.summary.length), f"{a:.2f}", f"{b:.2f}",
+                          f"{100 * (b - a) / a:+.1f}%")
+            env.close()
+    console.print(table)
+
+
+@dataclasses.dataclass
+class Args:
+    pour_seeds: int
+    push_seeds: int
+    quick: bool
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pour-seeds", type=int, default=50)
+    parser.add_argument("--push-seeds", type=int, default=20)
+    parser.add_argument("--quick", action="store_true", help="few seeds and repeats")
+    args = parser.parse_args()
+    if args.quick:
+        args.pour_seeds, args.push_seeds = 5, 3
+    bench_physics()
+    bench_render((64, 96, 128), 5 if args.quick else 20)
+    bench_episode(1 if args.quick else 3)
+    bench_experts(args.pour_seeds, args.push_seeds)
+
+
+if __name__ == "__main__":
+    main()

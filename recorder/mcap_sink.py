@@ -1,0 +1,286 @@
+"""`EpisodeWriter`: writes one episode to an MCAP file (the MCAP `Sink`).
+
+The file is written as `<name>.mcap.partial` and renamed to `<name>.mcap` by `finish`,
+so a killed or failed episode stays recognisably incomplete. Layout: `recorder/SCHEMA.md`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from mcap.well_known import MessageEncoding
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import register_schema
+
+from recorder import convert, schema
+from recorder.errors import RunDirError, WriterStateError
+from recorder.proto import rolldeck_pb2 as pb
+from recorder.records import (
+    AffordancePrediction,
+    BodyPoses,
+    CameraFrame,
+    EpisodeInfo,
+    EpisodeSummary,
+    Latent,
+    SceneBundle,
+    SlotSet,
+    Step,
+)
+
+
+def partial_path(path: str | os.PathLike[str]) -> Path:
+    """Returns the temporary name an episode has while it is being written."""
+    path = Path(path)
+    return path.with_name(path.name + schema.PARTIAL_SUFFIX)
+
+
+class EpisodeWriter:
+    """Writes one episode to `path` (zstd chunks, full indexes, chunk and data CRCs).
+
+    At open it writes the `rolldeck.episode` and `rolldeck.scene` metadata and the scene
+    attachments; each `write_step` writes the step, the body poses and every camera's
+    images and calibration at `log_time = publish_time = step.sim_time_ns`.
+
+    Example:
+        with EpisodeWriter(run.episode_path(0), info, scene) as writer:
+            for step, poses, frames in rollout:
+                writer.write_step(step, poses, frames)
+            writer.finish(summary)
+
+    Args:
+        path: Final file name (`.../episode_0000.mcap`); must not exist yet.
+        info: The episode's facts known at reset.
+        scene: The scene to embed (MJCF, meshes, recorded body names).
+        image_format: RGB encoding, "png" (lossless) or "jpeg".
+        jpeg_quality: JPEG quality 1-100 when `image_format == "jpeg"`.
+        chunk_size: Target uncompressed chunk size in bytes; seek cost follows it.
+
+    Raises:
+        ValueError: An option is out of range.
+        RunDirError: `path` already exists (a finished episode is never overwritten).
+        OSError: The temporary file cannot be created.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        info: EpisodeInfo,
+        scene: SceneBundle,
+        *,
+        image_format: str = "png",
+        jpeg_quality: int = 90,
+        chunk_size: int = 1 << 20,
+    ) -> None:
+        if image_format not in schema.IMAGE_FORMATS:
+            raise ValueError(
+                f"image_format must be one of {schema.IMAGE_FORMATS}, got {image_format!r}"
+            )
+        if not 1 <= jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be in [1, 100], got {jpeg_quality}")
+        if chunk_size <= 0:
+            raise ValueError(f"chunk_size must be positive, got {chunk_size}")
+        self.path = Path(path)
+        self.partial_path = partial_path(self.path)
+        if self.path.exists():
+            raise RunDirError(f"{self.path}: episode already exists; refusing to overwrite it")
+        self.info = info
+        self.scene = scene
+        self._image_format = image_format
+        self._jpeg_quality = jpeg_quality
+        self._chunk_size = chunk_size
+        self._stream: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._finished = False
+        self._closed = False
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._cameras = {cam.name: cam for cam in info.cameras}
+        self._calibrations: dict[str, CameraCalibration] = {}
+        self._poses = convert.PoseEncoder(scene.body_names, info.cameras)
+        self.begin()
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def begin(self) -> None:
+        """Opens the temporary file and writes the episode's fixed facts (once; idempotent)."""
+        if self._writer is not None or self._closed:
+            return
+        self._stream = open(self.partial_path, "wb")  # noqa: SIM115 (closed in close/finish)
+        self._writer = Writer(
+            self._stream,
+            chunk_size=self._chunk_size,
+            compression=CompressionType.ZSTD,
+            enable_crcs=True,
+            enable_data_crcs=True,
+        )
+        self._writer.start(profile=schema.PROFILE, library=schema.LIBRARY)
+        self._writer.add_metadata(schema.EPISODE_METADATA, convert.info_to_metadata(self.info))
+        scene_meta, attachments = convert.scene_to_mcap(self.scene)
+        self._writer.add_metadata(schema.SCENE_METADATA, scene_meta)
+        for name, media_type, data in attachments:
+            self._writer.add_attachment(
+                create_time=0, log_time=0, name=name, media_type=media_type, data=data
+            )
+        self._channel(schema.STEP_TOPIC, pb.Step)
+        self._channel(schema.TF_TOPIC, FrameTransforms)
+        for cam in self.info.cameras:
+            self._channel(schema.camera_topic(cam.name, schema.RGB), CompressedImage)
+            self._channel(schema.camera_topic(cam.name, schema.DEPTH), RawImage)
+            self._channel(schema.camera_topic(cam.name, schema.SEGMENTATION), RawImage)
+            self._channel(schema.camera_topic(cam.name, schema.CALIBRATION), CameraCalibration)
+            self._calibrations[cam.name] = convert.calibration_to_proto(cam, 0)
+
+    def __enter__(self) -> EpisodeWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def finish(self, summary: EpisodeSummary) -> Path:
+        """Writes the summary, closes the file and renames it to its final name.
+
+        Args:
+            summary: The episode's outcome.
+
+        Returns:
+            The final path.
+
+        Raises:
+            WriterStateError: Already finished or closed.
+        """
+        writer = self._live()
+        writer.add_metadata(schema.SUMMARY_METADATA, convert.summary_to_metadata(summary))
+        self._finished = True
+        self._close_file(durable=True)
+        os.replace(self.partial_path, self.path)
+        _fsync_dir(self.path.parent)
+        return self.path
+
+    def close(self) -> None:
+        """Closes the file. Without `finish`, it keeps its `.partial` name and has no summary.
+
+        The MCAP container is still completed (indexes, footer) when possible, so a failed
+        episode can be inspected. Safe to call any number of times.
+        """
+        if self._closed:
+            return
+        self._close_file(durable=False)
+
+    def _close_file(self, *, durable: bool) -> None:
+        self._closed = True
+        writer, stream = self._writer, self._stream
+        self._writer = self._stream = None
+        if stream is None:
+            return
+        try:
+            if writer is not None:
+                writer.finish()
+            stream.flush()
+            if durable:
+                os.fsync(stream.fileno())
+        finally:
+            stream.close()
+
+    # ------------------------------------------------------------------ messages
+
+    def write_step(
+        self, step: Step, poses: BodyPoses, frames: tuple[CameraFrame, ...] | list[CameraFrame]
+    ) -> None:
+        """Writes one step at `log_time = publish_time = step.sim_time_ns`.
+
+        Args:
+            step: Robot and task state.
+            poses: World poses of `scene.body_names`, (N, 3) and (N, 4) wxyz.
+            frames: One frame per camera in `info.cameras` (depth or segmentation may be None).
+
+        Raises:
+            ValueError: Poses or a frame do not match the scene or camera table.
+            WriterStateError: The writer is finished or closed.
+        """
+        writer = self._live()
+        t = int(step.sim_time_ns)
+        add, ch = writer.add_message, self._channels
+        add(ch[schema.STEP_TOPIC], t, convert.step_to_proto(step).SerializeToString(), t)
+        add(ch[schema.TF_TOPIC], t, self._poses.encode(poses, t), t)
+        for frame in frames:
+            name = frame.camera
+            if name not in self._cameras:
+                raise ValueError(f"frame from camera {name!r}, cameras are {sorted(self._cameras)}")
+            rgb = convert.rgb_to_proto(
+                name, frame.rgb, t, image_format=self._image_format, jpeg_quality=self._jpeg_quality
+            )
+            add(ch[schema.camera_topic(name, schema.RGB)], t, rgb.SerializeToString(), t)
+            if frame.depth is not None:
+                data = convert.depth_to_proto(name, frame.depth, t)
+                add(ch[schema.camera_topic(name, schema.DEPTH)], t, data, t)
+            if frame.segmentation is not None:
+                data = convert.segmentation_to_proto(name, frame.segmentation, t)
+                add(ch[schema.camera_topic(name, schema.SEGMENTATION)], t, data, t)
+            calib = self._calibrations[name]
+            calib.timestamp.seconds, calib.timestamp.nanos = divmod(t, 1_000_000_000)
+            add(ch[schema.camera_topic(name, schema.CALIBRATION)], t, calib.SerializeToString(), t)
+
+    def write_slots(self, sim_time_ns: int, record: SlotSet) -> None:
+        """Writes a SlotSet on `/perception/slots`."""
+        self._write(schema.SLOTS_TOPIC, sim_time_ns, convert.slots_to_proto(record))
+
+    def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
+        """Writes an AffordancePrediction on `/perception/affordances`."""
+        self._write(schema.AFFORDANCES_TOPIC, sim_time_ns, convert.affordances_to_proto(record))
+
+    def write_latent(self, sim_time_ns: int, record: Latent) -> None:
+        """Writes a Latent on `/perception/latent/<record.name>`."""
+        if not record.name or "/" in record.name:
+            raise ValueError(f"latent name must be non-empty without '/', got {record.name!r}")
+        self._write(schema.latent_topic(record.name), sim_time_ns, convert.latent_to_proto(record))
+
+    def _write(self, topic: str, sim_time_ns: int, msg: Any) -> None:
+        writer = self._live()
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, type(msg))
+        t = int(sim_time_ns)
+        writer.add_message(channel, t, msg.SerializeToString(), t)
+
+    def _channel(self, topic: str, message_class: Any) -> int:
+        writer = self._live()
+        name = message_class.DESCRIPTOR.full_name
+        if name not in self._schemas:
+            self._schemas[name] = register_schema(writer, message_class)
+        channel = writer.register_channel(
+            topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=self._schemas[name]
+        )
+        self._channels[topic] = channel
+        return channel
+
+    def _live(self) -> Writer:
+        if self._writer is None:
+            state = "finished" if self._finished else "closed"
+            raise WriterStateError(f"{self.partial_path}: episode writer is already {state}")
+        return self._writer
+
+
+def _fsync_dir(path: Path) -> None:
+    """Makes a rename in `path` durable (best effort: not every platform allows it)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

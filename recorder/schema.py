@@ -1,0 +1,84 @@
+"""Names fixed by the episode format: schema version, topics, metadata and attachments.
+
+See `recorder/SCHEMA.md` for what each carries. Readers and writers import these names;
+nothing else spells a topic.
+"""
+
+from __future__ import annotations
+
+SCHEMA_VERSION = 1
+"""Version of the rolldeck episode format written by this code (metadata `schema_version`)."""
+
+KNOWN_SCHEMA_VERSIONS: frozenset[int] = frozenset({1})
+"""Versions this code reads. A reader refuses every other version."""
+
+PROFILE = ""
+"""MCAP header profile (none: rolldeck uses protobuf, no ROS profile)."""
+
+LIBRARY = f"rolldeck-recorder schema v{SCHEMA_VERSION}"
+"""Written into the MCAP header's library field."""
+
+STEP_TOPIC = "/rolldeck/step"
+"""`rolldeck.Step`, one per step."""
+TF_TOPIC = "/tf"
+"""`foxglove.FrameTransforms`, one per step: world -> every body, then world -> every camera."""
+SLOTS_TOPIC = "/perception/slots"
+"""`rolldeck.SlotSet`."""
+AFFORDANCES_TOPIC = "/perception/affordances"
+"""`rolldeck.AffordancePrediction`."""
+LATENT_TOPIC_PREFIX = "/perception/latent/"
+"""`rolldeck.Latent`, one topic per latent name."""
+
+WORLD_FRAME = "world"
+"""Parent frame of every transform."""
+
+RGB = "rgb"
+DEPTH = "depth"
+SEGMENTATION = "segmentation"
+CALIBRATION = "calibration"
+CAMERA_STREAMS: tuple[str, ...] = (RGB, DEPTH, SEGMENTATION, CALIBRATION)
+"""The per-camera topics, `/camera/<name>/<stream>`."""
+
+EPISODE_METADATA = "rolldeck.episode"
+"""Metadata written at open: EpisodeInfo (objects, cameras, config as JSON)."""
+SCENE_METADATA = "rolldeck.scene"
+"""Metadata written at open: body names and asset attachment names (JSON)."""
+SUMMARY_METADATA = "rolldeck.episode_summary"
+"""Metadata written by `finish`: EpisodeSummary. Its absence marks an incomplete episode."""
+
+SCENE_ATTACHMENT = "scene.xml"
+"""Attachment holding `SceneBundle.mjcf_xml`."""
+ASSET_PREFIX = "assets/"
+"""Every scene asset is an attachment named `assets/<file name>`."""
+
+PARTIAL_SUFFIX = ".partial"
+"""An episode is written as `<name>.mcap.partial` and renamed to `<name>.mcap` when finished."""
+
+DEPTH_ENCODING = "32FC1"
+SEGMENTATION_ENCODING = "mono16"
+IMAGE_FORMATS: tuple[str, ...] = ("png", "jpeg")
+
+
+def camera_topic(camera: str, stream: str) -> str:
+    """Returns the topic of one camera stream.
+
+    Args:
+        camera: Camera name.
+        stream: One of `CAMERA_STREAMS`.
+
+    Returns:
+        `/camera/<camera>/<stream>`.
+    """
+    return f"/camera/{camera}/{stream}"
+
+
+def latent_topic(name: str) -> str:
+    """Returns the topic of the latents of one model.
+
+    Args:
+        name: Latent (model) name.
+
+    Returns:
+        `/perception/latent/<name>`.
+    """
+    return f"{LATENT_TOPIC_PREFIX}{name}"

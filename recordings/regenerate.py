@@ -1,0 +1,63 @@
+"""Regenerates the committed MCAP fixtures deterministically.
+
+    python recordings/regenerate.py            # writes recordings/<name>/ (refuses to overwrite)
+    python recordings/regenerate.py --force    # replaces the current fixtures' folders
+
+Fixtures are small (48 px, both cameras) real expert episodes of each task, written by the
+current code. `expected.json` records what replaying each must give. Old fixtures that
+a format change must keep reading live in `recordings/legacy/` and are never regenerated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shutil
+import sys
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from pipelines import cli  # noqa: E402
+
+FIXTURES: dict[str, list[str]] = {
+    "pour": ["--task", "pour", "--episodes", "2", "--seed", "0", "--resolution", "48"],
+    "push_1obj": ["--task", "push", "--objects", "1", "--episodes", "1", "--seed", "3",
+                  "--resolution", "48", "--image-format", "jpeg"],
+    "push_3obj": ["--task", "push", "--objects", "3", "--episodes", "1", "--seed", "5",
+                  "--resolution", "48", "--image-format", "jpeg"],
+}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--force", action="store_true", help="replace existing fixture folders")
+    args = parser.parse_args()
+    expected: dict[str, dict] = {}
+    for name, flags in FIXTURES.items():
+        out = HERE / name
+        if out.exists():
+            if not args.force:
+                print(f"{out} exists; pass --force to regenerate it", file=sys.stderr)
+                return 1
+            shutil.rmtree(out)
+        code = cli.main(["record", *flags, "--out", str(out)])
+        if code != 0:
+            return code
+        manifest = json.loads((out / "run.json").read_text())
+        for entry in manifest["episodes"]:
+            expected[f"{name}/{entry['file']}"] = {
+                "seed": entry["seed"],
+                "success": entry["success"],
+                "reward": entry["reward"],
+                "length": entry["length"],
+            }
+        expected_flags = {"flags": flags}
+        expected[f"{name}/"] = expected_flags
+    (HERE / "expected.json").write_text(json.dumps(expected, indent=2, sort_keys=True) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""Replay: typed reading, index-based random access, partial episodes, bad inputs."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rolldeck_test_helpers import make_foreign_mcap, make_newer_schema_episode
+
+from analysis import mcap_index
+from analysis.errors import LookupFailedError, NotARunError, PathNotFoundError
+from analysis.replay import open_episode, open_run
+from recorder.errors import CorruptEpisodeError, NotAnEpisodeError, SchemaVersionError
+from recorder.mcap_sink import EpisodeWriter
+from recorder.records import AffordancePrediction, Latent, SlotSet
+from recorder.run import RunWriter
+from recorder.synthetic import make_info, make_records, make_scene, summary_for, write_episode
+
+
+def test_facts_come_from_the_summary(episode_path: Path) -> None:
+    with open_episode(episode_path) as ep:
+        assert ep.complete and ep.summary == summary_for(40)
+        assert ep.info == make_info(cameras=("front", "top"))
+        assert ep.num_steps == 40 and ep.duration_ns == 39 * 50_000_000
+        topics = ep.topics()
+        assert topics["/camera/top/segmentation"].schema == "foxglove.RawImage"
+        assert {t.count for t in topics.values()} == {40}
+        assert ep.scene == make_scene() and ep.body_names == ("link0", "target_cup")
+
+
+def test_steps_poses_frames_round_trip(episode_path: Path) -> None:
+    info, scene = make_info(cameras=("front", "top")), make_scene()
+    records = list(make_records(info, scene, 40))
+    with open_episode(episode_path) as ep:
+        steps = list(ep.steps())
+        assert [s.index for s in steps] == list(range(40))
+        for i in (0, 17, 39):
+            step, poses, frames = records[i]
+            got = ep.step(i)
+            assert got.sim_time_ns == step.sim_time_ns and got.reward_terms == step.reward_terms
+            np.testing.assert_array_equal(got.action_chunk, step.action_chunk)
+            np.testing.assert_array_equal(steps[i].joint_pos, step.joint_pos)
+            np.testing.assert_array_equal(ep.poses(i).wxyz, poses.wxyz)
+            for cam, frame in zip(("front", "top"), frames, strict=True):
+                got_frame = ep.frame(cam, step=i)
+                np.testing.assert_array_equal(got_frame.rgb, frame.rgb)
+                np.testing.assert_array_equal(got_frame.depth, frame.depth)
+                np.testing.assert_array_equal(got_frame.segmentation, frame.segmentation)
+        near = ep.frame("front", time_ns=17 * 50_000_000 + 20_000_000)  # nearest is step 17
+        np.testing.assert_array_equal(near.rgb, records[17][2][0].rgb)
+        assert len(list(ep.iter_frames("top"))) == 40
+        assert list(ep.calibration("front").K)[0] == info.cameras[0].fx
+        assert ep.slots(step=0) is None
+        with pytest.raises(LookupFailedError, match="out of range"):
+            ep.step(40)
+        with pytest.raises(LookupFailedError, match="no camera"):
+            ep.frame("side", step=0)
+        with pytest.raises(LookupFailedError, match="exactly one"):
+            ep.frame("front")
+
+
+def test_random_access_reads_one_chunk(episode_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    reads: list[int] = []
+    real = mcap_index._decompress
+    monkeypatch.setattr(
+        mcap_index, "_decompress", lambda c, p, **kw: reads.append(1) or real(c, p, **kw)
+    )
+    with open_episode(episode_path) as ep:
+        assert len(ep._mcap.summary.chunk_indexes) > 5
+        assert not reads  # opening reads no message data
+        ep.frame("front", step=23)
+        assert 1 <= len(reads) <= 3
+
+
+def test_perception_round_trip(tmp_path: Path) -> None:
+    info, scene = make_info(), make_scene()
+    path = tmp_path / "e.mcap"
+    rng = np.random.default_rng(1)
+    slots = SlotSet(
+        "front",
+        rng.random((8, 16), dtype=np.float32),
+        rng.random((8, 4, 4), dtype=np.float32),
+        np.arange(8, dtype=np.int32) // 2,
+    )
+    aff = AffordancePrediction(
+        "front", np.arange(8, dtype=np.int32), rng.random((8, 5), dtype=np.float32)
+    )
+    lat = Latent(
+        "conv_vae",
+        rng.random(7, dtype=np.float32),
+        rng.random(7, dtype=np.float32),
+        np.zeros((4, 4, 3), np.uint8),
+    )
+    with EpisodeWriter(path, info, scene) as writer:
+        for step, poses, frames in make_records(info, scene, 3):
+            writer.write_step(step, poses, frames)
+            writer.write_slots(step.sim_time_ns, slots)
+            writer.write_affordances(step.sim_time_ns, aff)
+            writer.write_latent(step.sim_time_ns, lat)
+        writer.finish(summary_for(3))
+    with open_episode(path) as ep:
+        got = ep.slots(step=2)
+        np.testing.assert_array_equal(got.masks, slots.masks)
+        np.testing.assert_array_equal(got.assignment, slots.assignment)
+        np.testing.assert_array_equal(ep.affordances(step=1).probabilities, aff.probabilities)
+        assert ep.latent_names() == ["conv_vae"]
+        np.testing.assert_array_equal(
+            ep.latent("conv_vae", step=0).reconstruction, lat.reconstruction
+        )
+        assert [t for t, _ in ep.iter_slots()] == [0, 50_000_000, 100_000_000]
+        assert len(list(ep.iter_affordances())) == len(list(ep.iter_latents("conv_vae"))) == 3
+
+
+def test_partial_episodes_open_as_incomplete(tmp_path: Path) -> None:
+    # closed without finish: indexed, no summary
+    write_episode(tmp_path / "a.mcap", 5, finish=False)
+    with open_episode(tmp_path / "a.mcap.partial") as ep:
+        assert not ep.complete and ep.summary is None and ep.num_steps == 5 and not ep.recovered
+    # killed mid-write: no footer; the complete chunks are recovered
+    info, scene = make_info(), make_scene()
+    writer = EpisodeWriter(tmp_path / "b.mcap", info, scene, chunk_size=4096)
+    for step, poses, frames in make_records(info, scene, 30):
+        writer.write_step(step, poses, frames)
+    writer._stream.flush()  # what the OS holds when the process dies
+    data = (tmp_path / "b.mcap.partial").read_bytes()
+    (tmp_path / "c.mcap.partial").write_bytes(data[: len(data) // 2 + 7])  # died mid-chunk
+    writer.close()
+    with open_episode(tmp_path / "c.mcap.partial") as ep:
+        assert ep.recovered and ep.summary is None and 0 < ep.num_steps < 30
+        assert [s.index for s in ep.steps()] == list(range(ep.num_steps))
+        assert ep.frame("front", step=ep.num_steps - 1).rgb.shape == (32, 32, 3)
+
+
+def test_bad_inputs_raise_specific_errors(
+    tmp_path: Path, episode_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    data = episode_path.read_bytes()
+    cases = {
+        "missing.mcap": (None, PathNotFoundError, "no such file"),
+        "empty.mcap": (b"", NotAnEpisodeError, "empty"),
+        "random.mcap": (os.urandom(5000), NotAnEpisodeError, "not an MCAP"),
+        "truncated.mcap": (data[: len(data) // 2], CorruptEpisodeError, "truncated"),
+        "cut_end.mcap": (data[:-3], CorruptEpisodeError, "truncated"),
+    }
+    for name, (content, error, match) in cases.items():
+        if content is not None:
+            (tmp_path / name).write_bytes(content)
+        with pytest.raises(error, match=match):
+            open_episode(tmp_path / name)
+    with pytest.raises(NotAnEpisodeError, match="folder"):
+        open_episode(tmp_path)
+    with pytest.raises(NotAnEpisodeError, match="not a rolldeck episode"):
+        open_episode(make_foreign_mcap(tmp_path / "foreign.mcap"))
+    with pytest.raises(SchemaVersionError, match="schema version 2"):
+        open_episode(make_newer_schema_episode(tmp_path / "newer.mcap", monkeypatch))
+    flipped = bytearray(data)
+    flipped[len(data) // 3] ^= 0xFF  # inside a chunk
+    (tmp_path / "flipped.mcap").write_bytes(bytes(flipped))
+    with (
+        pytest.raises(CorruptEpisodeError),
+        open_episode(tmp_path / "flipped.mcap", validate_crcs=True) as ep,
+    ):
+        for _ in ep.iter_frames("front"):
+            pass
+
+
+def test_open_run_separates_incomplete(tmp_path: Path) -> None:
+    run = RunWriter(tmp_path / "run", {"task": "pour"})
+    write_episode(run.episode_path(0), 2)
+    run.add_episode(0, summary_for(2), seed=0)
+    write_episode(run.episode_path(1), 2, finish=False)
+    opened = open_run(run.run_dir)
+    assert [p.name for p in opened.episode_paths] == ["episode_0000.mcap"]
+    assert [p.name for p in opened.incomplete_paths] == ["episode_0001.mcap.partial"]
+    assert opened.manifest["episodes"][0]["seed"] == 0
+    assert [ep.summary.length for ep in opened.episodes()] == [2]
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(NotARunError):
+        open_run(tmp_path / "empty")
+    with pytest.raises(PathNotFoundError):
+        open_run(tmp_path / "nope")

@@ -1,0 +1,117 @@
+"""`rolldeck record` end to end: real sim, real MCAP files, read back through replay."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.replay import open_episode, open_run
+
+CHEAP = ["--resolution", "32", "--camera", "top", "--seconds", "1.0"]
+
+
+def _rolldeck(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "pipelines.cli", *args],
+        capture_output=True, text=True, timeout=timeout,
+    )
+
+
+def test_record_writes_a_replayable_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = _rolldeck("record", "--task", "pour", "--episodes", "2", "--out", str(out), "--seed", "4", *CHEAP)
+    assert proc.returncode == 0, proc.stderr
+    assert "episode 0001 seed 5" in proc.stderr
+    run = open_run(out)
+    assert len(run.episode_paths) == 2 and not run.incomplete_paths
+    manifest = json.loads((out / "run.json").read_text())
+    assert [e["seed"] for e in manifest["episodes"]] == [4, 5]
+    with open_episode(run.episode_paths[0]) as ep:
+        assert ep.info.task == "pour" and ep.info.seed == 4
+        assert ep.num_steps == 11 and ep.summary is not None and ep.summary.length == 11
+        frame = ep.frame("top", step=5)
+        assert frame.rgb.shape == (32, 32, 3) and frame.segmentation is not None
+        steps = list(ep.steps())
+        assert [s.index for s in steps] == list(range(11))
+        assert np.all(np.diff([s.sim_time_ns for s in steps]) == 100_000_000)
+        assert steps[3].action_chunk is not None and steps[3].action_chunk.shape == (10, 7)
+        names = {o.name for o in ep.info.objects}
+        assert {"held_cup", "target_cup", "sphere_00", "sphere_11"} <= names
+        assert "scene.xml" in ep.scene.mjcf_xml or ep.scene.mjcf_xml.startswith("<mujoco")
+
+
+def test_record_with_workers_matches_serial(tmp_path: Path) -> None:
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    args = ["record", "--task", "push", "--objects", "1", "--episodes", "2", *CHEAP]
+    assert _rolldeck(*args, "--out", str(serial)).returncode == 0
+    proc = _rolldeck(*args, "--out", str(parallel), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    for name in ("episode_0000.mcap", "episode_0001.mcap"):
+        with open_episode(serial / name) as a, open_episode(parallel / name) as b:
+            assert a.summary == b.summary
+            np.testing.assert_array_equal(a.step(10).joint_pos, b.step(10).joint_pos)
+
+
+def test_killed_run_keeps_finished_episodes(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipelines.cli", "record", "--task", "pour", "--episodes", "5",
+         "--out", str(out), "--resolution", "32", "--camera", "top", "--seconds", "3"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        if (out / "episode_0001.mcap.partial").exists() and (out / "episode_0000.mcap").exists():
+            break
+        time.sleep(0.05)
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    run = open_run(out)
+    assert out / "episode_0000.mcap" in run.episode_paths
+    assert run.incomplete_paths, "the killed episode must stay recognisably incomplete"
+    with open_episode(out / "episode_0000.mcap") as ep:
+        assert ep.complete and ep.summary is not None
+    info = _rolldeck("info", str(out), "--json")
+    assert info.returncode == 0, info.stderr
+    assert "partial" in info.stdout
+    check = _rolldeck("check", str(out))
+    assert check.returncode == 1 and "incomplete" in (check.stdout + check.stderr).lower()
+
+
+@pytest.mark.parametrize(
+    "flags, fragment, code",
+    [
+        (["--task", "stack"], "invalid choice", 2),
+        (["--task", "pour", "--episodes", "0"], "positive integer", 2),
+        (["--task", "push", "--objects", "4"], "n_objects=4", 2),
+        (["--task", "pour", "--resolution", "0"], "resolution", 2),
+        (["--task", "pour", "--camera", "side"], "invalid choice", 2),
+        (["--task", "pour", "--bogus"], "unrecognized arguments", 2),
+    ],
+)
+def test_bad_flags_are_one_line(tmp_path: Path, flags: list[str], fragment: str, code: int) -> None:
+    proc = _rolldeck("record", *flags, "--out", str(tmp_path / "x"))
+    assert proc.returncode == code
+    assert fragment in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "x").exists() or not any((tmp_path / "x").iterdir())
+
+
+def test_refuses_a_used_run_folder(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    proc = _rolldeck("record", "--task", "pour", "--out", str(out), *CHEAP)
+    assert proc.returncode == 1
+    assert len(proc.stderr.strip().splitlines()) == 1 and "not empty" in proc.stderr
+    assert (out / "notes.txt").read_text() == "mine"

@@ -1,0 +1,86 @@
+"""RunWriter: manifest contents, atomic rewrites, refusal to clobber other runs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from recorder.errors import ManifestError, RunDirError
+from recorder.run import MANIFEST_NAME, RunWriter, code_version, read_manifest
+from recorder.synthetic import summary_for, write_episode
+
+
+def _run_with_episodes(run_dir: Path, n: int) -> RunWriter:
+    run = RunWriter(run_dir, {"task": "pour", "episodes": n})
+    for i in range(n):
+        write_episode(run.episode_path(i), 2, seed=100 + i, episode_index=i)
+        run.add_episode(i, summary_for(2, success=i % 2 == 0), seed=100 + i)
+    return run
+
+
+def test_manifest_lists_finished_episodes(tmp_path: Path) -> None:
+    run = _run_with_episodes(tmp_path / "run", 2)
+    manifest = read_manifest(run.run_dir)
+    assert manifest["config"] == {"task": "pour", "episodes": 2}
+    assert manifest["seeds"] == [100, 101] and manifest["checkpoints"] == {}
+    assert manifest["code_version"] == code_version() != ""
+    assert [(e["file"], e["success"], e["status"], e["length"]) for e in manifest["episodes"]] == [
+        ("episode_0000.mcap", True, "complete", 2),
+        ("episode_0001.mcap", False, "complete", 2),
+    ]
+    assert sorted(p.name for p in run.run_dir.iterdir()) == [
+        "episode_0000.mcap",
+        "episode_0001.mcap",
+        MANIFEST_NAME,
+    ]  # no temp file left
+    run.set_checkpoints({"slots": "ab12"})
+    assert read_manifest(run.run_dir)["checkpoints"] == {"slots": "ab12"}
+
+
+def test_refuses_other_runs_and_non_empty_folders(tmp_path: Path) -> None:
+    _run_with_episodes(tmp_path / "run", 1)
+    with pytest.raises(RunDirError, match="another run"):
+        RunWriter(tmp_path / "run", {})
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("x")
+    with pytest.raises(RunDirError, match="not empty"):
+        RunWriter(tmp_path / "other", {})
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(RunDirError, match="not a folder"):
+        RunWriter(tmp_path / "file", {})
+
+
+def test_overwrite_keeps_existing_episodes(tmp_path: Path) -> None:
+    _run_with_episodes(tmp_path / "run", 2)
+    run = RunWriter(tmp_path / "run", {"task": "push"}, overwrite=True)
+    assert [e["index"] for e in read_manifest(run.run_dir)["episodes"]] == [0, 1]
+    with pytest.raises(RunDirError, match="never overwritten"):
+        run.episode_path(1)
+    write_episode(run.episode_path(2), 2)
+    run.add_episode(2, summary_for(2), seed=5)
+    manifest = read_manifest(run.run_dir)
+    assert manifest["config"] == {"task": "push"} and manifest["seeds"] == [100, 101, 5]
+
+
+def test_add_episode_requires_a_finished_file(tmp_path: Path) -> None:
+    run = RunWriter(tmp_path / "run", {})
+    write_episode(run.episode_path(0), 1, finish=False)
+    with pytest.raises(RunDirError, match="no finished episode"):
+        run.add_episode(0, summary_for(1), seed=0)
+    with pytest.raises(ValueError, match="index"):
+        run.episode_path(-1)
+
+
+def test_bad_manifests_are_refused(tmp_path: Path) -> None:
+    run = _run_with_episodes(tmp_path / "run", 1)
+    data = json.loads(run.manifest_path.read_text())
+    run.manifest_path.write_text(json.dumps({**data, "version": 99}))
+    with pytest.raises(ManifestError, match="version 99"):
+        read_manifest(run.run_dir)
+    run.manifest_path.write_text("{not json")
+    with pytest.raises(ManifestError, match="unreadable"):
+        read_manifest(run.run_dir)
+    with pytest.raises(ManifestError, match="no run manifest"):
+        read_manifest(tmp_path)
