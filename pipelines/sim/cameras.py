@@ -15,6 +15,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from pipelines.sim.config import TaskConfig  # noqa: E402
+from pipelines.sim.errors import SimError  # noqa: E402
 from recorder.records import CameraFrame, CameraInfo  # noqa: E402
 
 _MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
@@ -34,7 +35,13 @@ class CameraRig:
         self.model = model
         self.config = config
         size = config.resolution
-        self._renderer = mujoco.Renderer(model, size, size)
+        try:
+            self._renderer = mujoco.Renderer(model, size, size)
+        except mujoco.FatalError as err:
+            raise SimError(
+                f"cannot create an offscreen GL context ({err}); set MUJOCO_GL=egl before "
+                "mujoco is first imported (importing `pipelines` first does it)"
+            ) from err
         self._option = mujoco.MjvOption()
         groups = (0, 2) if config.mesh == "visual" else (2, 3)
         self._option.geomgroup[:] = 0

@@ -91,6 +91,6 @@ def default_config(task: str, **overrides: Any) -> TaskConfig:
     base: dict[str, Any] = {"task": task}
     if task == "push":
         n_objects = int(overrides.get("n_objects", 2))
-        base.update(n_objects=n_objects, episode_seconds=3.0 + 6.0 * n_objects)
+        base.update(n_objects=n_objects, episode_seconds=4.0 + 8.0 * n_objects)
     base.update(overrides)
     return TaskConfig(**base)

@@ -39,9 +39,9 @@ _KINDS: tuple[ObjectKind, ...] = (
     # A cup holds things; it is rigid, it does not roll (on its base), fold or tear.
     ObjectKind(1, "cup", (0, 0, 0, 1, 0), (0.85, 0.33, 0.10, 1.0), "cup", (0.032, 0.045), 0.10),
     # A (plastic) bottle rolls on its side, can be squeezed and holds liquid.
-    ObjectKind(2, "bottle", (0, 1, 1, 1, 0), (0.20, 0.55, 0.85, 1.0), "cylinder", (0.035, 0.08), 0.25),
+    ObjectKind(2, "bottle", (0, 1, 1, 1, 0), (0.20, 0.55, 0.85, 1.0), "cylinder", (0.035, 0.055), 0.25),
     # A (metal) can rolls and holds; squeezing a full can is not an everyday action.
-    ObjectKind(3, "can", (0, 1, 0, 1, 0), (0.80, 0.80, 0.82, 1.0), "cylinder", (0.033, 0.06), 0.20),
+    ObjectKind(3, "can", (0, 1, 0, 1, 0), (0.80, 0.80, 0.82, 1.0), "cylinder", (0.033, 0.05), 0.20),
     # A solid wooden cube: no affordance of the five.
     ObjectKind(4, "cube", (0, 0, 0, 0, 0), (0.90, 0.75, 0.15, 1.0), "box", (0.025, 0.025, 0.025), 0.15),
     # A rubber ball rolls and squeezes.
@@ -76,3 +76,6 @@ def get_kind(name: str) -> ObjectKind:
     except KeyError:
         known = ", ".join(sorted(KINDS))
         raise ConfigError(f"unknown object kind {name!r} (known: {known})") from None
+
+# Push objects stay under ~11 cm tall: the Panda's palm is ~10 cm above its fingertips, so
+# a taller object is hit high by the hand while the fingers push low, and tips over.

@@ -20,7 +20,7 @@ from pipelines.sim.ik import SiteIK
 from pipelines.sim.objects import get_kind
 from pipelines.sim.panda import PandaPhysics
 from pipelines.sim.scene import ObjectSpec, SceneXml
-from pipelines.sim.task import Evaluation, Expert, PlannedExpert, Task, min_jerk, register
+from pipelines.sim.task import CHUNK, ActionChunk, Evaluation, Expert, Task, min_jerk, register
 
 KIND_NAMES = ("cube", "can", "bottle")
 REGION = ((0.38, 0.64), (-0.20, 0.20))
@@ -159,60 +159,91 @@ class PushTask(Task):
         return PushExpert.plan(self, physics)
 
 
-class PushExpert(PlannedExpert):
-    """One straight macro push per object, farthest from its goal first.
+class PushExpert(Expert):
+    """Closed-loop macro pushes: whenever one push ends, plan the next from the current state.
+
+    The next object is the one whose straight push path (A to B) keeps the most clearance
+    from the other objects, among those still more than 2 cm from their goal. Each macro
+    action is a Cartesian path (above A, down, slide to B, up) turned into joint targets
+    with IK, one per control step.
 
     Attributes:
-        macro_actions: The (A, B) table points of each push, metres.
+        macro_actions: The (A, B) table points of each push so far, metres.
     """
 
-    SAFE_Z = 0.16
+    SAFE_Z = 0.17
+    """Transit height of the fingertips: above the tallest object (the 11 cm bottle)."""
     PUSH_Z = 0.022
     SPEED = 0.12
     """Sliding speed, m/s."""
+    DONE_DISTANCE = 0.02
 
-    macro_actions: list[tuple[np.ndarray, np.ndarray]]
+    def __init__(self, task: PushTask, physics: PandaPhysics) -> None:
+        self.task = task
+        self.hz = task.config.control_hz
+        self.ik = task._solver(physics.model)
+        self.macro_actions: list[tuple[np.ndarray, np.ndarray]] = []
+        self._queue = np.zeros((0, 7))
+        self._last = physics.joint_pos()
+        self._tip, _ = self.ik.site_pose(self._last)
 
     @classmethod
     def plan(cls, task: PushTask, physics: PandaPhysics) -> PushExpert:
-        hz = task.config.control_hz
-        ik = task._solver(physics.model)
-        q = physics.joint_pos()
-        R_down = R_DOWN
-        tip, _ = ik.site_pose(q)
+        return cls(task, physics)
+
+    def _next_push(self, physics: PandaPhysics) -> tuple[np.ndarray, np.ndarray] | None:
+        task = self.task
         positions = task.object_positions(physics)[:, :2]
-        order = np.argsort(-np.linalg.norm(positions - task.goals, axis=1))
-        plan: list[np.ndarray] = [np.repeat(q[None], 2, axis=0)]
-        macros = []
-        for i in order:
+        best, best_clearance = None, -np.inf
+        for i in range(len(task.names)):
             start, goal = positions[i], task.goals[i]
             delta = goal - start
-            if np.linalg.norm(delta) < 0.02:
+            length = float(np.linalg.norm(delta))
+            if length < self.DONE_DISTANCE:
                 continue
-            direction = delta / np.linalg.norm(delta)
+            direction = delta / length
             radius = _footprint(task.kinds[i])
             a = start - direction * (radius + 0.035)
             b = goal - direction * (radius + 0.008)
-            macros.append((a, b))
-            path = [
-                (np.array([*a, cls.SAFE_Z]), 1.2),
-                (np.array([*a, cls.PUSH_Z]), 0.7),
-                (np.array([*b, cls.PUSH_Z]), float(np.linalg.norm(b - a)) / cls.SPEED),
-                (np.array([*b, cls.SAFE_Z]), 0.7),
-            ]
-            for waypoint, seconds in path:
-                steps = max(int(round(seconds * hz)), 1)
-                seg = []
-                for w in min_jerk(steps):
-                    q, _ = ik.solve(q, tip + w * (waypoint - tip), R_down, iterations=30)
-                    seg.append(q)
-                plan.append(np.array(seg))
-                tip = waypoint
-        full = np.concatenate(plan)
-        total = task.config.max_steps
-        if len(full) < total:
-            full = np.concatenate([full, np.repeat(full[-1:], total - len(full), axis=0)])
-        low, high = ik.physics.joint_limits()
-        expert = cls(np.clip(full[:total], low, high), 0.0)
-        expert.macro_actions = macros
-        return expert
+            clearance = np.inf
+            for j in range(len(task.names)):
+                if j == i:
+                    continue
+                # Distance from object j to the segment the pushed object sweeps.
+                t = np.clip(np.dot(positions[j] - a, b - a) / max(np.dot(b - a, b - a), 1e-9), 0, 1)
+                clearance = min(clearance, float(np.linalg.norm(positions[j] - (a + t * (b - a)))))
+            if clearance > best_clearance:
+                best, best_clearance = (a, b), clearance
+        return best
+
+    def _plan_macro(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        path = [
+            (np.array([*a, self.SAFE_Z]), 1.2),
+            (np.array([*a, self.PUSH_Z]), 0.7),
+            (np.array([*b, self.PUSH_Z]), float(np.linalg.norm(b - a)) / self.SPEED),
+            (np.array([*b, self.SAFE_Z]), 0.7),
+        ]
+        q, tip, out = self._last, self._tip, []
+        for waypoint, seconds in path:
+            for w in min_jerk(max(int(round(seconds * self.hz)), 1)):
+                q, _ = self.ik.solve(q, tip + w * (waypoint - tip), R_DOWN, iterations=30)
+                out.append(q)
+            tip = waypoint
+        self._tip = tip
+        low, high = self.ik.physics.joint_limits()
+        return np.clip(np.array(out), low, high)
+
+    def act(self, physics: PandaPhysics, step: int) -> ActionChunk:
+        if len(self._queue) == 0:
+            push = self._next_push(physics)
+            if push is not None:
+                self.macro_actions.append(push)
+                self._queue = self._plan_macro(*push)
+        if len(self._queue) == 0:
+            chunk = np.repeat(self._last[None], CHUNK, axis=0)
+        else:
+            idx = np.minimum(np.arange(CHUNK), len(self._queue) - 1)
+            chunk = self._queue[idx]
+            self._last = self._queue[0]
+            self._queue = self._queue[1:]
+        return ActionChunk(action=np.concatenate([chunk[0], [0.0]]), chunk=chunk.copy())

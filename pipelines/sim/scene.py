@@ -100,7 +100,7 @@ def object_geoms(spec: ObjectSpec, *, touches_robot: bool = False) -> str:
     """
     kind = spec.kind
     size = _fmt(kind.size)
-    extra = ' contype="3" conaffinity="3"' if touches_robot else ""
+    extra = ' contype="3" conaffinity="3" friction="0.4 0.005 0.0001"' if touches_robot else ""
     if kind.shape == "sphere":
         extra += ' condim="3" priority="1" friction="0.6 0.005 0.0001"'
     return (

@@ -24,8 +24,9 @@ def _rerun(*args: str | os.PathLike[str]) -> subprocess.CompletedProcess[str]:
 
 
 def test_rerun_converts_verifies_and_sees_images_pinholes_transforms(
-    episode_path: Path, tmp_path: Path
+    any_episode_path: Path, tmp_path: Path
 ) -> None:
+    episode_path = any_episode_path
     rrd = tmp_path / "x.rrd"
     result = _rerun("mcap", "convert", episode_path, "-o", rrd)
     assert result.returncode == 0, result.stderr
@@ -43,7 +44,8 @@ def test_rerun_converts_verifies_and_sees_images_pinholes_transforms(
     assert "/__mcap_attachments" in out and "rolldeck.episode_summary" in out
 
 
-def test_rerun_mcap_check_reports_no_problems(episode_path: Path) -> None:
+def test_rerun_mcap_check_reports_no_problems(any_episode_path: Path) -> None:
+    episode_path = any_episode_path
     result = _rerun("mcap", "check", episode_path)
     assert result.returncode == 0, result.stderr
     rows = [
