@@ -109,26 +109,77 @@ def bench_render(resolutions: tuple[int, ...], repeats: int) -> None:
     console.print(table)
 
 
+class _BlockingTimer:
+    """Adds up the time the rollout thread spends inside EpisodeWriter calls (`seconds`)
+    and the CPU time the writer spends encoding and writing steps on its thread
+    (`cpu_seconds`)."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.cpu_seconds = 0.0
+        self._patched: list[tuple[str, object]] = []
+
+    def __enter__(self) -> _BlockingTimer:
+        from recorder.mcap_sink import EpisodeWriter
+
+        for name in ("__init__", "write_step", "finish", "close"):
+            original = getattr(EpisodeWriter, name)
+            self._patched.append((name, original))
+
+            def timed(*args: object, _f=original, **kw: object) -> object:
+                t0 = time.perf_counter()
+                try:
+                    return _f(*args, **kw)
+                finally:
+                    self.seconds += time.perf_counter() - t0
+
+            setattr(EpisodeWriter, name, timed)
+        original_write = EpisodeWriter._write_step
+        self._patched.append(("_write_step", original_write))
+
+        def cpu_timed(*args: object, **kw: object) -> object:
+            t0 = time.thread_time()
+            try:
+                return original_write(*args, **kw)
+            finally:
+                self.cpu_seconds += time.thread_time() - t0
+
+        EpisodeWriter._write_step = cpu_timed  # type: ignore[method-assign]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        from recorder.mcap_sink import EpisodeWriter
+
+        for name, original in self._patched:
+            setattr(EpisodeWriter, name, original)
+
+
 def bench_episode(repeats: int) -> None:
-    table = Table(title=f"Episode wall time, s (median of {repeats}; one camera, rgb+depth+seg)")
-    for col in ("task", "camera", "px", "mesh", "steps", "no recording", "recording", "overhead"):
+    table = Table(title=f"Episode wall time, s (median of {repeats}; one camera, rgb+depth+seg; "
+                        "writer blocking/CPU as % of the recorded episode's wall time)")
+    for col in ("task", "camera", "px", "mesh", "steps", "no rec.", "recording", "overhead",
+                "writer blocking", "writer CPU"):
         table.add_column(col)
     cases = [("pour", "front", 96, "visual", {}), ("pour", "front", 64, "collision", {}),
              ("push", "top", 96, "visual", {"n_objects": 2})]
     with tempfile.TemporaryDirectory() as tmp:
         for task, cam, res, mesh, kw in cases:
             env = PandaTaskEnv(default_config(task, resolution=res, cameras=(cam,), mesh=mesh, **kw))
-            plain, recorded = [], []
+            plain, recorded, blocking, cpu = [], [], [], []
             for r in range(repeats):
                 t0 = time.perf_counter()
                 result = rollout.run_episode(env, seed=0)
                 plain.append(time.perf_counter() - t0)
-                t0 = time.perf_counter()
-                rollout.run_episode(env, seed=0, path=Path(tmp) / f"{task}_{mesh}_{r}.mcap")
-                recorded.append(time.perf_counter() - t0)
+                with _BlockingTimer() as timer:
+                    t0 = time.perf_counter()
+                    rollout.run_episode(env, seed=0, path=Path(tmp) / f"{task}_{mesh}_{r}.mcap")
+                    recorded.append(time.perf_counter() - t0)
+                blocking.append(timer.seconds / recorded[-1])
+                cpu.append(timer.cpu_seconds / recorded[-1])
             a, b = statistics.median(plain), statistics.median(recorded)
             table.add_row(task, cam, str(res), mesh, str(result.summary.length), f"{a:.2f}", f"{b:.2f}",
-                          f"{100 * (b - a) / a:+.1f}%")
+                          f"{100 * (b - a) / a:+.1f}%", f"{100 * statistics.median(blocking):.1f}%",
+                          f"{100 * statistics.median(cpu):.1f}%")
             env.close()
     console.print(table)
 
@@ -140,7 +191,7 @@ class Args:
     quick: bool
 
 
-def main() -> None:
+def main() -> None:  # noqa: D103
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pour-seeds", type=int, default=50)
     parser.add_argument("--push-seeds", type=int, default=20)

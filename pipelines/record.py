@@ -42,7 +42,8 @@ def register(subparsers: Any) -> None:
                         help="meshes the cameras render (collision: ~5x cheaper)")
     parser.add_argument("--objects", type=int, default=None, help="push: number of objects (1-3)")
     parser.add_argument("--seconds", type=float, default=None, help="simulated episode length")
-    parser.add_argument("--image-format", choices=("png", "jpeg"), default="png")
+    parser.add_argument("--image-format", choices=("png", "jpeg"), default="jpeg",
+                        help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)")
     parser.add_argument("--overwrite", action="store_true",
                         help="add to an existing run folder (finished episodes are never overwritten)")
     parser.set_defaults(handler=run)

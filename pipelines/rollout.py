@@ -64,7 +64,7 @@ def run_episode(
     index: int = 0,
     policy: str = "expert",
     path: pathlib.Path | None = None,
-    image_format: str = "png",
+    image_format: str = "jpeg",
     on_step: Callable[[Step], None] | None = None,
 ) -> EpisodeResult:
     """Rolls out one episode, recording it to `path` when given.
@@ -98,7 +98,9 @@ def run_episode(
             cameras=env.camera_infos(),
             joint_names=ARM_JOINTS,
         )
-        writer = EpisodeWriter(path, episode, env.scene_bundle(), image_format=image_format)
+        writer = EpisodeWriter(
+            path, episode, env.scene_bundle(), image_format=image_format, background=True
+        )
     try:
         initial_reward = float(info["reward"])
         step = _step_record(env, info, initial_reward, np.zeros(8), None)
@@ -151,5 +153,5 @@ def worker_episode(index: int, seed: int, path: str | None) -> EpisodeResult:
         index=index,
         policy=_WORKER_ARGS.get("policy", "expert"),
         path=pathlib.Path(path) if path else None,
-        image_format=_WORKER_ARGS.get("image_format", "png"),
+        image_format=_WORKER_ARGS.get("image_format", "jpeg"),
     )

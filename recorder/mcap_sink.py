@@ -7,6 +7,9 @@ so a killed or failed episode stays recognisably incomplete. Layout: `recorder/S
 from __future__ import annotations
 
 import os
+import queue
+import threading
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -61,6 +64,10 @@ class EpisodeWriter:
         image_format: RGB encoding, "png" (lossless) or "jpeg".
         jpeg_quality: JPEG quality 1-100 when `image_format == "jpeg"`.
         chunk_size: Target uncompressed chunk size in bytes; seek cost follows it.
+        background: Encode and write on a background thread, so image encoding and
+            compression overlap the producer's physics and rendering (both release the
+            GIL). Arrays handed to `write_*` then belong to the writer: don't modify them.
+            Errors of the thread are raised by the next `write_*` or by `finish`.
 
     Raises:
         ValueError: An option is out of range.
@@ -77,6 +84,7 @@ class EpisodeWriter:
         image_format: str = "png",
         jpeg_quality: int = 90,
         chunk_size: int = 1 << 20,
+        background: bool = False,
     ) -> None:
         if image_format not in schema.IMAGE_FORMATS:
             raise ValueError(
@@ -104,7 +112,14 @@ class EpisodeWriter:
         self._cameras = {cam.name: cam for cam in info.cameras}
         self._calibrations: dict[str, CameraCalibration] = {}
         self._poses = convert.PoseEncoder(scene.body_names, info.cameras)
+        self._queue: queue.Queue[tuple[Callable[..., None], tuple[Any, ...]] | None] | None = None
+        self._thread: threading.Thread | None = None
+        self._thread_error: BaseException | None = None
         self.begin()
+        if background:
+            self._queue = queue.Queue(maxsize=64)
+            self._thread = threading.Thread(target=self._drain, name="rolldeck-writer", daemon=True)
+            self._thread.start()
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -160,6 +175,8 @@ class EpisodeWriter:
         Raises:
             WriterStateError: Already finished or closed.
         """
+        self._live()
+        self._stop_thread()
         writer = self._live()
         writer.add_metadata(schema.SUMMARY_METADATA, convert.summary_to_metadata(summary))
         self._finished = True
@@ -176,7 +193,48 @@ class EpisodeWriter:
         """
         if self._closed:
             return
-        self._close_file(durable=False)
+        try:
+            self._stop_thread()
+        finally:
+            self._close_file(durable=False)
+
+    # ------------------------------------------------------------------ background thread
+
+    def _submit(self, fn: Callable[..., None], *args: Any) -> None:
+        if self._thread_error is not None:
+            raise WriterStateError(
+                f"{self.partial_path}: background writing failed: {self._thread_error}"
+            ) from self._thread_error
+        if self._queue is None:
+            fn(*args)
+        else:
+            self._live()
+            self._queue.put((fn, args))
+
+    def _drain(self) -> None:
+        assert self._queue is not None
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._thread_error is not None:
+                continue  # keep consuming so producers never block; the error is reported
+            fn, args = item
+            try:
+                fn(*args)
+            except BaseException as err:  # noqa: BLE001 (re-raised in the producer's thread)
+                self._thread_error = err
+
+    def _stop_thread(self) -> None:
+        """Writes everything queued, stops the thread and re-raises its error, if any."""
+        if self._thread is not None and self._queue is not None:
+            self._queue.put(None)
+            self._thread.join()
+            self._thread = None
+            self._queue = None
+        if self._thread_error is not None:
+            err, self._thread_error = self._thread_error, None
+            raise WriterStateError(f"{self.partial_path}: background writing failed: {err}") from err
 
     def _close_file(self, *, durable: bool) -> None:
         self._closed = True
@@ -209,6 +267,11 @@ class EpisodeWriter:
             ValueError: Poses or a frame do not match the scene or camera table.
             WriterStateError: The writer is finished or closed.
         """
+        self._submit(self._write_step, step, poses, frames)
+
+    def _write_step(
+        self, step: Step, poses: BodyPoses, frames: tuple[CameraFrame, ...] | list[CameraFrame]
+    ) -> None:
         writer = self._live()
         t = int(step.sim_time_ns)
         add, ch = writer.add_message, self._channels
@@ -247,6 +310,9 @@ class EpisodeWriter:
         self._write(schema.latent_topic(record.name), sim_time_ns, convert.latent_to_proto(record))
 
     def _write(self, topic: str, sim_time_ns: int, msg: Any) -> None:
+        self._submit(self._write_now, topic, sim_time_ns, msg)
+
+    def _write_now(self, topic: str, sim_time_ns: int, msg: Any) -> None:
         writer = self._live()
         channel = self._channels.get(topic)
         if channel is None:

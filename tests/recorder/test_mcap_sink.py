@@ -131,3 +131,39 @@ def test_jpeg_and_perception_topics(tmp_path: Path) -> None:
     assert (schema.SLOTS_TOPIC, "rolldeck.SlotSet") in seen
     assert ("/perception/latent/mlp_vae", "rolldeck.Latent") in seen
     assert formats == {"jpeg"}
+
+
+def _messages(path: Path) -> list[tuple[str, int, bytes]]:
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.data) for _s, c, m in make_reader(f).iter_messages()]
+
+
+def test_background_writer_writes_the_same_messages(tmp_path: Path) -> None:
+    info, scene = make_info(), make_scene()
+    paths = {}
+    for background in (False, True):
+        path = tmp_path / f"bg{int(background)}" / "episode_0000.mcap"
+        path.parent.mkdir()
+        with EpisodeWriter(path, info, scene, background=background) as writer:
+            for step, poses, frames in make_records(info, scene, 30):
+                writer.write_step(step, poses, frames)
+            writer.write_latent(0, Latent("vae", np.zeros(4, np.float32), np.zeros(4, np.float32)))
+            writer.finish(summary_for(30))
+        paths[background] = path
+    assert _messages(paths[False]) == _messages(paths[True])
+
+
+def test_background_writer_reports_errors_and_keeps_partial(tmp_path: Path) -> None:
+    info, scene = make_info(), make_scene()
+    path = tmp_path / "episode_0000.mcap"
+    records = list(make_records(info, scene, 3))
+    writer = EpisodeWriter(path, info, scene, background=True)
+    writer.write_step(*records[0])
+    step, poses, frames = records[1]
+    bad = type(frames[0])(camera="nope", rgb=frames[0].rgb, depth=None, segmentation=None)
+    writer.write_step(step, poses, (bad,))  # fails on the writer thread
+    with pytest.raises(WriterStateError, match="nope"):
+        writer.finish(summary_for(2))
+    writer.close()
+    writer.close()
+    assert partial_path(path).exists() and not path.exists()
