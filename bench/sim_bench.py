@@ -15,23 +15,33 @@ import tempfile
 import time
 from pathlib import Path
 
-from pipelines import rollout  # first: selects the EGL renderer before mujoco loads
-
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.progress import track  # noqa: E402
 from rich.table import Table  # noqa: E402
 
+from pipelines import rollout  # first: selects the EGL renderer before mujoco loads
 from pipelines.sim.config import default_config  # noqa: E402
 from pipelines.sim.env import PandaTaskEnv  # noqa: E402
 
 console = Console()
 
 
-def _expert_rates(task: str, seeds: int, **kw: object) -> tuple[list[float], list[float], list[bool]]:
-    env = PandaTaskEnv(default_config(task, resolution=16, cameras=("top",), mesh="collision",
-                                      depth=False, segmentation=False, **kw))
+def _expert_rates(
+    task: str, seeds: int, **kw: object
+) -> tuple[list[float], list[float], list[bool]]:
+    env = PandaTaskEnv(
+        default_config(
+            task,
+            resolution=16,
+            cameras=("top",),
+            mesh="collision",
+            depth=False,
+            segmentation=False,
+            **kw,
+        )
+    )
     starts, finals, wins = [], [], []
     for seed in track(range(seeds), description=f"{task} {kw or ''} experts", console=console):
         result = rollout.run_episode(env, seed=seed)
@@ -47,13 +57,25 @@ def bench_experts(pour_seeds: int, push_seeds: int) -> None:
     for col in ("task", "episodes", "success rate", "median reward", "mean reward", "improved"):
         table.add_column(col)
     _, finals, wins = _expert_rates("pour", pour_seeds)
-    table.add_row("pour", str(pour_seeds), f"{np.mean(wins):.2f}", f"{np.median(finals):.1f}",
-                  f"{np.mean(finals):.1f}", "-")
+    table.add_row(
+        "pour",
+        str(pour_seeds),
+        f"{np.mean(wins):.2f}",
+        f"{np.median(finals):.1f}",
+        f"{np.mean(finals):.1f}",
+        "-",
+    )
     for n in (1, 2, 3):
         starts, finals, wins = _expert_rates("push", push_seeds, n_objects=n)
         improved = np.mean(np.array(finals) > np.array(starts))
-        table.add_row(f"push ({n} obj)", str(push_seeds), f"{np.mean(wins):.2f}",
-                      f"{np.median(finals):.1f}", f"{np.mean(finals):.1f}", f"{improved:.2f}")
+        table.add_row(
+            f"push ({n} obj)",
+            str(push_seeds),
+            f"{np.mean(wins):.2f}",
+            f"{np.median(finals):.1f}",
+            f"{np.mean(finals):.1f}",
+            f"{improved:.2f}",
+        )
     console.print(table)
 
 
@@ -83,12 +105,14 @@ def bench_render(resolutions: tuple[int, ...], repeats: int) -> None:
         for res in resolutions:
             times: dict[str, dict[str, list[float]]] = {}
             for antialias in (False, True):
-                env = PandaTaskEnv(default_config("pour", resolution=res, mesh=mesh, antialias=antialias))
+                env = PandaTaskEnv(
+                    default_config("pour", resolution=res, mesh=mesh, antialias=antialias)
+                )
                 env.reset(seed=0)
                 renderer = env._rig._renderer
                 for cam in ("front", "top"):
                     slot = times.setdefault(cam, {})
-                    for mode in (("rgb_aa",) if antialias else ("rgb", "depth", "seg")):
+                    for mode in ("rgb_aa",) if antialias else ("rgb", "depth", "seg"):
                         samples = []
                         for _ in range(repeats):
                             t0 = time.perf_counter()
@@ -105,7 +129,9 @@ def bench_render(resolutions: tuple[int, ...], repeats: int) -> None:
                 env.close()
             for cam, slot in times.items():
                 med = {k: f"{statistics.median(v):.1f}" for k, v in slot.items()}
-                table.add_row(cam, str(res), mesh, med["rgb"], med["rgb_aa"], med["depth"], med["seg"])
+                table.add_row(
+                    cam, str(res), mesh, med["rgb"], med["rgb_aa"], med["depth"], med["seg"]
+                )
     console.print(table)
 
 
@@ -155,16 +181,33 @@ class _BlockingTimer:
 
 
 def bench_episode(repeats: int) -> None:
-    table = Table(title=f"Episode wall time, s (median of {repeats}; one camera, rgb+depth+seg; "
-                        "writer blocking/CPU as % of the recorded episode's wall time)")
-    for col in ("task", "camera", "px", "mesh", "steps", "no rec.", "recording", "overhead",
-                "writer blocking", "writer CPU"):
+    table = Table(
+        title=f"Episode wall time, s (median of {repeats}; one camera, rgb+depth+seg; "
+        "writer blocking/CPU as % of the recorded episode's wall time)"
+    )
+    for col in (
+        "task",
+        "camera",
+        "px",
+        "mesh",
+        "steps",
+        "no rec.",
+        "recording",
+        "overhead",
+        "writer blocking",
+        "writer CPU",
+    ):
         table.add_column(col)
-    cases = [("pour", "front", 96, "visual", {}), ("pour", "front", 64, "collision", {}),
-             ("push", "top", 96, "visual", {"n_objects": 2})]
+    cases = [
+        ("pour", "front", 96, "visual", {}),
+        ("pour", "front", 64, "collision", {}),
+        ("push", "top", 96, "visual", {"n_objects": 2}),
+    ]
     with tempfile.TemporaryDirectory() as tmp:
         for task, cam, res, mesh, kw in cases:
-            env = PandaTaskEnv(default_config(task, resolution=res, cameras=(cam,), mesh=mesh, **kw))
+            env = PandaTaskEnv(
+                default_config(task, resolution=res, cameras=(cam,), mesh=mesh, **kw)
+            )
             plain, recorded, blocking, cpu = [], [], [], []
             for r in range(repeats):
                 t0 = time.perf_counter()
@@ -177,9 +220,18 @@ def bench_episode(repeats: int) -> None:
                 blocking.append(timer.seconds / recorded[-1])
                 cpu.append(timer.cpu_seconds / recorded[-1])
             a, b = statistics.median(plain), statistics.median(recorded)
-            table.add_row(task, cam, str(res), mesh, str(result.summary.length), f"{a:.2f}", f"{b:.2f}",
-                          f"{100 * (b - a) / a:+.1f}%", f"{100 * statistics.median(blocking):.1f}%",
-                          f"{100 * statistics.median(cpu):.1f}%")
+            table.add_row(
+                task,
+                cam,
+                str(res),
+                mesh,
+                str(result.summary.length),
+                f"{a:.2f}",
+                f"{b:.2f}",
+                f"{100 * (b - a) / a:+.1f}%",
+                f"{100 * statistics.median(blocking):.1f}%",
+                f"{100 * statistics.median(cpu):.1f}%",
+            )
             env.close()
     console.print(table)
 

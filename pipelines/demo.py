@@ -31,13 +31,20 @@ def _fresh_dir(base: pathlib.Path) -> pathlib.Path:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/demo"))
-    parser.add_argument("--view", type=int, choices=(0, 1), default=1,
-                        help="1: open the viewer afterwards (when available); 0: just record")
+    parser.add_argument(
+        "--view",
+        type=int,
+        choices=(0, 1),
+        default=1,
+        help="1: open the viewer afterwards (when available); 0: just record",
+    )
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
     out = _fresh_dir(args.out)
     for name, flags in DEMO_RUNS:
-        code = cli.main(["record", *flags, "--workers", str(args.workers), "--out", str(out / name)])
+        code = cli.main(
+            ["record", *flags, "--workers", str(args.workers), "--out", str(out / name)]
+        )
         if code != 0:
             return code
     for name, _ in DEMO_RUNS:
@@ -46,8 +53,10 @@ def main(argv: list[str] | None = None) -> int:
             return code
     print(f"\ndemo runs are in {out}/")
     if args.view:
-        print("the viser viewer is not part of this build yet; inspect runs with `rolldeck info` "
-              "or open an episode in Rerun: `rerun mcap convert EPISODE.mcap -o x.rrd`")
+        print(
+            "the viser viewer is not part of this build yet; inspect runs with `rolldeck info` "
+            "or open an episode in Rerun: `rerun mcap convert EPISODE.mcap -o x.rrd`"
+        )
     return 0
 
 

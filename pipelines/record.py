@@ -9,7 +9,14 @@ import pathlib
 from typing import Any
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 
 from pipelines import rollout
 from pipelines.sim.config import CAMERA_NAMES, MESH_MODES, TASK_NAMES, TaskConfig, default_config
@@ -33,19 +40,38 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--episodes", type=_positive, default=1, help="number of episodes")
     parser.add_argument("--policy", default="expert", choices=rollout.POLICIES)
     parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder to create")
-    parser.add_argument("--seed", type=int, default=0, help="seed of episode 0; episode i uses seed+i")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of episode 0; episode i uses seed+i"
+    )
     parser.add_argument("--workers", type=_positive, default=1, help="parallel worker processes")
-    parser.add_argument("--camera", action="append", choices=CAMERA_NAMES,
-                        help="camera to record (repeat for several; default: front and top)")
-    parser.add_argument("--resolution", type=int, default=None, help="image side in pixels (default 96)")
-    parser.add_argument("--mesh", choices=MESH_MODES, default=None,
-                        help="meshes the cameras render (collision: ~5x cheaper)")
+    parser.add_argument(
+        "--camera",
+        action="append",
+        choices=CAMERA_NAMES,
+        help="camera to record (repeat for several; default: front and top)",
+    )
+    parser.add_argument(
+        "--resolution", type=int, default=None, help="image side in pixels (default 96)"
+    )
+    parser.add_argument(
+        "--mesh",
+        choices=MESH_MODES,
+        default=None,
+        help="meshes the cameras render (collision: ~5x cheaper)",
+    )
     parser.add_argument("--objects", type=int, default=None, help="push: number of objects (1-3)")
     parser.add_argument("--seconds", type=float, default=None, help="simulated episode length")
-    parser.add_argument("--image-format", choices=("png", "jpeg"), default="jpeg",
-                        help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)")
-    parser.add_argument("--overwrite", action="store_true",
-                        help="add to an existing run folder (finished episodes are never overwritten)")
+    parser.add_argument(
+        "--image-format",
+        choices=("png", "jpeg"),
+        default="jpeg",
+        help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)",
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="add to an existing run folder (finished episodes are never overwritten)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -113,8 +139,12 @@ def run(args: argparse.Namespace) -> int:
                 for index, seed in jobs:
                     finished(
                         rollout.run_episode(
-                            env, seed=seed, index=index, policy=args.policy,
-                            path=run_writer.episode_path(index), image_format=args.image_format,
+                            env,
+                            seed=seed,
+                            index=index,
+                            policy=args.policy,
+                            path=run_writer.episode_path(index),
+                            image_format=args.image_format,
                         )
                     )
             finally:
@@ -128,7 +158,9 @@ def run(args: argparse.Namespace) -> int:
                 initargs=(config.as_dict(), options),
             ) as pool:
                 pending = [
-                    pool.submit(rollout.worker_episode, index, seed, str(run_writer.episode_path(index)))
+                    pool.submit(
+                        rollout.worker_episode, index, seed, str(run_writer.episode_path(index))
+                    )
                     for index, seed in jobs
                 ]
                 for future in futures.as_completed(pending):

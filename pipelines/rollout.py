@@ -40,8 +40,13 @@ class EpisodeResult:
     path: pathlib.Path | None
 
 
-def _step_record(env: PandaTaskEnv, info: dict[str, Any], reward: float, action: np.ndarray,
-                 chunk: np.ndarray | None) -> Step:
+def _step_record(
+    env: PandaTaskEnv,
+    info: dict[str, Any],
+    reward: float,
+    action: np.ndarray,
+    chunk: np.ndarray | None,
+) -> Step:
     physics = env.physics
     return Step(
         index=env.step_index,
@@ -123,7 +128,10 @@ def run_episode(
             reward=float(reward),
             length=env.step_index + 1,
             terminated=terminated,
-            extra={"initial_reward": initial_reward, **{k: float(v) for k, v in info["reward_terms"].items()}},
+            extra={
+                "initial_reward": initial_reward,
+                **{k: float(v) for k, v in info["reward_terms"].items()},
+            },
         )
         final = writer.finish(summary) if writer is not None else None
         return EpisodeResult(index=index, seed=seed, summary=summary, path=final)

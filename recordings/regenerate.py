@@ -22,12 +22,46 @@ sys.path.insert(0, str(HERE.parent))
 from pipelines import cli  # noqa: E402
 
 FIXTURES: dict[str, list[str]] = {
-    "pour": ["--task", "pour", "--episodes", "2", "--seed", "0", "--resolution", "48",
-             "--image-format", "png"],
-    "push_1obj": ["--task", "push", "--objects", "1", "--episodes", "1", "--seed", "3",
-                  "--resolution", "48", "--image-format", "jpeg"],
-    "push_3obj": ["--task", "push", "--objects", "3", "--episodes", "1", "--seed", "5",
-                  "--resolution", "48", "--image-format", "jpeg"],
+    "pour": [
+        "--task",
+        "pour",
+        "--episodes",
+        "2",
+        "--seed",
+        "0",
+        "--resolution",
+        "48",
+        "--image-format",
+        "png",
+    ],
+    "push_1obj": [
+        "--task",
+        "push",
+        "--objects",
+        "1",
+        "--episodes",
+        "1",
+        "--seed",
+        "3",
+        "--resolution",
+        "48",
+        "--image-format",
+        "jpeg",
+    ],
+    "push_3obj": [
+        "--task",
+        "push",
+        "--objects",
+        "3",
+        "--episodes",
+        "1",
+        "--seed",
+        "5",
+        "--resolution",
+        "48",
+        "--image-format",
+        "jpeg",
+    ],
 }
 
 

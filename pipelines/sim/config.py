@@ -52,13 +52,17 @@ class TaskConfig:
         if len(set(self.cameras)) != len(self.cameras):
             raise ConfigError(f"cameras repeats a name: {self.cameras!r}")
         if not isinstance(self.resolution, int) or not 16 <= self.resolution <= 1024:
-            raise ConfigError(f"resolution must be an integer in [16, 1024], got {self.resolution!r}")
+            raise ConfigError(
+                f"resolution must be an integer in [16, 1024], got {self.resolution!r}"
+            )
         if self.mesh not in MESH_MODES:
             raise ConfigError(f"mesh must be one of {MESH_MODES}, got {self.mesh!r}")
         if not 1.0 <= self.control_hz <= 100.0:
             raise ConfigError(f"control_hz must be in [1, 100], got {self.control_hz!r}")
         if not 0.5 <= self.episode_seconds <= 600.0:
-            raise ConfigError(f"episode_seconds must be in [0.5, 600], got {self.episode_seconds!r}")
+            raise ConfigError(
+                f"episode_seconds must be in [0.5, 600], got {self.episode_seconds!r}"
+            )
         if self.task == "push" and self.n_objects not in (1, 2, 3):
             raise ConfigError(f"push needs 1, 2 or 3 objects, got n_objects={self.n_objects!r}")
 

@@ -63,9 +63,7 @@ def mjcf_fragments() -> dict[str, str]:
     root = assets_dir()
     assets_xml = (root / "assets.xml").read_text()
     mesh_asset = _inner(assets_xml, "asset")
-    mesh_asset = re.sub(
-        r'file="(visual|collision)/(\w+)\.stl"', r'file="\1_\2.stl"', mesh_asset
-    )
+    mesh_asset = re.sub(r'file="(visual|collision)/(\w+)\.stl"', r'file="\1_\2.stl"', mesh_asset)
     body = _inner((root / "chain.xml").read_text(), "mujocoinclude")
     body = body.replace('<body name="panda0_', '<body gravcomp="1" name="panda0_')
     actuator = _inner((root / "actuator.xml").read_text(), "actuator")

@@ -64,12 +64,18 @@ class PourTask(Task):
             f'<site name="cup_lip" pos="{HELD_INNER_RADIUS} 0 {HELD_HALF_HEIGHT}" size="0.003" group="5"/>'
             "</body>"
         )
-        target = scene_lib.cup_geoms("target_cup", TARGET_COLOUR, TARGET_INNER_RADIUS, TARGET_HALF_HEIGHT)
-        world = [f'<body name="target_cup" pos="0.55 0 {TARGET_HALF_HEIGHT + 0.004}">{target}</body>']
+        target = scene_lib.cup_geoms(
+            "target_cup", TARGET_COLOUR, TARGET_INNER_RADIUS, TARGET_HALF_HEIGHT
+        )
+        world = [
+            f'<body name="target_cup" pos="0.55 0 {TARGET_HALF_HEIGHT + 0.004}">{target}</body>'
+        ]
         objects = [ObjectSpec("held_cup", cup), ObjectSpec("target_cup", cup, TARGET_COLOUR)]
         for name in sphere_names():
             spec = ObjectSpec(name, sphere)
-            world.append(f'<body name="{name}" pos="0 0 -0.5"><freejoint/>{scene_lib.object_geoms(spec)}</body>')
+            world.append(
+                f'<body name="{name}" pos="0 0 -0.5"><freejoint/>{scene_lib.object_geoms(spec)}</body>'
+            )
             objects.append(spec)
         return scene_lib.build_scene(
             "rolldeck_pour",
@@ -109,7 +115,9 @@ class PourTask(Task):
         floor = -HELD_HALF_HEIGHT + 0.002 + 0.0095
         for i, name in enumerate(sphere_names()):
             layer, slot = divmod(i, 4)
-            local = np.array([*(offsets[slot] + rng.uniform(-0.001, 0.001, 2)), floor + 0.0195 * layer])
+            local = np.array(
+                [*(offsets[slot] + rng.uniform(-0.001, 0.001, 2)), floor + 0.0195 * layer]
+            )
             joint = model.joint(model.body(name).jntadr[0])
             adr = joint.qposadr[0]
             data.qpos[adr : adr + 3] = cup_pos + cup_mat @ local
@@ -130,8 +138,10 @@ class PourTask(Task):
         centre = physics.data.body("target_cup").xpos
         radial = np.linalg.norm(pos[:, :2] - centre[:2], axis=1)
         height = pos[:, 2] - centre[2]
-        return (radial < TARGET_INNER_RADIUS) & (height > -TARGET_HALF_HEIGHT) & (
-            height < TARGET_HALF_HEIGHT + 0.01
+        return (
+            (radial < TARGET_INNER_RADIUS)
+            & (height > -TARGET_HALF_HEIGHT)
+            & (height < TARGET_HALF_HEIGHT + 0.01)
         )
 
     def _spheres_in_held(self, physics: PandaPhysics) -> np.ndarray:
@@ -146,8 +156,12 @@ class PourTask(Task):
         in_target = self._spheres_in_target(physics)
         in_held = self._spheres_in_held(physics)
         names = sphere_names()
-        events = [f"sphere_in_target:{names[i]}" for i in np.flatnonzero(in_target & ~self._in_target)]
-        events += [f"sphere_out_of_target:{names[i]}" for i in np.flatnonzero(~in_target & self._in_target)]
+        events = [
+            f"sphere_in_target:{names[i]}" for i in np.flatnonzero(in_target & ~self._in_target)
+        ]
+        events += [
+            f"sphere_out_of_target:{names[i]}" for i in np.flatnonzero(~in_target & self._in_target)
+        ]
         events += [f"sphere_left_cup:{names[i]}" for i in np.flatnonzero(~in_held & self._in_held)]
         self._in_target, self._in_held = in_target, in_held
         n_target = int(in_target.sum())
@@ -202,9 +216,13 @@ class PourExpert(PlannedExpert):
         target = physics.data.body("target_cup").xpos
         rim = target[2] + TARGET_HALF_HEIGHT
         jitter = rng.uniform(-0.005, 0.005, 2)
-        goal = np.array([*(target[:2] - cls.OFFSET * swing + jitter), rim + cls.CLEARANCE + HELD_HALF_HEIGHT])
+        goal = np.array(
+            [*(target[:2] - cls.OFFSET * swing + jitter), rim + cls.CLEARANCE + HELD_HALF_HEIGHT]
+        )
 
-        n_wait, n_move, n_tilt, n_hold, n_back = (int(round(s * hz)) for s in (0.3, 3.5, 2.2, 1.8, 1.2))
+        n_wait, n_move, n_tilt, n_hold, n_back = (
+            int(round(s * hz)) for s in (0.3, 3.5, 2.2, 1.8, 1.2)
+        )
         plan = [np.repeat(q_now[None], max(n_wait, 1), axis=0)]
         q = q_now.copy()
         moves = []

@@ -85,7 +85,9 @@ class PushTask(Task):
             self._ik = SiteIK(model, "fingertip")
         return self._ik
 
-    def _sample_layout(self, rng: np.random.Generator, avoid: np.ndarray | None = None) -> np.ndarray:
+    def _sample_layout(
+        self, rng: np.random.Generator, avoid: np.ndarray | None = None
+    ) -> np.ndarray:
         (x0, x1), (y0, y1) = REGION
         for _ in range(1000):
             pts = np.stack([rng.uniform([x0, y0], [x1, y1]) for _ in self.names])
@@ -140,7 +142,9 @@ class PushTask(Task):
         terms = {f"score:{n}": float(s) for n, s in zip(self.names, scores, strict=True)}
         terms.update({f"distance:{n}": float(d) for n, d in zip(self.names, dist, strict=True)})
         mean = float(scores.mean())
-        return Evaluation(reward=100.0 * mean, success=mean >= SUCCESS_SCORE, terms=terms, events=events)
+        return Evaluation(
+            reward=100.0 * mean, success=mean >= SUCCESS_SCORE, terms=terms, events=events
+        )
 
     def facts(self) -> dict[str, Any]:
         return {

@@ -25,7 +25,12 @@ CAMERAS: dict[str, dict[str, object]] = {
     # Facing the robot across the table, looking down at the workspace.
     "front": {"pos": (1.15, 0.0, 0.62), "target": (0.45, 0.0, 0.12), "fovy": 45.0},
     # Straight down over the workspace; image up = +x (away from the robot).
-    "top": {"pos": (0.55, 0.0, 1.05), "target": (0.55, 0.0, 0.0), "fovy": 45.0, "up": (1.0, 0.0, 0.0)},
+    "top": {
+        "pos": (0.55, 0.0, 1.05),
+        "target": (0.55, 0.0, 0.0),
+        "fovy": 45.0,
+        "up": (1.0, 0.0, 0.0),
+    },
 }
 """Camera name -> position, look-at target, vertical field of view (deg), optional up."""
 
@@ -163,7 +168,7 @@ def build_scene(
     """
     frag = panda.mjcf_fragments()
     body = frag["body"]
-    hook = '<site name=\'end_effector\''
+    hook = "<site name='end_effector'"
     if hand_bodies:
         body = body.replace(hook, hand_bodies + "\n" + hook, 1)
     cams = []

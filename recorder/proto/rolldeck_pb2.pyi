@@ -1,9 +1,11 @@
-from google.protobuf.internal import containers as _containers
-from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
+from collections.abc import Iterable as _Iterable
+from collections.abc import Mapping as _Mapping
+from typing import ClassVar as _ClassVar
+
 from google.protobuf import descriptor as _descriptor
 from google.protobuf import message as _message
-from collections.abc import Iterable as _Iterable, Mapping as _Mapping
-from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+from google.protobuf.internal import containers as _containers
+from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
 
 DESCRIPTOR: _descriptor.FileDescriptor
 
@@ -15,7 +17,7 @@ class Step(_message.Message):
         VALUE_FIELD_NUMBER: _ClassVar[int]
         key: str
         value: float
-        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+        def __init__(self, key: str | None = ..., value: float | None = ...) -> None: ...
     INDEX_FIELD_NUMBER: _ClassVar[int]
     SIM_TIME_NS_FIELD_NUMBER: _ClassVar[int]
     JOINT_POS_FIELD_NUMBER: _ClassVar[int]
@@ -38,7 +40,7 @@ class Step(_message.Message):
     reward: float
     reward_terms: _containers.ScalarMap[str, float]
     events: _containers.RepeatedScalarFieldContainer[str]
-    def __init__(self, index: _Optional[int] = ..., sim_time_ns: _Optional[int] = ..., joint_pos: _Optional[_Iterable[float]] = ..., joint_vel: _Optional[_Iterable[float]] = ..., gripper: _Optional[float] = ..., action: _Optional[_Iterable[float]] = ..., action_chunk: _Optional[_Iterable[float]] = ..., action_chunk_rows: _Optional[int] = ..., reward: _Optional[float] = ..., reward_terms: _Optional[_Mapping[str, float]] = ..., events: _Optional[_Iterable[str]] = ...) -> None: ...
+    def __init__(self, index: int | None = ..., sim_time_ns: int | None = ..., joint_pos: _Iterable[float] | None = ..., joint_vel: _Iterable[float] | None = ..., gripper: float | None = ..., action: _Iterable[float] | None = ..., action_chunk: _Iterable[float] | None = ..., action_chunk_rows: int | None = ..., reward: float | None = ..., reward_terms: _Mapping[str, float] | None = ..., events: _Iterable[str] | None = ...) -> None: ...
 
 class Tensor(_message.Message):
     __slots__ = ("shape", "dtype", "data")
@@ -64,7 +66,7 @@ class Tensor(_message.Message):
     shape: _containers.RepeatedScalarFieldContainer[int]
     dtype: Tensor.DType
     data: bytes
-    def __init__(self, shape: _Optional[_Iterable[int]] = ..., dtype: _Optional[_Union[Tensor.DType, str]] = ..., data: _Optional[bytes] = ...) -> None: ...
+    def __init__(self, shape: _Iterable[int] | None = ..., dtype: Tensor.DType | str | None = ..., data: bytes | None = ...) -> None: ...
 
 class SlotSet(_message.Message):
     __slots__ = ("camera", "slots", "masks", "assignment")
@@ -76,7 +78,7 @@ class SlotSet(_message.Message):
     slots: Tensor
     masks: Tensor
     assignment: Tensor
-    def __init__(self, camera: _Optional[str] = ..., slots: _Optional[_Union[Tensor, _Mapping]] = ..., masks: _Optional[_Union[Tensor, _Mapping]] = ..., assignment: _Optional[_Union[Tensor, _Mapping]] = ...) -> None: ...
+    def __init__(self, camera: str | None = ..., slots: Tensor | _Mapping | None = ..., masks: Tensor | _Mapping | None = ..., assignment: Tensor | _Mapping | None = ...) -> None: ...
 
 class AffordancePrediction(_message.Message):
     __slots__ = ("camera", "slot_ids", "probabilities")
@@ -86,7 +88,7 @@ class AffordancePrediction(_message.Message):
     camera: str
     slot_ids: Tensor
     probabilities: Tensor
-    def __init__(self, camera: _Optional[str] = ..., slot_ids: _Optional[_Union[Tensor, _Mapping]] = ..., probabilities: _Optional[_Union[Tensor, _Mapping]] = ...) -> None: ...
+    def __init__(self, camera: str | None = ..., slot_ids: Tensor | _Mapping | None = ..., probabilities: Tensor | _Mapping | None = ...) -> None: ...
 
 class Latent(_message.Message):
     __slots__ = ("name", "mean", "logvar", "reconstruction")
@@ -98,4 +100,4 @@ class Latent(_message.Message):
     mean: Tensor
     logvar: Tensor
     reconstruction: Tensor
-    def __init__(self, name: _Optional[str] = ..., mean: _Optional[_Union[Tensor, _Mapping]] = ..., logvar: _Optional[_Union[Tensor, _Mapping]] = ..., reconstruction: _Optional[_Union[Tensor, _Mapping]] = ...) -> None: ...
+    def __init__(self, name: str | None = ..., mean: Tensor | _Mapping | None = ..., logvar: Tensor | _Mapping | None = ..., reconstruction: Tensor | _Mapping | None = ...) -> None: ...

@@ -21,13 +21,17 @@ CHEAP = ["--resolution", "32", "--camera", "top", "--seconds", "1.0"]
 def _rolldeck(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "pipelines.cli", *args],
-        capture_output=True, text=True, timeout=timeout,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
 
 
 def test_record_writes_a_replayable_run(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    proc = _rolldeck("record", "--task", "pour", "--episodes", "2", "--out", str(out), "--seed", "4", *CHEAP)
+    proc = _rolldeck(
+        "record", "--task", "pour", "--episodes", "2", "--out", str(out), "--seed", "4", *CHEAP
+    )
     assert proc.returncode == 0, proc.stderr
     assert "episode 0001 seed 5" in proc.stderr
     run = open_run(out)
@@ -63,9 +67,26 @@ def test_record_with_workers_matches_serial(tmp_path: Path) -> None:
 def test_killed_run_keeps_finished_episodes(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pipelines.cli", "record", "--task", "pour", "--episodes", "5",
-         "--out", str(out), "--resolution", "32", "--camera", "top", "--seconds", "3"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [
+            sys.executable,
+            "-m",
+            "pipelines.cli",
+            "record",
+            "--task",
+            "pour",
+            "--episodes",
+            "5",
+            "--out",
+            str(out),
+            "--resolution",
+            "32",
+            "--camera",
+            "top",
+            "--seconds",
+            "3",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 240
     while time.time() < deadline:

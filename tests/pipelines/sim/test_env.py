@@ -109,7 +109,11 @@ def _spread_objects_on_table(env: PandaTaskEnv) -> None:
     for i, spec in enumerate(free):
         joint = model.joint(model.body(spec.name).jntadr[0])
         row, col = divmod(i, 4)
-        data.qpos[joint.qposadr[0] : joint.qposadr[0] + 3] = (0.40 + 0.06 * row, -0.15 + 0.1 * col, 0.05)
+        data.qpos[joint.qposadr[0] : joint.qposadr[0] + 3] = (
+            0.40 + 0.06 * row,
+            -0.15 + 0.1 * col,
+            0.05,
+        )
     mujoco.mj_forward(model, data)
 
 
@@ -125,7 +129,9 @@ def test_rendered_frame_is_not_blank_and_segments_everything(task: str) -> None:
         assert hit.size > 0.9 * frame.depth.size
         assert 0.05 < float(hit.min()) < float(hit.max()) < 25.0
     seen = set().union(*(set(np.unique(f.segmentation).tolist()) for f in frames))
-    expected = {ROBOT_ID, TABLE_ID} | {FIRST_OBJECT_ID + i for i in range(len(env.scene_xml.objects))}
+    expected = {ROBOT_ID, TABLE_ID} | {
+        FIRST_OBJECT_ID + i for i in range(len(env.scene_xml.objects))
+    }
     assert expected <= seen, f"missing ids {sorted(expected - seen)}"
     infos = {o.instance_id: o for o in env.object_infos()}
     for instance_id in expected - {ROBOT_ID, TABLE_ID}:

@@ -27,19 +27,31 @@ def _run(env: PandaTaskEnv, seed: int) -> tuple[float, float, dict]:
 
 
 def test_pour_expert_pours_real_spheres() -> None:
-    env = PandaTaskEnv(default_config("pour", resolution=16, cameras=("top",), depth=False, segmentation=False))
+    env = PandaTaskEnv(
+        default_config("pour", resolution=16, cameras=("top",), depth=False, segmentation=False)
+    )
     start, reward, info = _run(env, seed=11)
     assert start == 0.0
     assert info["success"] and reward >= 75.0
     terms = info["reward_terms"]
-    assert terms["spheres_in_target"] + terms["spheres_in_held_cup"] + terms["spheres_spilled"] == N_SPHERES
+    assert (
+        terms["spheres_in_target"] + terms["spheres_in_held_cup"] + terms["spheres_spilled"]
+        == N_SPHERES
+    )
     env.close()
 
 
 @pytest.mark.parametrize("n_objects", [1, 3])
 def test_push_expert_improves_the_score(n_objects: int) -> None:
     env = PandaTaskEnv(
-        default_config("push", n_objects=n_objects, resolution=16, cameras=("top",), depth=False, segmentation=False)
+        default_config(
+            "push",
+            n_objects=n_objects,
+            resolution=16,
+            cameras=("top",),
+            depth=False,
+            segmentation=False,
+        )
     )
     start, reward, info = _run(env, seed=2)
     assert reward > start + 10.0
