@@ -14,7 +14,6 @@ import mujoco
 import numpy as np
 
 from pipelines.sim import scene as scene_lib
-from pipelines.sim.ik import SiteIK
 from pipelines.sim.objects import get_kind
 from pipelines.sim.panda import PandaPhysics
 from pipelines.sim.scene import ObjectSpec, SceneXml
@@ -44,10 +43,10 @@ class PourTask(Task):
     """Pour the held cup's 12 spheres into the target cup."""
 
     name = "pour"
+    ik_site = "cup_frame"
 
     def __init__(self, config: Any) -> None:
         super().__init__(config)
-        self._ik: SiteIK | None = None
         self._target_xy = np.zeros(2)
         self._in_target = np.zeros(N_SPHERES, bool)
         self._in_held = np.ones(N_SPHERES, bool)
@@ -77,19 +76,7 @@ class PourTask(Task):
                 f'<body name="{name}" pos="0 0 -0.5"><freejoint/>{scene_lib.object_geoms(spec)}</body>'
             )
             objects.append(spec)
-        return scene_lib.build_scene(
-            "rolldeck_pour",
-            world_bodies="\n".join(world),
-            hand_bodies=hand,
-            objects=tuple(objects),
-            offscreen_size=self.config.resolution,
-            antialias=self.config.antialias,
-        )
-
-    def _solver(self, model: mujoco.MjModel) -> SiteIK:
-        if self._ik is None or self._ik.model is not model:
-            self._ik = SiteIK(model, "cup_frame")
-        return self._ik
+        return self._build_scene(world, hand, objects)
 
     # -- episode -----------------------------------------------------------------------
     def initialize_episode(self, physics: PandaPhysics, rng: np.random.Generator) -> None:

@@ -16,7 +16,6 @@ import mujoco
 import numpy as np
 
 from pipelines.sim import scene as scene_lib
-from pipelines.sim.ik import SiteIK
 from pipelines.sim.objects import get_kind
 from pipelines.sim.panda import PandaPhysics
 from pipelines.sim.scene import ObjectSpec, SceneXml
@@ -51,6 +50,7 @@ class PushTask(Task):
     """Push every object to its goal position."""
 
     name = "push"
+    ik_site = "fingertip"
 
     def __init__(self, config: Any) -> None:
         super().__init__(config)
@@ -58,7 +58,6 @@ class PushTask(Task):
         self.names = tuple(f"{kind}_{i}" for i, kind in enumerate(self.kinds))
         self.goals = np.zeros((len(self.names), 2))
         self.starts = np.zeros((len(self.names), 2))
-        self._ik: SiteIK | None = None
         self._last_score = np.zeros(len(self.names))
 
     def scene(self) -> SceneXml:
@@ -71,19 +70,7 @@ class PushTask(Task):
             )
             objects.append(spec)
         hand = '<site name="fingertip" pos="0 0 0.262" size="0.004" group="5"/>'
-        return scene_lib.build_scene(
-            "rolldeck_push",
-            world_bodies="\n".join(bodies),
-            hand_bodies=hand,
-            objects=tuple(objects),
-            offscreen_size=self.config.resolution,
-            antialias=self.config.antialias,
-        )
-
-    def _solver(self, model: mujoco.MjModel) -> SiteIK:
-        if self._ik is None or self._ik.model is not model:
-            self._ik = SiteIK(model, "fingertip")
-        return self._ik
+        return self._build_scene(bodies, hand, objects)
 
     def _sample_layout(
         self, rng: np.random.Generator, avoid: np.ndarray | None = None

@@ -7,12 +7,14 @@ import dataclasses
 from collections.abc import Callable
 from typing import Any, ClassVar
 
+import mujoco
 import numpy as np
 
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.errors import ConfigError
+from pipelines.sim.ik import SiteIK
 from pipelines.sim.panda import PandaPhysics
-from pipelines.sim.scene import SceneXml
+from pipelines.sim.scene import ObjectSpec, SceneXml, build_scene
 
 CHUNK = 10
 """Length of an action chunk (future joint targets), as in study A's policy."""
@@ -52,9 +54,29 @@ class Task(abc.ABC):
     """A Panda task: its scene, episode initialisation, reward and scripted expert."""
 
     name: ClassVar[str]
+    ik_site: ClassVar[str]
+    """The site the task's expert places with inverse kinematics."""
 
     def __init__(self, config: TaskConfig) -> None:
         self.config = config
+        self._ik: SiteIK | None = None
+
+    def _solver(self, model: mujoco.MjModel) -> SiteIK:
+        """The IK solver for `ik_site` on `model` (built once per model)."""
+        if self._ik is None or self._ik.model is not model:
+            self._ik = SiteIK(model, self.ik_site)
+        return self._ik
+
+    def _build_scene(self, world: list[str], hand: str, objects: list[ObjectSpec]) -> SceneXml:
+        """Assembles the task's scene around the Panda with the config's render settings."""
+        return build_scene(
+            f"rolldeck_{self.name}",
+            world_bodies="\n".join(world),
+            hand_bodies=hand,
+            objects=tuple(objects),
+            offscreen_size=self.config.resolution,
+            antialias=self.config.antialias,
+        )
 
     @abc.abstractmethod
     def scene(self) -> SceneXml:
