@@ -8,7 +8,7 @@ from typing import Any
 from pipelines.sim.errors import ConfigError
 
 TASK_NAMES: tuple[str, ...] = ("pour", "push")
-CAMERA_NAMES: tuple[str, ...] = ("front", "top")
+CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
 MESH_MODES: tuple[str, ...] = ("visual", "collision")
 
 

@@ -31,6 +31,8 @@ CAMERAS: dict[str, dict[str, object]] = {
         "fovy": 45.0,
         "up": (1.0, 0.0, 0.0),
     },
+    # Close over the cups' workspace, so objects are large in the frames models see.
+    "close": {"pos": (0.88, 0.0, 0.52), "target": (0.52, 0.0, 0.10), "fovy": 42.0},
 }
 """Camera name -> position, look-at target, vertical field of view (deg), optional up."""
 

@@ -1,0 +1,208 @@
+"""A slot-attention autoencoder sized for a CPU (Locatello et al. 2020, study A's choices).
+
+CNN encoder (strided, 64 px in -> 16 x 16 tokens) with a soft position embedding, slot
+attention (K learnable initial slots, 3 iterations, GRU update, residual MLP), and a
+spatial broadcast decoder at 16 x 16 whose per-slot RGB, depth and alpha logits are
+upsampled to the input size; alphas are softmax-normalised over slots. About 0.1-0.2
+GFLOP per 64 px frame (see `flops_per_frame`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+
+@dataclasses.dataclass(frozen=True)
+class SlotConfig:
+    """Slot autoencoder settings.
+
+    Attributes:
+        resolution: Input image side (pixels); must be a multiple of 16.
+        num_slots: K, the number of slots.
+        slot_dim: D, the slot vector size.
+        iterations: Slot attention iterations.
+        encoder_channels: Channels of the CNN encoder.
+        decoder_channels: Channels of the broadcast decoder.
+        decoder_grid: Side of the broadcast grid (upsampled to `resolution`).
+        predict_depth: Also reconstruct depth (an extra decoder channel).
+    """
+
+    resolution: int = 64
+    num_slots: int = 8
+    slot_dim: int = 128
+    iterations: int = 3
+    encoder_channels: int = 64
+    decoder_channels: int = 48
+    decoder_grid: int = 16
+    predict_depth: bool = True
+
+    def __post_init__(self) -> None:
+        if self.resolution % 16 or self.resolution < 16:
+            raise ValueError(f"resolution must be a positive multiple of 16, got {self.resolution}")
+        if not 1 <= self.num_slots <= 32:
+            raise ValueError(f"num_slots must be in [1, 32], got {self.num_slots}")
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+
+
+class SlotOutput(NamedTuple):
+    """What the slot autoencoder computes for a batch.
+
+    Attributes:
+        recon: (B, 3, H, W) reconstructed RGB in [0, 1].
+        recon_depth: (B, 1, H, W) reconstructed normalised depth, or None.
+        masks: (B, K, H, W) soft masks, summing to 1 over K.
+        mask_logits: (B, K, H, W) pre-softmax alpha logits.
+        slots: (B, K, D) slot vectors.
+        attention: (B, K, N) attention of the last iteration (N = tokens).
+        slot_rgb: (B, K, 3, H, W) each slot's own RGB.
+    """
+
+    recon: torch.Tensor
+    recon_depth: torch.Tensor | None
+    masks: torch.Tensor
+    mask_logits: torch.Tensor
+    slots: torch.Tensor
+    attention: torch.Tensor
+    slot_rgb: torch.Tensor
+
+
+def position_grid(size: int) -> torch.Tensor:
+    """(size, size, 4) grid of (y, x, 1 - y, 1 - x) in [0, 1]."""
+    ys, xs = torch.meshgrid(torch.linspace(0, 1, size), torch.linspace(0, 1, size), indexing="ij")
+    return torch.stack([ys, xs, 1 - ys, 1 - xs], dim=-1)
+
+
+class SoftPositionEmbed(nn.Module):
+    """Adds a learned linear function of the position grid to a (B, H, W, C) map."""
+
+    def __init__(self, channels: int, size: int) -> None:
+        super().__init__()
+        self.proj = nn.Linear(4, channels)
+        self.register_buffer("grid", position_grid(size), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.proj(self.grid)
+
+
+class SlotAttention(nn.Module):
+    """Iterative slot attention with learnable initial slots."""
+
+    def __init__(self, num_slots: int, dim: int, iterations: int, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.num_slots, self.dim, self.iterations, self.eps = num_slots, dim, iterations, eps
+        self.initial = nn.Parameter(torch.randn(num_slots, dim) * dim**-0.5)
+        self.norm_inputs = nn.LayerNorm(dim)
+        self.norm_slots = nn.LayerNorm(dim)
+        self.norm_mlp = nn.LayerNorm(dim)
+        self.to_q = nn.Linear(dim, dim, bias=False)
+        self.to_k = nn.Linear(dim, dim, bias=False)
+        self.to_v = nn.Linear(dim, dim, bias=False)
+        self.gru = nn.GRUCell(dim, dim)
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.ReLU(), nn.Linear(4 * dim, dim))
+
+    def forward(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """inputs (B, N, D) -> (slots (B, K, D), attention (B, K, N))."""
+        b = inputs.shape[0]
+        inputs = self.norm_inputs(inputs)
+        k, v = self.to_k(inputs), self.to_v(inputs)  # (B, N, D)
+        slots = self.initial.unsqueeze(0).expand(b, -1, -1)
+        attn = inputs.new_zeros(b, self.num_slots, inputs.shape[1])
+        for _ in range(self.iterations):
+            prev = slots
+            q = self.to_q(self.norm_slots(slots)) * self.dim**-0.5  # (B, K, D)
+            attn = torch.softmax(q @ k.transpose(1, 2), dim=1)  # (B, K, N), over slots
+            weights = attn / (attn.sum(dim=-1, keepdim=True) + self.eps)
+            updates = weights @ v  # (B, K, D)
+            slots = self.gru(updates.reshape(-1, self.dim), prev.reshape(-1, self.dim))
+            slots = slots.reshape(b, self.num_slots, self.dim)
+            slots = slots + self.mlp(self.norm_mlp(slots))
+        return slots, attn
+
+
+class SlotAutoencoder(nn.Module):
+    """The slot-attention autoencoder; input (B, 3, H, W) RGB in [0, 1]."""
+
+    def __init__(self, config: SlotConfig) -> None:
+        super().__init__()
+        self.config = config
+        c, d = config.encoder_channels, config.slot_dim
+        self.encoder = nn.Sequential(
+            nn.Conv2d(3, c // 2, 5, stride=2, padding=2), nn.ReLU(),
+            nn.Conv2d(c // 2, c, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Conv2d(c, c, 3, padding=1), nn.ReLU(),
+        )  # fmt: skip
+        tokens_side = config.resolution // 4
+        self.encoder_pos = SoftPositionEmbed(c, tokens_side)
+        self.encoder_mlp = nn.Sequential(nn.LayerNorm(c), nn.Linear(c, d), nn.ReLU(), nn.Linear(d, d))
+        self.slot_attention = SlotAttention(config.num_slots, d, config.iterations)
+        g, h = config.decoder_grid, config.decoder_channels
+        self.decoder_pos = SoftPositionEmbed(d, g)
+        out = 3 + int(config.predict_depth) + 1
+        self.decoder = nn.Sequential(
+            nn.Conv2d(d, h, 1), nn.ReLU(),
+            nn.Conv2d(h, h, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(h, h, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(h, out, 1),
+        )  # fmt: skip
+
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, N, D) tokens."""
+        x = self.encoder(images).permute(0, 2, 3, 1)  # (B, h, w, C)
+        x = self.encoder_pos(x).flatten(1, 2)  # (B, N, C)
+        return self.encoder_mlp(x)
+
+    def decode(self, slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor]:
+        """(B, K, D) -> rgb (B, K, 3, H, W), depth (B, K, 1, H, W) | None, logits (B, K, H, W)."""
+        b, k, d = slots.shape
+        g, size = self.config.decoder_grid, self.config.resolution
+        x = slots.reshape(b * k, 1, 1, d).expand(-1, g, g, -1)
+        x = self.decoder_pos(x).permute(0, 3, 1, 2)  # (B*K, D, g, g)
+        x = self.decoder(x)
+        x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)
+        x = x.reshape(b, k, -1, size, size)
+        rgb = torch.sigmoid(x[:, :, :3])
+        depth = x[:, :, 3:4] if self.config.predict_depth else None
+        return rgb, depth, x[:, :, -1], x
+
+    def forward(self, images: torch.Tensor) -> SlotOutput:
+        slots, attention = self.slot_attention(self.encode(images))
+        slot_rgb, slot_depth, logits, _ = self.decode(slots)
+        masks = torch.softmax(logits, dim=1)  # (B, K, H, W)
+        recon = (masks.unsqueeze(2) * slot_rgb).sum(dim=1)
+        recon_depth = None if slot_depth is None else (masks.unsqueeze(2) * slot_depth).sum(dim=1)
+        return SlotOutput(recon, recon_depth, masks, logits, slots, attention, slot_rgb)
+
+
+def flops_per_frame(model: SlotAutoencoder) -> float:
+    """Multiply-adds x 2 of one forward pass on one frame, counted over conv/linear layers."""
+    total = 0.0
+
+    def conv_hook(module: nn.Module, inputs: tuple[torch.Tensor], output: torch.Tensor) -> None:
+        nonlocal total
+        assert isinstance(module, nn.Conv2d)
+        kernel = module.in_channels * module.kernel_size[0] * module.kernel_size[1]
+        total += 2.0 * output.numel() * kernel / module.groups
+
+    def linear_hook(module: nn.Module, inputs: tuple[torch.Tensor], output: torch.Tensor) -> None:
+        nonlocal total
+        assert isinstance(module, nn.Linear)
+        total += 2.0 * output.numel() * module.in_features
+
+    hooks = []
+    for module in model.modules():
+        if isinstance(module, nn.Conv2d):
+            hooks.append(module.register_forward_hook(conv_hook))
+        elif isinstance(module, nn.Linear):
+            hooks.append(module.register_forward_hook(linear_hook))
+    size = model.config.resolution
+    with torch.no_grad():
+        model(torch.zeros(1, 3, size, size))
+    for hook in hooks:
+        hook.remove()
+    return total

@@ -1,0 +1,1 @@
+"""Training loops for the perception models (frames come out of MCAP through replay)."""

@@ -1,0 +1,161 @@
+"""Training the slot autoencoder, with the recipe that makes its masks follow objects.
+
+Recipe (documented in the issue note and the checkpoint): reconstruct RGB *and* depth,
+from a camera that frames the workspace closely (`close`, 64 px), plus a small auxiliary
+mask loss on a fraction of the training frames: on those frames the true segments
+(background+table, robot, each object; pour's spheres as one) are matched one-to-one to
+slots by the Hungarian algorithm on mask IoU, and the slot logits get a cross-entropy
+toward their matched segment. `mask_supervision=0` is the purely unsupervised variant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+from torch.nn import functional as F
+
+from analysis.metrics.segmentation import segmentation_scores
+from pipelines.datasets import FrameSet
+from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
+from pipelines.training.common import LoopConfig, train_loop
+
+IGNORE = -100
+
+
+@dataclasses.dataclass(frozen=True)
+class SlotTrainConfig:
+    """Loss settings of the slot recipe.
+
+    Attributes:
+        mask_supervision: Fraction of training frames that get the auxiliary mask loss.
+        mask_weight: Weight of the auxiliary cross-entropy.
+        depth_weight: Weight of the depth reconstruction MSE.
+        max_depth: Depth (m) mapped to 1 when normalising.
+    """
+
+    mask_supervision: float = 0.25
+    mask_weight: float = 0.5
+    depth_weight: float = 0.5
+    max_depth: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.mask_supervision <= 1.0:
+            raise ValueError(f"mask_supervision must be in [0, 1], got {self.mask_supervision}")
+
+
+def to_tensors(frames: FrameSet, resolution: int, max_depth: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(rgb (N, 3, R, R) in [0, 1], depth (N, 1, R, R) in [0, 1], seg (N, R, R) long)."""
+    rgb = torch.from_numpy(frames.rgb).permute(0, 3, 1, 2).float() / 255.0
+    depth = torch.from_numpy(frames.depth).unsqueeze(1).clamp(0, max_depth) / max_depth
+    seg = torch.from_numpy(frames.seg).long()
+    if rgb.shape[-1] != resolution:
+        rgb = F.interpolate(rgb, size=(resolution, resolution), mode="bilinear", antialias=True)
+        depth = F.interpolate(depth, size=(resolution, resolution), mode="nearest")
+        seg = F.interpolate(seg[:, None].float(), size=(resolution, resolution), mode="nearest")[:, 0].long()
+    return rgb, depth, seg
+
+
+def segments(seg: np.ndarray) -> np.ndarray:
+    """Supervision labels: background and table -> 0, every other id kept."""
+    return np.where(seg <= 1, 0, seg)
+
+
+def matched_targets(masks: np.ndarray, seg: np.ndarray) -> np.ndarray:
+    """(B, H, W) slot index each pixel should belong to (Hungarian on IoU), IGNORE if none.
+
+    Args:
+        masks: (B, K, H, W) soft masks (no gradient needed).
+        seg: (B, H, W) scoring ids.
+    """
+    b, k = masks.shape[:2]
+    hard = masks.argmax(axis=1)  # (B, H, W)
+    out = np.full(seg.shape, IGNORE, dtype=np.int64)
+    for i in range(b):
+        labels = segments(seg[i])
+        ids = np.unique(labels)
+        inter = np.zeros((len(ids), k))
+        union = np.zeros((len(ids), k))
+        for r, value in enumerate(ids):
+            true = labels == value
+            for s in range(k):
+                pred = hard[i] == s
+                inter[r, s] = np.logical_and(true, pred).sum()
+                union[r, s] = np.logical_or(true, pred).sum()
+        # soft IoU breaks ties when hard masks don't overlap yet
+        soft = np.stack([(masks[i] * (labels == v)).sum(axis=(1, 2)) for v in ids])  # (L, K)
+        score = inter / np.maximum(union, 1) + 1e-3 * soft / np.maximum(soft.sum(), 1e-9)
+        rows, cols = linear_sum_assignment(-score)
+        for r, s in zip(rows, cols, strict=True):
+            out[i][labels == ids[r]] = s
+    return out
+
+
+def evaluate(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, batch: int = 64) -> dict[str, float]:
+    """Mean segmentation scores over frames (NaN frames skipped)."""
+    scores: dict[str, list[float]] = {"ari": [], "fg_ari": [], "object_fg_ari": [], "miou": [], "robot_iou": []}
+    with torch.no_grad():
+        for i in range(0, len(rgb), batch):
+            masks = model(rgb[i : i + batch]).masks.numpy()
+            for m, s in zip(masks, seg[i : i + batch].numpy(), strict=True):
+                result = segmentation_scores(s, m)
+                for key in scores:
+                    scores[key].append(result[key])
+    return {key: float(np.nanmean(v)) if np.isfinite(v).any() else math.nan for key, v in scores.items()}
+
+
+def train_slots(
+    train: FrameSet,
+    val: FrameSet,
+    *,
+    model_config: SlotConfig,
+    recipe: SlotTrainConfig,
+    loop: LoopConfig,
+    out: pathlib.Path,
+    resume: pathlib.Path | None = None,
+    max_val_frames: int = 256,
+) -> list[dict[str, float]]:
+    """Trains a slot autoencoder on `train`, scoring segmentation on `val` every epoch."""
+    torch.manual_seed(loop.seed)
+    model = SlotAutoencoder(model_config)
+    rgb, depth, seg = to_tensors(train, model_config.resolution, recipe.max_depth)
+    pick = np.random.default_rng(loop.seed).permutation(len(val))[:max_val_frames]
+    v_rgb, v_depth, v_seg = to_tensors(val.subset(np.isin(np.arange(len(val)), pick)),
+                                       model_config.resolution, recipe.max_depth)
+    supervised = torch.from_numpy(
+        np.random.default_rng(loop.seed + 1).random(len(train)) < recipe.mask_supervision
+    )
+
+    def step(idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        out_ = model(rgb[idx])
+        rec = F.mse_loss(out_.recon, rgb[idx])
+        losses = {"recon": rec}
+        loss = rec
+        if out_.recon_depth is not None:
+            d = F.mse_loss(out_.recon_depth, depth[idx])
+            losses["depth"] = d
+            loss = loss + recipe.depth_weight * d
+        sup = idx[supervised[idx]]
+        if recipe.mask_supervision > 0 and len(sup):
+            sel = supervised[idx]
+            target = matched_targets(out_.masks[sel].detach().numpy(), seg[sup].numpy())
+            ce = F.cross_entropy(out_.mask_logits[sel], torch.from_numpy(target), ignore_index=IGNORE)
+            losses["mask_ce"] = ce
+            loss = loss + recipe.mask_weight * ce
+        losses["loss"] = loss
+        return losses
+
+    def evaluate_val() -> dict[str, float]:
+        out_ = model(v_rgb)
+        metrics = {"val/recon": float(F.mse_loss(out_.recon, v_rgb))}
+        metrics.update({f"val/{k}": v for k, v in evaluate(model, v_rgb, v_seg).items()})
+        return metrics
+
+    meta = {"recipe": dataclasses.asdict(recipe), "train_episodes": len(set(train.episode.tolist())),
+            "val_episodes": len(set(val.episode.tolist())), "train_frames": len(train)}
+    return train_loop(model, n_train=len(train), step_fn=step, eval_fn=evaluate_val, cfg=loop, out=out,
+                      data_hash=train.data_hash(), resume=resume, meta=meta)
