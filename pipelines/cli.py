@@ -24,11 +24,13 @@ def build_parser() -> argparse.ArgumentParser:
     """Builds the top-level parser with every subcommand registered."""
     from analysis import commands as analysis_commands
     from pipelines import record as record_command
+    from pipelines import train as train_command
 
     parser = _Parser(prog="rolldeck", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     subparsers.required = True
     record_command.register(subparsers)
+    train_command.register(subparsers)
     analysis_commands.register(subparsers)
     return parser
 

@@ -19,6 +19,7 @@ from rich.progress import (
 )
 
 from pipelines import rollout
+from pipelines.encoders import ENCODERS
 from pipelines.sim.config import CAMERA_NAMES, MESH_MODES, TASK_NAMES, TaskConfig, default_config
 from recorder.run import RunWriter
 
@@ -68,6 +69,17 @@ def register(subparsers: Any) -> None:
         help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)",
     )
     parser.add_argument(
+        "--encoder",
+        action="append",
+        choices=ENCODERS,
+        help="run a perception model on every frame and record its outputs (repeatable): "
+        "slots (slot masks + affordances), vae (conv VAE latents)",
+    )
+    parser.add_argument("--encoder-camera", choices=CAMERA_NAMES, default="close",
+                        help="camera the encoders see (added to the cameras if missing)")
+    parser.add_argument("--checkpoint", action="append", default=[], metavar="MODEL=PATH",
+                        help="use this checkpoint instead of the shipped one (slots, affordance, conv_vae)")
+    parser.add_argument(
         "--overwrite",
         action="store_true",
         help="add to an existing run folder (finished episodes are never overwritten)",
@@ -88,20 +100,41 @@ def config_from_args(args: argparse.Namespace) -> TaskConfig:
         overrides["n_objects"] = args.objects
     if args.seconds is not None:
         overrides["episode_seconds"] = args.seconds
-    return default_config(args.task, **overrides)
+    config = default_config(args.task, **overrides)
+    encoder_camera = getattr(args, "encoder_camera", "close")
+    if getattr(args, "encoder", None) and encoder_camera not in config.cameras:
+        config = default_config(args.task, **{**overrides, "cameras": (*config.cameras, encoder_camera)})
+    return config
+
+
+def perception_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The encoder settings of the flags, as `rollout.make_perception` takes them."""
+    checkpoints = {}
+    for item in args.checkpoint:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise ValueError(f"--checkpoint wants MODEL=PATH, got {item!r}")
+        checkpoints[name] = path
+    return {"encoders": list(args.encoder or []), "encoder_camera": args.encoder_camera,
+            "checkpoints": checkpoints}
 
 
 def run(args: argparse.Namespace) -> int:
     """Records the episodes; returns the exit code."""
     config = config_from_args(args)
+    encoder_options = perception_options(args)
+    perception = rollout.make_perception(encoder_options)  # fail before creating the run
     run_config = {
         "task_config": config.as_dict(),
         "policy": args.policy,
         "episodes": args.episodes,
         "seed": args.seed,
         "image_format": args.image_format,
+        "encoders": encoder_options,
     }
     run_writer = RunWriter(args.out, run_config, overwrite=args.overwrite)
+    if perception is not None:
+        run_writer.set_checkpoints(perception.hashes)
     console = Console(stderr=True)
     jobs = [(i, args.seed + i) for i in range(args.episodes)]
     successes = 0
@@ -145,12 +178,13 @@ def run(args: argparse.Namespace) -> int:
                             policy=args.policy,
                             path=run_writer.episode_path(index),
                             image_format=args.image_format,
+                            perception=perception,
                         )
                     )
             finally:
                 env.close()
         else:
-            options = {"policy": args.policy, "image_format": args.image_format}
+            options = {"policy": args.policy, "image_format": args.image_format, **encoder_options}
             with futures.ProcessPoolExecutor(
                 max_workers=args.workers,
                 mp_context=multiprocessing.get_context("spawn"),

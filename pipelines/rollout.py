@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from pipelines.encoders import Perception
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.env import PandaTaskEnv
 from pipelines.sim.panda import ARM_JOINTS
@@ -62,6 +63,24 @@ def _step_record(
     )
 
 
+def _record(writer: EpisodeWriter | None, env: PandaTaskEnv, step: Step,
+            perception: Perception | None) -> None:
+    if writer is None:
+        return
+    frames = env.frames()
+    writer.write_step(step, env.body_poses(), frames)
+    if perception is None:
+        return
+    frame = next(f for f in frames if f.camera == perception.camera)
+    out = perception(frame)
+    if out.slots is not None:
+        writer.write_slots(step.sim_time_ns, out.slots)
+    if out.affordances is not None:
+        writer.write_affordances(step.sim_time_ns, out.affordances)
+    if out.latent is not None:
+        writer.write_latent(step.sim_time_ns, out.latent)
+
+
 def run_episode(
     env: PandaTaskEnv,
     *,
@@ -71,6 +90,7 @@ def run_episode(
     path: pathlib.Path | None = None,
     image_format: str = "jpeg",
     on_step: Callable[[Step], None] | None = None,
+    perception: Perception | None = None,
 ) -> EpisodeResult:
     """Rolls out one episode, recording it to `path` when given.
 
@@ -82,6 +102,7 @@ def run_episode(
         path: Destination `.mcap` file, or None to run without recording.
         image_format: RGB encoding in the file, "png" or "jpeg".
         on_step: Called with every recorded step (progress, live sinks).
+        perception: Models run on every frame of their camera; their outputs are recorded.
 
     Raises:
         ValueError: Unknown policy.
@@ -102,6 +123,7 @@ def run_episode(
             objects=env.object_infos(),
             cameras=env.camera_infos(),
             joint_names=ARM_JOINTS,
+            encoder=None if perception is None else perception.name,
         )
         writer = EpisodeWriter(
             path, episode, env.scene_bundle(), image_format=image_format, background=True
@@ -110,8 +132,7 @@ def run_episode(
         initial_reward = float(info["reward"])
         step = _step_record(env, info, initial_reward, np.zeros(8), None)
         reward, success, terminated, truncated = initial_reward, bool(info["success"]), False, False
-        if writer is not None:
-            writer.write_step(step, env.body_poses(), env.frames())
+        _record(writer, env, step, perception)
         if on_step is not None:
             on_step(step)
         while not (terminated or truncated):
@@ -119,8 +140,7 @@ def run_episode(
             obs, reward, terminated, truncated, info = env.step(out.action)
             success = bool(info["success"])
             step = _step_record(env, info, reward, out.action, out.chunk)
-            if writer is not None:
-                writer.write_step(step, env.body_poses(), env.frames())
+            _record(writer, env, step, perception)
             if on_step is not None:
                 on_step(step)
         summary = EpisodeSummary(
@@ -143,13 +163,26 @@ def run_episode(
 # -- parallel workers: one environment per process, built once -------------------------
 _WORKER_ENV: PandaTaskEnv | None = None
 _WORKER_ARGS: dict[str, Any] = {}
+_WORKER_PERCEPTION: Perception | None = None
+
+
+def make_perception(options: dict[str, Any]) -> Perception | None:
+    """The Perception `options` ("encoders", "encoder_camera", "checkpoints") describe."""
+    if not options.get("encoders"):
+        return None
+    checkpoints = {k: pathlib.Path(v) for k, v in options.get("checkpoints", {}).items()}
+    return Perception(options["encoder_camera"], options["encoders"], checkpoints=checkpoints)
 
 
 def worker_init(config: dict[str, Any], options: dict[str, Any]) -> None:
-    """Process-pool initializer: builds this worker's environment."""
-    global _WORKER_ENV, _WORKER_ARGS
+    """Process-pool initializer: builds this worker's environment (and models)."""
+    global _WORKER_ENV, _WORKER_ARGS, _WORKER_PERCEPTION
+    import torch
+
+    torch.set_num_threads(1)
     _WORKER_ENV = PandaTaskEnv(TaskConfig.from_dict(config))
     _WORKER_ARGS = options
+    _WORKER_PERCEPTION = make_perception(options)
 
 
 def worker_episode(index: int, seed: int, path: str | None) -> EpisodeResult:
@@ -162,4 +195,5 @@ def worker_episode(index: int, seed: int, path: str | None) -> EpisodeResult:
         policy=_WORKER_ARGS.get("policy", "expert"),
         path=pathlib.Path(path) if path else None,
         image_format=_WORKER_ARGS.get("image_format", "jpeg"),
+        perception=_WORKER_PERCEPTION,
     )

@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from pipelines.models.affordance import AffordanceConfig, AffordanceHead, affordance_loss
-from pipelines.models.backbone import FeatureSlotModel, ViTConfig, VisionTransformer, load_vit
+from pipelines.models.backbone import FeatureSlotModel, VisionTransformer, ViTConfig, load_vit
 from pipelines.models.merge import cluster_slots, merge_slots
 from pipelines.models.registry import CheckpointError, load_checkpoint, make_model, save_checkpoint
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig, flops_per_frame
-from pipelines.models.vae import ConvVAE, ConvVAEConfig, MLPVAE, MLPVAEConfig, vae_loss
+from pipelines.models.vae import MLPVAE, ConvVAE, ConvVAEConfig, MLPVAEConfig, vae_loss
 
 SMALL_SLOTS = SlotConfig(resolution=32, num_slots=4, slot_dim=32, encoder_channels=16, decoder_channels=16, decoder_grid=8)
 
