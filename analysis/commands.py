@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
 
 def register(subparsers: Any) -> None:
-    """Adds `info` and `check` to the CLI's subparsers (each sets `handler(args) -> int`)."""
+    """Adds `info`, `check`, `report`, `compare`, `regress` and `ls` (each sets `handler(args) -> int`)."""
     info = subparsers.add_parser(
         "info", help="topics, counts, duration, size, outcome of an episode or run"
     )
@@ -29,6 +29,9 @@ def register(subparsers: Any) -> None:
     check = subparsers.add_parser("check", help="validate an episode or every episode of a run")
     check.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
     check.set_defaults(handler=run_check)
+    from analysis import dashboard_cli
+
+    dashboard_cli.register(subparsers)  # report, compare, regress, ls
 
 
 def _require(path: Path) -> None:

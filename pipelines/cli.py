@@ -32,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     record_command.register(subparsers)
     train_command.register(subparsers)
     analysis_commands.register(subparsers)
+    __import__("viewer.commands").commands.register(subparsers)
     return parser
 
 

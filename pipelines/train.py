@@ -34,12 +34,14 @@ def register(subparsers: Any) -> None:
     sub = parser.add_subparsers(dest="model", metavar="MODEL", parser_class=type(parser))
     sub.required = True
     slots = sub.add_parser("slots", help="slot-attention autoencoder")
-    _common(slots, camera="close", epochs=20, batch=32, lr=4e-4)
+    _common(slots, camera="close", epochs=30, batch=32, lr=1e-3)
     slots.add_argument("--resolution", type=int, default=64)
     slots.add_argument("--num-slots", type=int, default=8)
     slots.add_argument("--slot-dim", type=int, default=128)
-    slots.add_argument("--mask-supervision", type=float, default=0.25,
+    slots.add_argument("--mask-supervision", type=float, default=0.5,
                        help="fraction of frames with the auxiliary mask loss (0 = unsupervised)")
+    slots.add_argument("--mask-weight", type=float, default=2.0, help="weight of the auxiliary mask loss")
+    slots.add_argument("--decoder-channels", type=int, default=32)
     slots.add_argument("--no-depth", action="store_true", help="reconstruct RGB only")
     slots.set_defaults(handler=_train_slots)
     aff = sub.add_parser("affordance", help="affordance head on a trained slot model's slots")
@@ -77,8 +79,8 @@ def _train_slots(args: argparse.Namespace) -> int:
 
     loop = _loop(args)
     model_config = SlotConfig(resolution=args.resolution, num_slots=args.num_slots, slot_dim=args.slot_dim,
-                              predict_depth=not args.no_depth)
-    recipe = SlotTrainConfig(mask_supervision=args.mask_supervision)
+                              decoder_channels=args.decoder_channels, predict_depth=not args.no_depth)
+    recipe = SlotTrainConfig(mask_supervision=args.mask_supervision, mask_weight=args.mask_weight)
     _, train, val = _frames(args)
     history = train_slots(train, val, model_config=model_config, recipe=recipe, loop=loop, out=args.out,
                           resume=args.resume)

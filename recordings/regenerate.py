@@ -48,6 +48,9 @@ FIXTURES: dict[str, list[str]] = {
         "--image-format",
         "jpeg",
     ],
+    "pour_perception": ["--task", "pour", "--episodes", "1", "--seed", "7", "--resolution", "64",
+                        "--camera", "close", "--camera", "top", "--seconds", "6",
+                        "--encoder", "slots", "--encoder", "vae"],
     "push_3obj": [
         "--task",
         "push",

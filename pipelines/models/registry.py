@@ -145,3 +145,25 @@ def file_hash(path: str | os.PathLike[str]) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def strip_checkpoint(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> pathlib.Path:
+    """Copies a checkpoint without its optimizer state (for shipping; it can't resume)."""
+    payload = read_checkpoint(src)
+    payload["optimizer"] = None
+    dst = pathlib.Path(dst)
+    tmp = dst.with_name(dst.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, dst)
+    return dst
+
+
+if __name__ == "__main__":  # python -m pipelines.models.registry strip SRC DST
+    import sys
+
+    if len(sys.argv) != 4 or sys.argv[1] != "strip":
+        sys.exit("usage: python -m pipelines.models.registry strip SRC DST")
+    try:
+        print(strip_checkpoint(sys.argv[2], sys.argv[3]))
+    except CheckpointError as err:
+        sys.exit(f"error: {err}")

@@ -134,7 +134,7 @@ def train_loop(
                 optimizer.step()
                 for key, value in losses.items():
                     sums[key] = sums.get(key, 0.0) + float(value.detach())
-                progress.update(bar, advance=1, epoch=epoch + 1, loss=f"{float(losses['loss']):.4f}")
+                progress.update(bar, advance=1, epoch=epoch + 1, loss=f"{float(losses['loss'].detach()):.4f}")
             model.eval()
             with torch.no_grad():
                 row = {f"train/{k}": v / steps_per_epoch for k, v in sums.items()}

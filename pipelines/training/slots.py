@@ -38,8 +38,8 @@ class SlotTrainConfig:
         max_depth: Depth (m) mapped to 1 when normalising.
     """
 
-    mask_supervision: float = 0.25
-    mask_weight: float = 0.5
+    mask_supervision: float = 0.5
+    mask_weight: float = 2.0
     depth_weight: float = 0.5
     max_depth: float = 2.0
 

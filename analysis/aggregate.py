@@ -1,0 +1,214 @@
+"""Per-run and per-group figures from evaluated episodes: the content of `metrics.json`.
+
+Every figure names the recordings it came from (run folder and episode files).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from analysis.batch import RunResults
+from analysis.episode_eval import SEG_KEYS, affordance_scores
+from analysis.metrics.affordance import tune_thresholds
+from analysis.metrics.latent import latent_statistics
+from analysis.metrics.stats import mean_std, policy_summary, seed_table
+from recorder.records import AFFORDANCES
+
+METRICS_FORMAT = "rolldeck.metrics"
+METRICS_VERSION = 1
+
+
+def _numeric_summary(values: Sequence[Any]) -> dict[str, float | int]:
+    x = np.asarray([v for v in values if isinstance(v, int | float) and v is not None], np.float64)
+    x = x[np.isfinite(x)] if x.size else x
+    mean, std = mean_std(x.tolist())
+    return {"mean": mean, "std": std, "n": int(x.size), "missing": len(values) - int(x.size)}
+
+
+def _pooled_segmentation(episodes: list[dict[str, Any]]) -> dict[str, Any] | None:
+    segs = [e["segmentation"] for e in episodes if e.get("segmentation")]
+    if not segs:
+        return None
+    out: dict[str, Any] = {"episodes": len(segs), "frames": sum(s["frames"] for s in segs)}
+    for key in SEG_KEYS:
+        x = np.concatenate([np.asarray(s["series"][key], np.float64) for s in segs])
+        ok = x[np.isfinite(x)]
+        out[key] = float(ok.mean()) if ok.size else float("nan")
+        out[f"{key}_undefined_frames"] = int(x.size - ok.size)
+    for key in ("split", "merged"):
+        x = np.concatenate([np.asarray(s["series"][key], np.float64) for s in segs])
+        out[f"{key}_mean"] = float(x.mean()) if x.size else float("nan")
+    return out
+
+
+def _rows(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    rows: dict[str, Any] = {"y_true": [], "y_prob": [], "unmatched_slots": 0}
+    for e in episodes:
+        a = e.get("affordance")
+        if a:
+            rows["y_true"].extend(a["y_true"])
+            rows["y_prob"].extend(a["y_prob"])
+            rows["unmatched_slots"] += a["unmatched_slots"]
+    return rows
+
+
+def _affordance(
+    episodes: list[dict[str, Any]], val_fraction: float | None
+) -> dict[str, Any] | None:
+    with_rows = [e for e in episodes if e.get("affordance")]
+    if not with_rows:
+        return None
+    out: dict[str, Any] = {"labels": list(AFFORDANCES)}
+    thresholds = None
+    test = with_rows
+    if val_fraction:
+        n_val = max(1, math.ceil(val_fraction * len(with_rows)))
+        if n_val >= len(with_rows):
+            out["threshold_note"] = (
+                f"not tuned: {len(with_rows)} episode(s) with predictions, need more than {n_val}"
+            )
+        else:
+            val, test = with_rows[:n_val], with_rows[n_val:]
+            v = _rows(val)
+            k = len(AFFORDANCES)
+            thresholds = tune_thresholds(
+                np.asarray(v["y_true"]).reshape(-1, k), np.asarray(v["y_prob"]).reshape(-1, k)
+            )
+            out["validation_episodes"] = [e["path"] for e in val]
+    rows = _rows(test)
+    out.update(affordance_scores(rows, thresholds=thresholds))
+    out["unmatched_slots"] = rows["unmatched_slots"]
+    out["scored_episodes"] = [e["path"] for e in test]
+    return out
+
+
+def _latents(episodes: list[dict[str, Any]]) -> dict[str, Any] | None:
+    names = sorted({n for e in episodes for n in (e.get("latents") or {})})
+    if not names:
+        return None
+    out: dict[str, Any] = {}
+    for name in names:
+        parts = [e["latents"][name] for e in episodes if name in (e.get("latents") or {})]
+        bces = [p["bce"] for p in parts if p["bce_frames"]]
+        weights = [p["bce_frames"] for p in parts if p["bce_frames"]]
+        kl = np.asarray([p["kl_per_dim"] for p in parts if p["n"]], np.float64)
+        n = np.asarray([p["n"] for p in parts if p["n"]], np.float64)
+        out[name] = {
+            "episodes": len(parts),
+            "n": int(sum(p["n"] for p in parts)),
+            "n_nonfinite": int(sum(p["n_nonfinite"] for p in parts)),
+            "kl_mean": float(np.average(kl.sum(axis=1), weights=n)) if n.size else float("nan"),
+            "kl_per_dim": np.average(kl, axis=0, weights=n).tolist() if n.size else [],
+            "bce": float(np.average(bces, weights=weights)) if bces else float("nan"),
+            "bce_frames": int(sum(weights)),
+            "active_dims": _pooled_active(parts),
+        }
+    return out
+
+
+def _pooled_active(parts: list[dict[str, Any]]) -> int:
+    points = [row for p in parts for row in p.get("points", [])]
+    if len(points) < 2:
+        return 0
+    m = np.asarray(points, np.float64)
+    return int(latent_statistics(m, np.zeros_like(m))["active_dims"])
+
+
+def episode_entry(result: dict[str, Any]) -> dict[str, Any]:
+    """An episode's entry for metrics.json: everything but the bulky affordance rows."""
+    out = {k: v for k, v in result.items() if k not in ("affordance", "slot_points")}
+    if result.get("affordance"):
+        a = result["affordance"]
+        out["affordance"] = affordance_scores(a)
+        out["affordance"]["unmatched_slots"] = a["unmatched_slots"]
+    if result.get("latents"):
+        out["latents"] = {
+            n: {k: v for k, v in s.items() if k != "points"} for n, s in result["latents"].items()
+        }
+    return out
+
+
+def run_metrics(run: RunResults, *, val_fraction: float | None = None) -> dict[str, Any]:
+    """Aggregated figures of one run (one agent / seed)."""
+    eps = run.episodes
+    manifest = run.manifest or {}
+    first = eps[0]["episode"] if eps else {}
+    keys = sorted({k for e in eps for k, v in e["episode"].items() if isinstance(v, int | float)})
+    keys = [
+        k for k in keys if k not in ("seed", "episode_index") and not isinstance(first.get(k), bool)
+    ]
+    return {
+        "path": str(run.path),
+        "task": first.get("task"),
+        "policy": first.get("policy"),
+        "encoder": first.get("encoder"),
+        "code_version": manifest.get("code_version"),
+        "episode_paths": [e["path"] for e in eps],
+        "damaged": [{"path": p, "error": err} for p, err in run.damaged],
+        "incomplete": list(run.incomplete),
+        "policy_summary": policy_summary(
+            [e["episode"]["success"] for e in eps], [e["episode"]["reward"] for e in eps]
+        ),
+        "episode": {k: _numeric_summary([e["episode"].get(k) for e in eps]) for k in keys},
+        "segmentation": _pooled_segmentation(eps),
+        "affordance": _affordance(eps, val_fraction),
+        "latents": _latents(eps),
+    }
+
+
+def group_key(run: dict[str, Any]) -> str:
+    """Runs of the same task, policy and encoder are seeds of one agent type."""
+    return f"{run['task']}|{run['policy']}|{run['encoder'] or '-'}"
+
+
+def build_metrics(
+    runs: list[RunResults],
+    *,
+    val_fraction: float | None = None,
+    options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The whole `metrics.json` document for a set of runs."""
+    per_run = [run_metrics(r, val_fraction=val_fraction) for r in runs]
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in per_run:
+        if r["task"] is not None:
+            groups.setdefault(group_key(r), []).append(r)
+    return {
+        "format": METRICS_FORMAT,
+        "version": METRICS_VERSION,
+        "options": options or {},
+        "runs": per_run,
+        "groups": [
+            {
+                "key": k,
+                "runs": [r["path"] for r in rs],
+                **seed_table([r["policy_summary"] for r in rs]),
+            }
+            for k, rs in groups.items()
+        ],
+        "episodes": [dict(episode_entry(e), run=str(r.path)) for r in runs for e in r.episodes],
+    }
+
+
+def flat_metrics(entry: dict[str, Any]) -> dict[str, float | bool | None]:
+    """Scalar figures of one metrics.json episode entry, keyed `section/name` (for regress)."""
+    out: dict[str, float | bool | None] = {}
+    for k, v in entry["episode"].items():
+        if isinstance(v, bool | int | float) or v is None:
+            out[f"episode/{k}"] = v
+    seg = entry.get("segmentation")
+    if seg:
+        for k in (*SEG_KEYS, "split_mean", "merged_mean", "frames"):
+            out[f"segmentation/{k}"] = seg.get(k)
+    aff = entry.get("affordance")
+    if aff:
+        for k in ("macro_precision", "macro_recall", "macro_f1", "macro_accuracy", "n"):
+            out[f"affordance/{k}"] = aff.get(k)
+    for name, lat in (entry.get("latents") or {}).items():
+        for k in ("kl_mean", "bce", "active_dims", "n", "n_nonfinite"):
+            out[f"latent/{name}/{k}"] = lat.get(k)
+    return out

@@ -1,0 +1,180 @@
+"""`rolldeck report RUN_DIR... -o OUT_DIR`: metrics.json and a self-contained report.html.
+
+Every figure is computed from the recordings given (through replay); the HTML inlines its
+images (base64) and needs no network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import html
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from analysis.aggregate import build_metrics
+from analysis.batch import RunResults, evaluate_runs, find_runs
+from analysis.episode_eval import EvalOptions
+from analysis.errors import AnalysisError
+from analysis.metrics.grouping import GROUPED_KINDS
+from recorder import schema
+
+
+class MissingPerceptionError(AnalysisError):
+    """Segmentation metrics were required from a run that recorded no slot masks."""
+
+
+class NothingToReportError(AnalysisError):
+    """No finished, readable episode in the runs given."""
+
+
+def json_safe(obj: Any) -> Any:
+    """NaN and infinities become null (strict JSON); tuples become lists."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
+def compute(args: argparse.Namespace, paths: list[Path]) -> tuple[list[RunResults], dict[str, Any]]:
+    """Evaluates the runs of `paths` with the shared flags; returns (results, metrics doc).
+
+    Raises:
+        MissingPerceptionError: `--segmentation require` and a run has no slot masks.
+        NothingToReportError: No episode could be evaluated.
+    """
+    if args.tune_thresholds is not None and not 0 < args.tune_thresholds < 1:
+        raise ValueError(f"--tune-thresholds must be in (0, 1), got {args.tune_thresholds}")
+    run_dirs = find_runs(paths)
+    options = EvalOptions(
+        perception=args.segmentation != "off",
+        latent_camera=args.latent_camera,
+        group_kinds=() if getattr(args, "no_grouping", False) else GROUPED_KINDS,
+    )
+    if args.segmentation == "require":
+        _require_slots(run_dirs)
+    total = sum(len(list(d.glob("*.mcap"))) for d in run_dirs)
+    with _progress(total, enabled=not args.no_progress) as update:
+        results = evaluate_runs(
+            run_dirs, options, workers=args.workers, ray_address=args.ray, progress=update
+        )
+    for r in results:
+        for p, err in r.damaged:
+            sys.stderr.write(f"skipped damaged episode {p}: {err}\n")
+        for p in r.incomplete:
+            sys.stderr.write(f"skipped incomplete episode {p} (never finished, not counted)\n")
+    if not any(r.episodes for r in results):
+        raise NothingToReportError(
+            f"no finished, readable episode in {', '.join(str(d) for d in run_dirs)}"
+        )
+    doc = build_metrics(
+        results,
+        val_fraction=args.tune_thresholds,
+        options={
+            "segmentation": args.segmentation,
+            "tune_thresholds": args.tune_thresholds,
+            "latent_camera": args.latent_camera,
+            "grouped_kinds": list(options.group_kinds),
+        },
+    )
+    return results, doc
+
+
+def _require_slots(run_dirs: list[Path]) -> None:
+    from analysis.replay import open_episode
+
+    for d in run_dirs:
+        for p in sorted(d.glob("*.mcap")):
+            with open_episode(p) as ep:
+                if ep.topics().get(schema.SLOTS_TOPIC) is None:
+                    raise MissingPerceptionError(
+                        f"{d}: run has no slot masks ({schema.SLOTS_TOPIC} missing in {p.name}); "
+                        "segmentation metrics need a run recorded with a perception encoder"
+                    )
+
+
+class _progress:
+    """A rich progress bar on stderr (or nothing), used as `with _progress(n) as update:`."""
+
+    def __init__(self, total: int, *, enabled: bool) -> None:
+        self.total, self.enabled = total, enabled and total > 1
+        self._progress: Any = None
+
+    def __enter__(self) -> Any:
+        if not self.enabled:
+            return None
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+        self._progress = Progress(
+            "[bold]evaluate",
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            console=Console(stderr=True),
+        )
+        self._progress.__enter__()
+        bar = self._progress.add_task("evaluate", total=self.total)
+        return lambda done, total: self._progress.update(bar, completed=done, total=total)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._progress is not None:
+            self._progress.__exit__(*exc)
+
+
+def training_logs(paths: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """Per-epoch rows of every training run (`*.train.mcap`) in or among `paths`.
+
+    Unreadable training runs are reported on stderr and left out.
+    """
+    from analysis.training_runs import read_training_run
+
+    files: list[Path] = []
+    for p in map(Path, paths):
+        files.extend(sorted(p.glob("*.train.mcap")) if p.is_dir() else [p])
+    logs: dict[str, list[dict[str, Any]]] = {}
+    for f in files:
+        try:
+            _, rows = read_training_run(f)
+        except AnalysisError as err:
+            sys.stderr.write(f"skipped training run: {err}\n")
+            continue
+        if rows:
+            logs[f"{f.parent.name}/{f.name}"] = rows
+    return logs
+
+
+def run_report(args: argparse.Namespace) -> int:
+    """Handler of `rolldeck report`."""
+    from analysis.report_html import render_html
+
+    results, doc = compute(args, args.runs)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(json_safe(doc), indent=1, allow_nan=False))
+    sources = [r["path"] for r in doc["runs"]] + [str(p) for p in args.training or []]
+    page = render_html(doc, results, worst=args.worst, logs=training_logs(sources))
+    (out / "report.html").write_text(page, encoding="utf-8")
+    n = len(doc["episodes"])
+    skipped = sum(len(r.damaged) + len(r.incomplete) for r in results)
+    print(
+        f"report of {n} episode(s) in {len(results)} run(s)"
+        + (f", {skipped} skipped" if skipped else "")
+    )
+    print(f"metrics: {out / 'metrics.json'}")
+    print(f"report:  {out / 'report.html'}")
+    return 0
+
+
+def esc(x: Any) -> str:
+    """HTML-escaped text of a value (floats to 4 significant digits, None as '-')."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    if isinstance(x, float):
+        return html.escape(f"{x:.4g}")
+    return html.escape(str(x))

@@ -1,0 +1,484 @@
+"""`RerunSink`: the Rerun output of an episode (the Rerun `Sink`), logged column by column.
+
+Rows handed to `write_*` are buffered and sent with `rr.send_columns` every `flush_every`
+steps (columnar logging is ~10x faster than `rr.log` per row), so the same sink serves a
+file export (`mode="save"`, large batches) and a live viewer (`"spawn"`/`"connect"`, small
+batches). Entity layout:
+
+* `world/bodies/<body>`: `Transform3D` per step; its meshes (static `Mesh3D`) below it;
+* `world/static/<k>`: static scenery meshes; `world/cameras/<cam>`: fixed pose + `Pinhole`,
+  with `rgb`, `depth`, `segmentation` (and `slots`, the slot masks' argmax) images below;
+* `reward`, `reward_terms/<name>`, `affordances/slot_<k>` (bars and probabilities),
+  `latents/<name>/mean`, `latents/<name>/reconstruction`, `events`;
+* an `AnnotationContext` at the root names every segmentation id and slot.
+
+The recorder knows no MJCF compiler, so meshes are given by the caller (`meshes=`, e.g.
+`viewer.meshes.extract_meshes(scene).parts`); without them bodies show as axes only.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Literal, Protocol
+
+import numpy as np
+
+from recorder.errors import WriterStateError
+from recorder.records import (
+    AFFORDANCES,
+    BACKGROUND_ID,
+    ROBOT_ID,
+    TABLE_ID,
+    AffordancePrediction,
+    BodyPoses,
+    CameraFrame,
+    EpisodeInfo,
+    EpisodeSummary,
+    Latent,
+    SceneBundle,
+    SlotSet,
+    Step,
+)
+
+Mode = Literal["spawn", "connect", "save"]
+SLOT_CLASS_BASE = 1000
+"""Class id of slot k in the `slots` segmentation images is SLOT_CLASS_BASE + k."""
+_SLOT_COLOURS = [
+    (230, 25, 75),
+    (60, 180, 75),
+    (255, 225, 25),
+    (0, 130, 200),
+    (245, 130, 48),
+    (145, 30, 180),
+    (70, 240, 240),
+    (240, 50, 230),
+    (210, 245, 60),
+    (250, 190, 212),
+    (0, 128, 128),
+    (170, 110, 40),
+]
+
+
+class MeshLike(Protocol):
+    """A mesh attached to a recorded body (e.g. `viewer.meshes.MeshPart`)."""
+
+    @property
+    def body(self) -> str | None: ...  # None: static, vertices in the world frame
+    @property
+    def vertices(self) -> np.ndarray: ...  # (V, 3) in the body frame
+    @property
+    def faces(self) -> np.ndarray: ...  # (F, 3) vertex indices
+    @property
+    def rgba(self) -> tuple[float, float, float, float]: ...
+
+
+def _xyzw(wxyz: np.ndarray) -> np.ndarray:
+    return np.asarray(wxyz, np.float32)[..., [1, 2, 3, 0]]
+
+
+class RerunSink:
+    """Logs one episode to Rerun: a file, a spawned viewer, or a running one.
+
+    Example:
+        with RerunSink(info, scene, mode="save", path="ep.rrd", meshes=parts) as sink:
+            for step, poses, frames in rollout:
+                sink.write_step(step, poses, frames)
+            sink.finish(summary)
+
+    Args:
+        info: The episode's facts.
+        scene: The scene (its `body_names` order the poses).
+        mode: "save" (write `path`), "spawn" (start a viewer) or "connect" (to `url`).
+        path: The .rrd file for mode "save".
+        url: gRPC URL of a running viewer for mode "connect" (None: Rerun's default).
+        meshes: Meshes to draw, attached to recorded bodies (static if `body` is None).
+        recording_id: Rerun recording id (default: task, seed and episode index).
+        flush_every: Steps buffered before a columnar send (default 200 saving, 1 live).
+
+    Raises:
+        ValueError: Bad mode, or mode "save" without a path.
+        ImportError: rerun-sdk is not installed.
+    """
+
+    def __init__(
+        self,
+        info: EpisodeInfo,
+        scene: SceneBundle,
+        *,
+        mode: Mode,
+        path: str | os.PathLike[str] | None = None,
+        url: str | None = None,
+        meshes: Sequence[MeshLike] | None = None,
+        recording_id: str | None = None,
+        flush_every: int | None = None,
+    ) -> None:
+        import rerun as rr
+
+        if mode not in ("spawn", "connect", "save"):
+            raise ValueError(f"mode must be spawn, connect or save, got {mode!r}")
+        if mode == "save" and path is None:
+            raise ValueError("mode 'save' needs a path")
+        if flush_every is not None and flush_every < 1:
+            raise ValueError(f"flush_every must be >= 1, got {flush_every}")
+        self._rr = rr
+        self.info = info
+        self.scene = scene
+        self.path = None if path is None else Path(path)
+        self._flush_every = flush_every or (200 if mode == "save" else 1)
+        self._closed = False
+        self._finished = False
+        rid = recording_id or f"{info.task}-seed{info.seed}-ep{info.episode_index}"
+        self.rec = rr.RecordingStream("rolldeck", recording_id=rid)
+        blueprint = self.blueprint()
+        if mode == "save":
+            assert self.path is not None
+            self.rec.save(self.path, default_blueprint=blueprint)
+        elif mode == "spawn":
+            self.rec.spawn(default_blueprint=blueprint)
+        else:
+            self.rec.connect_grpc(url, default_blueprint=blueprint)
+        self._steps: list[Step] = []
+        self._poses: list[BodyPoses] = []
+        self._frames: list[tuple[CameraFrame, ...]] = []
+        self._perception: list[tuple[int, SlotSet | AffordancePrediction | Latent]] = []
+        self._last_step = 0
+        self._time_to_step: dict[int, int] = {}
+        self._log_static(meshes or ())
+
+    # ------------------------------------------------------------------ static facts
+
+    def blueprint(self) -> object:
+        """The default layout: 3D scene left; camera images, reward and perception right."""
+        import rerun.blueprint as rrb
+
+        cams = [c.name for c in self.info.cameras]
+        images = [
+            rrb.Spatial2DView(
+                origin=f"world/cameras/{c}",
+                name=c,
+                contents=[f"world/cameras/{c}/rgb", f"world/cameras/{c}/slots"],
+            )
+            for c in cams
+        ]
+        segs = [
+            rrb.Spatial2DView(origin=f"world/cameras/{c}/segmentation", name=f"{c} segmentation")
+            for c in cams
+        ]
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial3DView(origin="world", name="scene"),
+                rrb.Vertical(
+                    rrb.Horizontal(*images),
+                    rrb.Horizontal(*segs),
+                    rrb.Tabs(
+                        rrb.TimeSeriesView(origin="reward", name="reward"),
+                        rrb.TimeSeriesView(origin="reward_terms", name="reward terms"),
+                        rrb.TimeSeriesView(origin="affordance_probs", name="affordances"),
+                        rrb.BarChartView(origin="affordances", name="affordance bars"),
+                        rrb.TimeSeriesView(origin="latents", name="latents"),
+                    ),
+                    row_shares=[2, 2, 2],
+                ),
+                column_shares=[3, 2],
+            ),
+            collapse_panels=True,
+        )
+
+    def _log_static(self, meshes: Sequence[MeshLike]) -> None:
+        rr, rec = self._rr, self.rec
+        rr.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
+        classes = [
+            (BACKGROUND_ID, "background", (30, 30, 34)),
+            (TABLE_ID, "table", (158, 133, 102)),
+            (ROBOT_ID, "robot", (200, 200, 205)),
+        ]
+        for o in self.info.objects:
+            rgb = tuple(int(c * 255) for c in o.rgba[:3])
+            classes.append((o.instance_id, f"{o.name} ({o.kind})", rgb))
+        for k in range(64):
+            classes.append(
+                (SLOT_CLASS_BASE + k, f"slot {k}", _SLOT_COLOURS[k % len(_SLOT_COLOURS)])
+            )
+        rr.log("/", rr.AnnotationContext(classes), static=True, recording=rec)
+        counts: dict[str, int] = {}
+        for part in meshes:
+            base = "world/static" if part.body is None else f"world/bodies/{part.body}"
+            n = counts.get(base, 0)
+            counts[base] = n + 1
+            rr.log(
+                f"{base}/mesh_{n}",
+                rr.Mesh3D(
+                    vertex_positions=np.asarray(part.vertices, np.float32),
+                    triangle_indices=np.asarray(part.faces, np.uint32),
+                    vertex_normals=_vertex_normals(part.vertices, part.faces),
+                    albedo_factor=list(part.rgba),
+                ),
+                static=True,
+                recording=rec,
+            )
+        for cam in self.info.cameras:
+            path = f"world/cameras/{cam.name}"
+            rr.log(
+                path,
+                rr.Transform3D(translation=cam.position, quaternion=_xyzw(np.array(cam.wxyz))),
+                static=True,
+                recording=rec,
+            )
+            K = [[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]]
+            rr.log(
+                path,
+                rr.Pinhole(
+                    image_from_camera=K,
+                    resolution=[cam.width, cam.height],
+                    camera_xyz=rr.ViewCoordinates.RDF,
+                    image_plane_distance=0.15,
+                ),
+                static=True,
+                recording=rec,
+            )
+        names = [f"{a}" for a in AFFORDANCES]
+        rr.log("affordance_probs", rr.SeriesLines(names=names), static=True, recording=rec)
+
+    # ------------------------------------------------------------------ Sink
+
+    def _live(self) -> None:
+        if self._closed or self._finished:
+            raise WriterStateError("RerunSink: written after finish/close")
+
+    def write_step(self, step: Step, poses: BodyPoses, frames: tuple[CameraFrame, ...]) -> None:
+        """Buffers one step; sends the buffered columns every `flush_every` steps."""
+        self._live()
+        self._time_to_step[step.sim_time_ns] = step.index
+        self._last_step = step.index
+        self._steps.append(step)
+        self._poses.append(poses)
+        self._frames.append(frames)
+        if len(self._steps) >= self._flush_every:
+            self.flush()
+
+    def write_slots(self, sim_time_ns: int, record: SlotSet) -> None:
+        """Buffers a slot set (sent as the argmax `slots` segmentation of its camera)."""
+        self._live()
+        self._perception.append((sim_time_ns, record))
+
+    def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
+        """Buffers affordance predictions (bars and probability series per slot)."""
+        self._live()
+        self._perception.append((sim_time_ns, record))
+
+    def write_latent(self, sim_time_ns: int, record: Latent) -> None:
+        """Buffers a latent (means as series, reconstruction as an image)."""
+        self._live()
+        self._perception.append((sim_time_ns, record))
+
+    def finish(self, summary: EpisodeSummary) -> None:
+        """Sends what is buffered plus the summary, and closes the sink."""
+        self._live()
+        self.flush()
+        rr = self._rr
+        text = (
+            f"**{self.info.task}** seed {self.info.seed}, policy {self.info.policy}: "
+            f"{'success' if summary.success else 'failure'}, reward {summary.reward:g}, "
+            f"{summary.length} steps"
+        )
+        rr.log(
+            "summary",
+            rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN),
+            static=True,
+            recording=self.rec,
+        )
+        self._finished = True
+        self.close()
+
+    def close(self) -> None:
+        """Sends what is buffered and closes the stream (safe to call twice)."""
+        if self._closed:
+            return
+        try:
+            if not self._finished:
+                self.flush()
+            self.rec.flush()
+            self.rec.disconnect()
+        finally:
+            self._closed = True
+
+    def __enter__(self) -> RerunSink:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ columns
+
+    def _index(self, steps: np.ndarray, times_ns: np.ndarray) -> list[object]:
+        rr = self._rr
+        return [
+            rr.TimeColumn("step", sequence=steps),
+            rr.TimeColumn("sim_time", duration=times_ns.astype("timedelta64[ns]")),
+        ]
+
+    def flush(self) -> None:
+        """Sends every buffered row as columns."""
+        if self._steps:
+            self._send_steps(self._steps, self._poses, self._frames)
+            self._steps, self._poses, self._frames = [], [], []
+        if self._perception:
+            self._send_perception(self._perception)
+            self._perception = []
+
+    def _send(self, entity: str, index: list[object], columns: object) -> None:
+        self._rr.send_columns(entity, indexes=index, columns=columns, recording=self.rec)
+
+    def _send_steps(
+        self, steps: list[Step], poses: list[BodyPoses], frames: list[tuple[CameraFrame, ...]]
+    ) -> None:
+        rr = self._rr
+        n = len(steps)
+        idx = self._index(
+            np.array([s.index for s in steps], np.int64),
+            np.array([s.sim_time_ns for s in steps], np.int64),
+        )
+        self._send("reward", idx, rr.Scalars.columns(scalars=np.array([s.reward for s in steps])))
+        for name in sorted({k for s in steps for k in s.reward_terms}):
+            values = np.array([s.reward_terms.get(name, np.nan) for s in steps])
+            self._send(f"reward_terms/{name}", idx, rr.Scalars.columns(scalars=values))
+        positions = np.stack([p.position for p in poses]).astype(np.float32)  # (n, B, 3)
+        quats = _xyzw(np.stack([p.wxyz for p in poses]))  # (n, B, 4)
+        for b, body in enumerate(self.scene.body_names):
+            self._send(
+                f"world/bodies/{body}",
+                idx,
+                rr.Transform3D.columns(translation=positions[:, b], quaternion=quats[:, b]),
+            )
+        for c, cam in enumerate(self.info.cameras):
+            base = f"world/cameras/{cam.name}"
+            fmt = rr.components.ImageFormat
+            rgb = np.stack([f[c].rgb for f in frames])  # (n, H, W, 3)
+            h, w = rgb.shape[1:3]
+            rr.log(
+                f"{base}/rgb",
+                rr.Image.from_fields(
+                    format=fmt(width=w, height=h, color_model="RGB", channel_datatype="U8")
+                ),
+                static=True,
+                recording=self.rec,
+            )
+            self._send(f"{base}/rgb", idx, rr.Image.columns(buffer=rgb.reshape(n, -1)))
+            if all(f[c].depth is not None for f in frames):
+                depth = np.stack([f[c].depth for f in frames]).astype(np.float32)  # (n, H, W)
+                rr.log(
+                    f"{base}/depth",
+                    rr.DepthImage.from_fields(
+                        format=fmt(width=w, height=h, color_model="L", channel_datatype="F32"),
+                        meter=1.0,
+                    ),
+                    static=True,
+                    recording=self.rec,
+                )
+                self._send(f"{base}/depth", idx, rr.DepthImage.columns(buffer=depth.reshape(n, -1)))
+            if all(f[c].segmentation is not None for f in frames):
+                seg = np.stack([f[c].segmentation for f in frames]).astype(np.uint16)
+                rr.log(
+                    f"{base}/segmentation",
+                    rr.SegmentationImage.from_fields(
+                        format=fmt(width=w, height=h, color_model="L", channel_datatype="U16")
+                    ),
+                    static=True,
+                    recording=self.rec,
+                )
+                self._send(
+                    f"{base}/segmentation",
+                    idx,
+                    rr.SegmentationImage.columns(buffer=seg.reshape(n, -1)),
+                )
+        events = [(s.index, s.sim_time_ns, "; ".join(s.events)) for s in steps if s.events]
+        if events:
+            ev = self._index(np.array([e[0] for e in events]), np.array([e[1] for e in events]))
+            self._send("events", ev, rr.TextLog.columns(text=[e[2] for e in events]))
+
+    def _send_perception(
+        self, rows: list[tuple[int, SlotSet | AffordancePrediction | Latent]]
+    ) -> None:
+        rr = self._rr
+        groups: dict[str, list[tuple[int, np.ndarray]]] = {}
+        for t, rec in rows:
+            if isinstance(rec, SlotSet):
+                hard = (np.argmax(rec.masks, axis=0) + SLOT_CLASS_BASE).astype(np.uint16)
+                groups.setdefault(f"world/cameras/{rec.camera}/slots", []).append((t, hard))
+            elif isinstance(rec, AffordancePrediction):
+                for row, sid in enumerate(np.asarray(rec.slot_ids).tolist()):
+                    probs = np.asarray(rec.probabilities[row], np.float64)
+                    groups.setdefault(f"affordance_probs/slot_{sid}", []).append((t, probs))
+                    rr.set_time("step", sequence=self.step_of(t), recording=self.rec)
+                    rr.set_time("sim_time", duration=np.timedelta64(t, "ns"), recording=self.rec)
+                    rr.log(f"affordances/slot_{sid}", rr.BarChart(probs), recording=self.rec)
+            else:
+                groups.setdefault(f"latents/{rec.name}/mean", []).append(
+                    (t, np.asarray(rec.mean, np.float64))
+                )
+                if rec.reconstruction is not None:
+                    img = np.asarray(rec.reconstruction)
+                    if img.dtype != np.uint8:
+                        img = np.clip(img * 255.0, 0, 255).astype(np.uint8)
+                    groups.setdefault(f"latents/{rec.name}/reconstruction", []).append((t, img))
+        for entity, items in groups.items():
+            times = np.array([t for t, _ in items], np.int64)
+            idx = self._index(np.array([self.step_of(int(t)) for t in times], np.int64), times)
+            data = np.stack([v for _, v in items])
+            n = len(items)
+            if entity.endswith("/slots"):
+                h, w = data.shape[1:3]
+                rr.log(
+                    entity,
+                    rr.SegmentationImage.from_fields(
+                        format=rr.components.ImageFormat(
+                            width=w, height=h, color_model="L", channel_datatype="U16"
+                        ),
+                        opacity=0.5,
+                    ),
+                    static=True,
+                    recording=self.rec,
+                )
+                self._send(entity, idx, rr.SegmentationImage.columns(buffer=data.reshape(n, -1)))
+            elif entity.endswith("/reconstruction"):
+                h, w = data.shape[1:3]
+                model = "RGB" if data.ndim == 4 and data.shape[-1] == 3 else "L"
+                rr.log(
+                    entity,
+                    rr.Image.from_fields(
+                        format=rr.components.ImageFormat(
+                            width=w, height=h, color_model=model, channel_datatype="U8"
+                        )
+                    ),
+                    static=True,
+                    recording=self.rec,
+                )
+                self._send(entity, idx, rr.Image.columns(buffer=data.reshape(n, -1)))
+            else:
+                width = data.shape[1]
+                cols = rr.Scalars.columns(scalars=data.reshape(-1)).partition([width] * n)
+                self._send(entity, idx, cols)
+
+    def step_of(self, sim_time_ns: int) -> int:
+        """Step index of a simulation time written by `write_step` (else the latest step)."""
+        return self._time_to_step.get(sim_time_ns, self._last_step)
+
+
+def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    normals = np.zeros_like(v)
+    if len(f):
+        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        for j in range(3):
+            np.add.at(normals, f[:, j], fn)
+    norm = np.linalg.norm(normals, axis=1, keepdims=True)
+    return (normals / np.where(norm > 0, norm, 1.0)).astype(np.float32)

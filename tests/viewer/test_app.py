@@ -1,0 +1,124 @@
+"""The viewer server without a browser: per-step posing, panels, compare, errors."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import POUR, REPO_ROOT
+
+from analysis.replay import open_episode
+from viewer.app import ViewerApp
+from viewer.errors import EpisodeSelectionError, PortInUseError
+
+
+@pytest.fixture()
+def app(perception_run: Path) -> ViewerApp:
+    with ViewerApp([perception_run, POUR], port=0) as viewer:
+        yield viewer
+
+
+def test_scene_follows_the_recorded_poses(app: ViewerApp) -> None:
+    assert app.a is not None
+    with open_episode(app.a.ep.path) as ep:
+        for step in (0, 37, 80, 37):
+            app.set_step(step)
+            poses = ep.poses(step)
+            i = ep.body_names.index("panda0_link7")
+            assert np.allclose(app.a.body_position("panda0_link7"), poses.position[i])
+            assert app.current_step == step
+    app.set_step(10_000)  # clamped to the last step
+    assert app.current_step == app.a.num_steps - 1
+
+
+def test_perception_panels_and_plots_when_present(app: ViewerApp) -> None:
+    assert app.a is not None and app.a.has_slots and app.a.latent_names == ["mlp_vae"]
+    assert "slots" in app.mode.options
+    titles = [p.handle.title for p in app._plots]
+    assert titles == ["reward", "FG-ARI per frame", "affordances, slot 0", "latent mlp_vae means"]
+    assert app.series_a is not None and app.series_a.mean_fg_ari is not None
+    assert 0.5 < app.series_a.mean_fg_ari <= 1.0  # the synthetic masks follow the true ids
+    assert "FG-ARI" in app.table.content
+    app.set_mode("slots")
+    app.set_step(20)
+    assert app.a._panels["front"].image.shape[0] == 4 * 48  # the labelled overlay
+    assert app.a._recon["mlp_vae"].visible
+
+
+def test_panels_hidden_without_perception(app: ViewerApp) -> None:
+    app.load("pour/episode_0001")
+    assert app.a is not None and not app.a.has_slots
+    assert "slots" not in app.mode.options
+    assert [p.handle.title for p in app._plots] == ["reward"]
+    assert app.a._recon == {}
+
+
+def test_compare_places_b_beside_and_syncs(app: ViewerApp) -> None:
+    app.compare("pour/episode_0001")
+    assert app.b is not None
+    app.set_step(50)
+    assert app.b.step == 50
+    assert app.b._root.position[1] > 1.0
+    assert "reward (pour/episode_0001)" in app._plots[0]._labels
+    assert app.compare_pick.value == "pour/episode_0001"
+    app.compare(None)
+    assert app.b is None
+
+
+def test_time_jump_and_bad_selection(perception_run: Path) -> None:
+    with ViewerApp([perception_run], port=0, time_s=4.0) as viewer:
+        assert viewer.current_step == 40
+    with pytest.raises(EpisodeSelectionError, match="outside the episode"):
+        ViewerApp([perception_run], port=0, time_s=1e6)
+    with pytest.raises(EpisodeSelectionError, match="no such episode"):
+        ViewerApp([perception_run], port=0, episode="episode_0042")
+
+
+def test_port_in_use_is_refused(perception_run: Path) -> None:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.listen()
+        port = sock.getsockname()[1]
+        with pytest.raises(PortInUseError, match=f"port {port}"):
+            ViewerApp([perception_run], port=port)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pipelines.cli",
+                "view",
+                str(perception_run),
+                "--port",
+                str(port),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=REPO_ROOT,
+        )
+    assert proc.returncode == 1
+    assert proc.stderr.strip().count("\n") == 0, proc.stderr
+    assert "already in use" in proc.stderr
+
+
+def test_nothing_outside_the_client_is_served(app: ViewerApp) -> None:
+    assert app.host == "127.0.0.1"
+    for path in (
+        "/../../../../etc/passwd",
+        "/%2e%2e/%2e%2e/etc/passwd",
+        f"/{(POUR / 'run.json').as_posix()}",
+        "/recordings/pour/run.json",
+    ):
+        try:
+            with urllib.request.urlopen(app.url.rstrip("/") + path, timeout=10) as resp:
+                body = resp.read()
+        except urllib.error.HTTPError as err:
+            assert err.code in (403, 404)
+            continue
+        assert b"root:" not in body and b'"episodes"' not in body

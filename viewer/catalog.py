@@ -1,0 +1,234 @@
+"""The episode browser's data: every episode of the given runs, with its facts or its damage.
+
+Only the run folders given on the command line are listed, and only their episode files
+are ever opened. A damaged file is listed (with the reason) instead of stopping the viewer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from analysis.errors import AnalysisError
+from analysis.replay import Episode, open_episode, open_run
+from recorder.errors import RecorderError
+from viewer.errors import EpisodeSelectionError
+
+SORT_KEYS: tuple[str, ...] = ("episode", "task", "seed", "policy", "success", "reward", "length")
+"""Columns the browser can sort by."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeEntry:
+    """One row of the episode browser.
+
+    Attributes:
+        key: Unique label, "<run folder name>/<episode file stem>".
+        path: The episode file (inside one of the given runs).
+        status: "complete", "incomplete" (never finished) or "damaged".
+        task: Task name ("" when damaged).
+        seed: Episode seed (-1 when damaged).
+        policy: Policy name.
+        encoder: Perception encoder, "" if none.
+        success: Outcome, None if the episode never finished.
+        reward: Final reward, None if unknown.
+        length: Number of recorded steps.
+        fg_ari: Mean foreground ARI of the slot masks, None when not computed.
+        error: Why the episode is damaged ("" otherwise).
+    """
+
+    key: str
+    path: Path
+    status: str
+    task: str = ""
+    seed: int = -1
+    policy: str = ""
+    encoder: str = ""
+    success: bool | None = None
+    reward: float | None = None
+    length: int = 0
+    fg_ari: float | None = None
+    error: str = ""
+
+    @property
+    def loadable(self) -> bool:
+        """True unless the episode is damaged."""
+        return self.status != "damaged"
+
+    def row(self) -> str:
+        """Lower-case text of the row, what the filter matches against."""
+        outcome = {True: "success", False: "failure", None: "unfinished"}[self.success]
+        return " ".join(
+            str(v)
+            for v in (
+                self.key,
+                self.status,
+                self.task,
+                self.seed,
+                self.policy,
+                self.encoder,
+                outcome,
+                self.error,
+            )
+        ).lower()
+
+
+def _entry(path: Path, run_name: str) -> EpisodeEntry:
+    key = f"{run_name}/{path.name.split('.')[0]}"
+    try:
+        with open_episode(path) as ep:
+            return entry_from_episode(ep, key)
+    except (RecorderError, AnalysisError, OSError) as err:
+        return EpisodeEntry(key=key, path=path, status="damaged", error=str(err).splitlines()[0])
+
+
+def entry_from_episode(ep: Episode, key: str) -> EpisodeEntry:
+    """Returns the browser row of an open episode."""
+    s = ep.summary
+    return EpisodeEntry(
+        key=key,
+        path=ep.path,
+        status="complete" if ep.complete else "incomplete",
+        task=ep.info.task,
+        seed=ep.info.seed,
+        policy=ep.info.policy,
+        encoder=ep.info.encoder or "",
+        success=None if s is None else s.success,
+        reward=None if s is None else s.reward,
+        length=ep.num_steps,
+        fg_ari=None,  # filled in by `Catalog.set_fg_ari` once the episode is loaded
+    )
+
+
+class Catalog:
+    """Every episode of the given run folders, in folder then file order.
+
+    Args:
+        runs: Run folders (each opened with `analysis.replay.open_run`).
+
+    Raises:
+        PathNotFoundError, NotARunError, ManifestError: A folder is not a usable run.
+    """
+
+    def __init__(self, runs: Sequence[str | os.PathLike[str]]) -> None:
+        self.runs = [Path(r).resolve() for r in runs]
+        names = [r.name for r in self.runs]
+        entries: list[EpisodeEntry] = []
+        for root, name in zip(self.runs, names, strict=True):
+            run = open_run(root)
+            label = name if names.count(name) == 1 else str(root)
+            for p in [*run.episode_paths, *run.incomplete_paths]:
+                entries.append(_entry(p, label))
+        self.entries: tuple[EpisodeEntry, ...] = tuple(entries)
+
+    def get(self, key: str) -> EpisodeEntry:
+        """Returns the entry with this key."""
+        for e in self.entries:
+            if e.key == key:
+                return e
+        raise EpisodeSelectionError(f"no episode {key!r} among the given runs")
+
+    def set_fg_ari(self, key: str, value: float) -> None:
+        """Records an episode's mean FG-ARI (computed when it is loaded) for its row."""
+        self.entries = tuple(
+            dataclasses.replace(e, fg_ari=value) if e.key == key else e for e in self.entries
+        )
+
+    def allows(self, path: str | os.PathLike[str]) -> bool:
+        """True if `path` is one of the listed episode files (nothing else is ever opened)."""
+        resolved = Path(path).resolve()
+        return any(e.path.resolve() == resolved for e in self.entries)
+
+    def select(self, spec: str | None) -> EpisodeEntry:
+        """Resolves `--episode`: an index, a file name or stem, or a "run/stem" key.
+
+        Without a spec, the first loadable episode.
+
+        Raises:
+            EpisodeSelectionError: Nothing matches, or only a damaged episode does.
+        """
+        loadable = [e for e in self.entries if e.loadable]
+        if not loadable:
+            raise EpisodeSelectionError("none of the given runs has a readable episode")
+        if spec is None:
+            return loadable[0]
+        matches = [
+            e for e in self.entries if spec in (e.key, e.path.name, e.path.name.split(".")[0])
+        ]
+        if not matches and spec.isdigit():
+            idx = int(spec)
+            matches = [e for e in self.entries if e.path.name.split(".")[0] == f"episode_{idx:04d}"]
+            if not matches and idx < len(self.entries):
+                matches = [self.entries[idx]]
+        if not matches:
+            raise EpisodeSelectionError(
+                f"--episode {spec!r}: no such episode; choose from {[e.key for e in self.entries]}"
+            )
+        if not matches[0].loadable:
+            raise EpisodeSelectionError(f"--episode {spec!r} is damaged: {matches[0].error}")
+        return matches[0]
+
+    def view(
+        self, *, filter_text: str = "", sort_key: str = "episode", descending: bool = False
+    ) -> list[EpisodeEntry]:
+        """Entries matching every word of `filter_text`, sorted by one of `SORT_KEYS`."""
+        words = filter_text.lower().split()
+        rows = [e for e in self.entries if all(w in e.row() for w in words)]
+        if sort_key not in SORT_KEYS:
+            raise ValueError(f"sort key must be one of {SORT_KEYS}, got {sort_key!r}")
+
+        def key(e: EpisodeEntry) -> tuple[int, object]:
+            value = {
+                "episode": e.key,
+                "task": e.task,
+                "seed": e.seed,
+                "policy": e.policy,
+                "success": e.success,
+                "reward": e.reward,
+                "length": e.length,
+            }[sort_key]
+            return (value is None, value if value is not None else 0)
+
+        ordered = sorted(rows, key=key, reverse=descending)
+        return ordered
+
+
+def _fmt(value: object) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.3g}"
+    return str(value)
+
+
+def markdown_table(entries: Sequence[EpisodeEntry]) -> str:
+    """Renders entries as a markdown table (the browser's list); damaged rows say why."""
+    with_ari = any(e.fg_ari is not None for e in entries)
+    head = ["episode", "task", "seed", "policy / encoder", "success", "reward", "len"]
+    if with_ari:
+        head.append("FG-ARI")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for e in entries:
+        if not e.loadable:
+            cells = [e.key, f"**damaged**: {e.error[:80]}", "", "", "", "", ""]
+        else:
+            mark = "" if e.status == "complete" else " (incomplete)"
+            cells = [
+                e.key + mark,
+                e.task,
+                _fmt(e.seed),
+                e.policy + (f" / {e.encoder}" if e.encoder else ""),
+                _fmt(e.success),
+                _fmt(e.reward),
+                _fmt(e.length),
+            ]
+        if with_ari:
+            cells.append(_fmt(e.fg_ari))
+        lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
+    if not entries:
+        lines.append("| (no episode matches) |" + " |" * (len(head) - 1))
+    return "\n".join(lines)

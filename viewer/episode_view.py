@@ -1,0 +1,194 @@
+"""One episode in the viewer: its 3D scene nodes and image panels, posed at any step.
+
+The scene is rebuilt from the recording alone (`viewer.meshes`); `show(step)` is the
+whole per-step update (body poses, frustum images, panels), sent as one atomic batch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+import viser
+
+from analysis.replay import Episode
+from recorder.records import CameraFrame
+from viewer import overlay
+from viewer.meshes import SceneMeshes, extract_meshes
+
+ImageMode = Literal["rgb", "segmentation", "depth", "slots"]
+IMAGE_MODES: tuple[str, ...] = ("rgb", "segmentation", "depth", "slots")
+"""What the camera panels show."""
+
+
+def _rgb255(rgba: tuple[float, float, float, float]) -> tuple[int, int, int]:
+    return (int(rgba[0] * 255), int(rgba[1] * 255), int(rgba[2] * 255))
+
+
+class EpisodeView:
+    """The scene nodes and GUI panels of one open episode.
+
+    Args:
+        server: The viser server.
+        ep: The open episode (the view closes it in `remove`).
+        gui: Folder the camera panels go into.
+        root: Scene-tree prefix of this episode's nodes, e.g. "/a".
+        offset: (3,) world translation of the whole episode (to place a second one beside).
+        meshes: The scene's meshes, if already extracted.
+    """
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        ep: Episode,
+        gui: viser.GuiApi,
+        *,
+        root: str,
+        offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        meshes: SceneMeshes | None = None,
+    ) -> None:
+        self.server = server
+        self.ep = ep
+        self.root = root
+        self.meshes = meshes if meshes is not None else extract_meshes(ep.scene)
+        self.num_steps = ep.num_steps
+        self.has_slots = ep.topics().get("/perception/slots") is not None
+        self.has_affordances = ep.topics().get("/perception/affordances") is not None
+        self.latent_names = ep.latent_names()
+        self.step = -1
+        self._lut = overlay.segmentation_lut(ep.info.objects)
+        self._body_index = {name: i for i, name in enumerate(ep.body_names)}
+        scene = server.scene
+        self._root = scene.add_frame(root, show_axes=False, position=offset)
+        self._nodes: list[viser.SceneNodeHandle] = [self._root]
+        lo, hi = self.meshes.bounds
+        self._nodes.append(
+            scene.add_grid(
+                f"{root}/floor",
+                width=float(hi[0] - lo[0]) + 1.0,
+                height=float(hi[1] - lo[1]) + 1.0,
+                position=((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, self.meshes.floor_z),
+                cell_size=0.1,
+                section_size=0.5,
+            )
+        )
+        self._bodies: dict[str, viser.FrameHandle] = {}
+        for part in self.meshes.parts:
+            if part.body is None:
+                parent = f"{root}/static"
+            else:
+                parent = f"{root}/bodies/{part.body}"
+                if part.body not in self._bodies:
+                    frame = scene.add_frame(parent, show_axes=False)
+                    self._bodies[part.body] = frame
+                    self._nodes.append(frame)
+            self._nodes.append(
+                scene.add_mesh_simple(
+                    f"{parent}/{part.name.rsplit('/', 1)[-1]}",
+                    part.vertices,
+                    part.faces,
+                    color=_rgb255(part.rgba),
+                    opacity=None if part.rgba[3] >= 1 else part.rgba[3],
+                )
+            )
+        self._frustums: dict[str, viser.CameraFrustumHandle] = {}
+        for cam in ep.info.cameras:
+            fov = 2 * math.atan2(cam.height / 2, cam.fy)
+            self._frustums[cam.name] = scene.add_camera_frustum(
+                f"{root}/cameras/{cam.name}",
+                fov=fov,
+                aspect=cam.width / cam.height,
+                scale=0.12,
+                thickness=0.004,
+                color=(40, 40, 40),
+                image=np.zeros((cam.height, cam.width, 3), np.uint8),
+                wxyz=cam.wxyz,
+                position=cam.position,
+            )
+            self._nodes.append(self._frustums[cam.name])
+        self._panels: dict[str, viser.GuiImageHandle] = {}
+        self._recon: dict[str, viser.GuiImageHandle] = {}
+        with gui.add_folder(f"Cameras {ep.path.name}", expand_by_default=True) as folder:
+            self._folder = folder
+            for cam in ep.info.cameras:
+                self._panels[cam.name] = server.gui.add_image(
+                    np.zeros((cam.height, cam.width, 3), np.uint8),
+                    label=cam.name,
+                    format="jpeg",
+                    jpeg_quality=92,
+                )
+            for name in self.latent_names:
+                self._recon[name] = server.gui.add_image(
+                    np.zeros((8, 17, 3), np.uint8),
+                    label=f"VAE {name}: input | reconstruction",
+                    format="png",
+                    visible=False,
+                )
+        self.mode: str = "rgb"
+
+    # ------------------------------------------------------------------ per step
+
+    def _panel_image(self, frame: CameraFrame, step: int) -> np.ndarray:
+        if self.mode == "segmentation" and frame.segmentation is not None:
+            return overlay.colorize_segmentation(frame.segmentation, self._lut)
+        if self.mode == "depth" and frame.depth is not None:
+            return overlay.colorize_depth(frame.depth)
+        if self.mode == "slots" and self.has_slots:
+            slots = self.ep.slots(step=step)
+            if slots is not None and slots.camera == frame.camera:
+                aff = self.ep.affordances(step=step) if self.has_affordances else None
+                return overlay.slot_overlay(frame.rgb, slots, aff)
+        return frame.rgb
+
+    def show(self, step: int) -> None:
+        """Poses every body and updates every image for a step (clamped to this episode)."""
+        step = min(max(int(step), 0), self.num_steps - 1)
+        if step == self.step:
+            return
+        self.step = step
+        poses = self.ep.poses(step)
+        frames = {cam.name: self.ep.frame(cam.name, step=step) for cam in self.ep.info.cameras}
+        with self.server.atomic():
+            for name, handle in self._bodies.items():
+                i = self._body_index[name]
+                handle.position = poses.position[i]
+                handle.wxyz = poses.wxyz[i]
+            for name, frame in frames.items():
+                self._frustums[name].image = frame.rgb
+                self._panels[name].image = overlay.upscale(self._panel_image(frame, step))
+            for name, handle in self._recon.items():
+                lat = self.ep.latent(name, step=step)
+                if lat is None or lat.reconstruction is None:
+                    handle.visible = False
+                    continue
+                first = next(iter(frames.values()))
+                handle.image = overlay.upscale(overlay.side_by_side(first.rgb, lat.reconstruction))
+                handle.visible = True
+
+    def set_mode(self, mode: str) -> None:
+        """Switches what the camera panels show and redraws the current step.
+
+        Photos go as JPEG (cheap to encode); label images (segmentation, slots) as PNG,
+        whose hard edges and text JPEG would smear.
+        """
+        self.mode = mode
+        for panel in self._panels.values():
+            panel.format = "png" if mode in ("segmentation", "slots") else "jpeg"
+        step, self.step = self.step, -1
+        self.show(max(step, 0))
+
+    def place(self, offset: tuple[float, float, float]) -> None:
+        """Moves the whole episode (scene and cameras) by a world translation."""
+        self._root.position = offset
+
+    def body_position(self, name: str) -> np.ndarray:
+        """(3,) position last sent for a body (for tests)."""
+        return np.asarray(self._bodies[name].position)
+
+    def remove(self) -> None:
+        """Removes every node and panel and closes the episode."""
+        for node in reversed(self._nodes):
+            node.remove()
+        self._folder.remove()
+        self.ep.close()

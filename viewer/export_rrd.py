@@ -1,0 +1,122 @@
+"""`rolldeck export-rrd`: replay recorded episodes into a native Rerun `.rrd` file.
+
+Reads only through `analysis.replay` and writes only through `recorder.rerun_sink.RerunSink`
+(columnar `send_columns`). The meshes come from the recording's own MJCF (`viewer.meshes`).
+A run folder's episodes become one recording each, merged into one file by the `rerun` CLI
+that ships with rerun-sdk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from analysis.replay import Episode, open_episode, open_run
+from viewer.errors import ExportError
+from viewer.meshes import extract_meshes
+
+
+@dataclasses.dataclass(frozen=True)
+class ExportResult:
+    """What an export wrote.
+
+    Attributes:
+        episodes: Number of episodes exported.
+        steps: Total number of steps.
+    """
+
+    episodes: int
+    steps: int
+
+
+def export_episode(ep: Episode, output: str | os.PathLike[str]) -> int:
+    """Writes one episode to `output` (.rrd) and returns its number of steps."""
+    from recorder.rerun_sink import RerunSink
+
+    parts = extract_meshes(ep.scene).parts
+    rid = f"{ep.path.parent.name}/{ep.path.name.split('.')[0]}"
+    n = 0
+    cams = [c.name for c in ep.info.cameras]
+    with RerunSink(
+        ep.info, ep.scene, mode="save", path=output, meshes=parts, recording_id=rid, flush_every=250
+    ) as sink:
+        frame_iters = [ep.iter_frames(c) for c in cams]
+        for i, step in enumerate(ep.steps()):
+            frames = tuple(next(it)[1] for it in frame_iters)
+            sink.write_step(step, ep.poses(i), frames)
+            n += 1
+        for t, slots in ep.iter_slots():
+            sink.write_slots(t, slots)
+        for t, aff in ep.iter_affordances():
+            sink.write_affordances(t, aff)
+        for name in ep.latent_names():
+            for t, lat in ep.iter_latents(name):
+                sink.write_latent(t, lat)
+        if ep.summary is not None:
+            sink.finish(ep.summary)
+    return n
+
+
+def _rerun_cli() -> str:
+    found = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not Path(found).exists():
+        raise ExportError("the `rerun` command of rerun-sdk is not on PATH (needed to merge)")
+    return found
+
+
+def export_rrd(
+    path: str | os.PathLike[str], output: str | os.PathLike[str], *, episode: str | None = None
+) -> ExportResult:
+    """Exports an episode file, or every episode (or `episode`) of a run folder, to one .rrd.
+
+    Raises:
+        ExportError: The output cannot be written, or `episode` is not in the run.
+        PathNotFoundError, NotARunError, NotAnEpisodeError, CorruptEpisodeError: Bad input.
+    """
+    path, output = Path(path), Path(output)
+    if output.suffix != ".rrd":
+        raise ExportError(f"{output}: the output must end in .rrd")
+    if not output.parent.is_dir():
+        raise ExportError(f"{output.parent}: no such folder for the output")
+    if path.is_dir():
+        run = open_run(path)
+        paths = run.episode_paths
+        if episode is not None:
+            paths = [p for p in paths if episode in (p.name, p.name.split(".")[0])]
+            if not paths and episode.isdigit():
+                paths = [
+                    p for p in run.episode_paths if p.name == f"episode_{int(episode):04d}.mcap"
+                ]
+            if not paths:
+                raise ExportError(f"{path}: no finished episode {episode!r}")
+        if not paths:
+            raise ExportError(f"{path}: the run has no finished episode to export")
+    else:
+        paths = [path]
+    if len(paths) == 1:
+        with open_episode(paths[0]) as ep:
+            return ExportResult(1, export_episode(ep, output))
+    steps = 0
+    with tempfile.TemporaryDirectory(prefix="rolldeck-rrd-", dir=output.parent) as tmp:
+        parts = []
+        for p in paths:
+            part = Path(tmp) / (p.name.split(".")[0] + ".rrd")
+            with open_episode(p) as ep:
+                steps += export_episode(ep, part)
+            parts.append(str(part))
+        proc = subprocess.run(
+            [_rerun_cli(), "rrd", "merge", *parts, "-o", str(output)],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "RERUN_ANALYTICS": "off"},
+            check=False,
+        )
+        if proc.returncode != 0:
+            last = (proc.stderr.strip().splitlines() or ["unknown error"])[-1]
+            raise ExportError(f"rerun rrd merge failed: {last}")
+    return ExportResult(len(paths), steps)

@@ -1,0 +1,269 @@
+"""Pixels of the image panels: segmentation colours, slot-mask overlays and their labels.
+
+Pure numpy/Pillow functions, so they are unit-tested without a browser. Colours are
+stable: a segmentation id always gets its object's recorded colour, and slot `k` always
+gets `SLOT_PALETTE[k]`, in every frame and every episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from recorder.records import (
+    AFFORDANCES,
+    BACKGROUND_ID,
+    ROBOT_ID,
+    TABLE_ID,
+    AffordancePrediction,
+    ObjectInfo,
+    SlotSet,
+)
+
+SLOT_PALETTE: np.ndarray = np.array(
+    [
+        (230, 25, 75),
+        (60, 180, 75),
+        (255, 225, 25),
+        (0, 130, 200),
+        (245, 130, 48),
+        (145, 30, 180),
+        (70, 240, 240),
+        (240, 50, 230),
+        (210, 245, 60),
+        (250, 190, 212),
+        (0, 128, 128),
+        (170, 110, 40),
+    ],
+    np.uint8,
+)
+"""(12, 3) RGB of slot k (mod 12): distinct, and the same in every frame."""
+
+_FIXED_IDS = {BACKGROUND_ID: (30, 30, 34), TABLE_ID: (158, 133, 102), ROBOT_ID: (200, 200, 205)}
+MIN_LABEL_AREA = 0.004
+"""A slot whose hard mask covers less than this fraction of the image gets no label."""
+
+
+def segmentation_lut(objects: Sequence[ObjectInfo]) -> np.ndarray:
+    """Returns a (N, 3) uint8 colour table indexed by segmentation id.
+
+    Ids 0-2 get fixed colours (background, table, robot); each object its recorded rgba.
+    """
+    top = max([o.instance_id for o in objects] + [ROBOT_ID])
+    lut = np.zeros((max(top + 1, 256), 3), np.uint8)
+    for k in range(len(lut)):
+        lut[k] = SLOT_PALETTE[k % len(SLOT_PALETTE)]
+    for k, rgb in _FIXED_IDS.items():
+        lut[k] = rgb
+    for o in objects:
+        lut[o.instance_id] = np.clip(np.asarray(o.rgba[:3]) * 255.0, 0, 255).astype(np.uint8)
+    return lut
+
+
+def colorize_segmentation(seg: np.ndarray, lut: np.ndarray) -> np.ndarray:
+    """Maps (H, W) uint16 ids to (H, W, 3) uint8 colours (ids past the table wrap)."""
+    return lut[np.minimum(seg, len(lut) - 1)]
+
+
+def colorize_depth(depth: np.ndarray) -> np.ndarray:
+    """Maps (H, W) float32 metres (0 = nothing hit) to a (H, W, 3) uint8 grey ramp."""
+    valid = depth > 0
+    out = np.zeros(depth.shape + (3,), np.uint8)
+    if valid.any():
+        lo, hi = float(depth[valid].min()), float(depth[valid].max())
+        norm = (hi - depth) / max(hi - lo, 1e-6)
+        grey = (40 + 215 * np.clip(norm, 0, 1)).astype(np.uint8)
+        out[valid] = grey[valid, None]
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class SlotLabel:
+    """Where one slot's label goes.
+
+    Attributes:
+        slot: Slot index.
+        x: Column of the mask's centre of mass, pixels of the mask image.
+        y: Row of the centre of mass.
+        area: Fraction of the image the slot's hard mask covers.
+        text: The label (affordance names), "" when unknown.
+    """
+
+    slot: int
+    x: float
+    y: float
+    area: float
+    text: str
+
+
+def hard_assignment(masks: np.ndarray) -> np.ndarray:
+    """Returns the (H, W) int index of the strongest slot of (K, H, W) soft masks."""
+    return np.argmax(masks, axis=0)
+
+
+def slot_centroids(masks: np.ndarray) -> list[tuple[int, float, float, float]]:
+    """Returns (slot, x, y, area) for every slot whose hard mask is non-empty.
+
+    The centre of mass is weighted by the soft mask over the pixels the slot wins.
+    """
+    k_count, h, w = masks.shape
+    hard = hard_assignment(masks)
+    yy, xx = np.mgrid[0:h, 0:w]
+    out = []
+    for k in range(k_count):
+        region = hard == k
+        if not region.any():
+            continue
+        wts = masks[k] * region
+        total = float(wts.sum())
+        if total <= 0:
+            continue
+        out.append(
+            (
+                k,
+                float((wts * xx).sum() / total),
+                float((wts * yy).sum() / total),
+                float(region.mean()),
+            )
+        )
+    return out
+
+
+def affordance_text(probabilities: np.ndarray, *, threshold: float = 0.5) -> str:
+    """Names of the affordances at or above `threshold` (else the most likely one)."""
+    names = [AFFORDANCES[i] for i, p in enumerate(probabilities) if p >= threshold]
+    if not names:
+        names = [AFFORDANCES[int(np.argmax(probabilities))] + "?"]
+    return ", ".join(names)
+
+
+def slot_labels(slots: SlotSet, affordances: AffordancePrediction | None) -> list[SlotLabel]:
+    """Returns a label for every visible slot: its affordance names at its centre of mass."""
+    by_slot: dict[int, np.ndarray] = {}
+    if affordances is not None:
+        for row, sid in enumerate(np.asarray(affordances.slot_ids).tolist()):
+            by_slot[int(sid)] = affordances.probabilities[row]
+    labels = []
+    for k, x, y, area in slot_centroids(slots.masks):
+        if area < MIN_LABEL_AREA:
+            continue
+        text = affordance_text(by_slot[k]) if k in by_slot else ""
+        labels.append(SlotLabel(slot=k, x=x, y=y, area=area, text=text))
+    return labels
+
+
+def place_labels(
+    centres: Sequence[tuple[float, float]],
+    sizes: Sequence[tuple[int, int]],
+    image_size: tuple[int, int],
+) -> list[tuple[float, float]]:
+    """Top-left corners for text boxes centred on `centres`, kept inside the image.
+
+    A box that would overlap an earlier one moves to the nearest row where it overlaps
+    none (it stays put only if no row is free), so labels of nearby masks stay readable.
+
+    Args:
+        centres: (x, y) where each label should be centred, pixels.
+        sizes: (width, height) of each label's text box.
+        image_size: (width, height) of the image.
+    """
+    width, height = image_size
+    placed: list[tuple[float, float, float, float]] = []
+    out = []
+    for (cx, cy), (tw, th) in zip(centres, sizes, strict=True):
+        x = min(max(cx - tw / 2, 1.0), max(width - tw - 1.0, 1.0))
+        top = max(height - th - 1.0, 1.0)
+        y0 = min(max(cy - th / 2, 1.0), top)
+        # Every row from the wanted one outwards; the first whose box overlaps nothing.
+        rows = sorted(np.arange(1.0, top + 1.0), key=lambda r: (abs(r - y0), r))
+        y = next(
+            (
+                float(r)
+                for r in [y0, *rows]
+                if not any(
+                    x < bx1 and x + tw > bx0 and r < by1 and r + th > by0
+                    for bx0, by0, bx1, by1 in placed
+                )
+            ),
+            y0,
+        )
+        placed.append((x, y, x + tw, y + th))
+        out.append((x, y))
+    return out
+
+
+def upscale(img: np.ndarray, *, min_width: int = 192) -> np.ndarray:
+    """Enlarges an image by an integer factor (nearest) so it is at least `min_width` wide."""
+    factor = max(1, -(-min_width // img.shape[1]))
+    if factor == 1:
+        return img
+    return np.repeat(np.repeat(img, factor, axis=0), factor, axis=1)
+
+
+def _resize(img: np.ndarray, h: int, w: int) -> np.ndarray:
+    if img.shape[:2] == (h, w):
+        return img
+    return np.asarray(Image.fromarray(img).resize((w, h), Image.Resampling.NEAREST))
+
+
+def slot_overlay(
+    rgb: np.ndarray,
+    slots: SlotSet,
+    affordances: AffordancePrediction | None,
+    *,
+    alpha: float = 0.55,
+    scale: int | None = None,
+) -> np.ndarray:
+    """Draws the slot masks over an image, with affordance names at each mask's centre.
+
+    Args:
+        rgb: (H, W, 3) uint8 camera image.
+        slots: The slot set; masks (K, h, w) may be of another size than the image.
+        affordances: Per-slot predictions to label the masks with, or None.
+        alpha: Opacity of the mask colours.
+        scale: Upscaling factor of the result, so labels are legible on small frames
+            (default: the smallest giving at least 192 px width).
+
+    Returns:
+        (H * scale, W * scale, 3) uint8.
+    """
+    h, w = rgb.shape[:2]
+    if scale is None:
+        scale = max(1, -(-192 // w))
+    hard = hard_assignment(slots.masks)
+    colours = SLOT_PALETTE[hard % len(SLOT_PALETTE)]  # (h, w, 3)
+    colours = _resize(colours, h, w)
+    blended = (rgb.astype(np.float32) * (1 - alpha) + colours.astype(np.float32) * alpha).astype(
+        np.uint8
+    )
+    big = Image.fromarray(blended).resize((w * scale, h * scale), Image.Resampling.NEAREST)
+    draw = ImageDraw.Draw(big)
+    font = ImageFont.load_default(size=max(10, 3 * scale))
+    sy, sx = h * scale / slots.masks.shape[1], w * scale / slots.masks.shape[2]
+    labels = [lb for lb in slot_labels(slots, affordances) if lb.text]
+    labels.sort(key=lambda lb: -lb.area)  # big regions first, small objects drawn on top
+    sizes = []
+    for label in labels:
+        x0, y0, x1, y1 = draw.textbbox((0, 0), label.text, font=font)
+        sizes.append((x1 - x0, y1 - y0))
+    centres = [(lb.x * sx + sx / 2, lb.y * sy + sy / 2) for lb in labels]
+    boxes = place_labels(centres, sizes, (w * scale, h * scale))
+    for label, (bx, by) in zip(labels, boxes, strict=True):
+        draw.text(
+            (bx, by), label.text, font=font, fill=(255, 255, 255), stroke_width=2, stroke_fill=0
+        )
+    return np.asarray(big)
+
+
+def side_by_side(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Places two images next to each other at the left image's height (uint8 RGB)."""
+    if right.dtype != np.uint8:
+        right = np.clip(right * (255.0 if right.max() <= 1.0 else 1.0), 0, 255).astype(np.uint8)
+    if right.ndim == 2:
+        right = np.repeat(right[..., None], 3, axis=-1)
+    right = _resize(right[..., :3], left.shape[0], left.shape[1])
+    gap = np.full((left.shape[0], 2, 3), 255, np.uint8)
+    return np.concatenate([left[..., :3], gap, right], axis=1)
