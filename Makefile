@@ -28,10 +28,15 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 fixtures: $(STAMP)
-	$(PY) recordings/regenerate.py
+	$(PY) recordings/regenerate.py --force
+	$(PY) -m pipelines.cli regress --update recordings/
 
 bench: $(STAMP)
 	$(PY) bench/sim_bench.py
+	$(PY) bench/recorder_bench.py
+	$(PY) bench/models_bench.py
+	$(PY) bench/report_bench.py
+	$(PY) bench/viewer_bench.py
 
 clean-venv:
 	rm -rf $(VENV)

@@ -1,6 +1,7 @@
-"""`make demo`: record a few expert episodes of each task, then summarise them.
+"""`make demo`: record expert episodes of each task (the pour run with perception outputs
+from the shipped checkpoints), write a report and a Rerun file, then serve the viewer.
 
-Each run goes to a new folder under --out (never overwriting an earlier demo).
+Everything goes to a new folder under --out (an earlier demo is never overwritten).
 """
 
 from __future__ import annotations
@@ -10,9 +11,11 @@ import pathlib
 import sys
 
 from pipelines import cli
+from pipelines.encoders import DEFAULTS
 
 DEMO_RUNS: tuple[tuple[str, list[str]], ...] = (
-    ("pour", ["--task", "pour", "--episodes", "3", "--seed", "0"]),
+    ("pour", ["--task", "pour", "--episodes", "4", "--seed", "0", "--camera", "front",
+              "--camera", "top", "--camera", "close"]),
     ("push-1obj", ["--task", "push", "--objects", "1", "--episodes", "2", "--seed", "0"]),
     ("push-3obj", ["--task", "push", "--objects", "3", "--episodes", "2", "--seed", "0"]),
 )
@@ -28,35 +31,45 @@ def _fresh_dir(base: pathlib.Path) -> pathlib.Path:
     raise SystemExit(f"demo: no free folder name next to {base}")
 
 
+def _encoder_flags() -> list[str]:
+    flags = []
+    if DEFAULTS["slots"].is_file():
+        flags += ["--encoder", "slots"]
+    if DEFAULTS["conv_vae"].is_file():
+        flags += ["--encoder", "vae"]
+    return flags
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/demo"))
-    parser.add_argument(
-        "--view",
-        type=int,
-        choices=(0, 1),
-        default=1,
-        help="1: open the viewer afterwards (when available); 0: just record",
-    )
+    parser.add_argument("--view", type=int, choices=(0, 1), default=1,
+                        help="1: serve the viewer at the end (Ctrl-C stops it); 0: return when done")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
     out = _fresh_dir(args.out)
-    for name, flags in DEMO_RUNS:
-        code = cli.main(
-            ["record", *flags, "--workers", str(args.workers), "--out", str(out / name)]
-        )
+    runs = [out / name for name, _ in DEMO_RUNS]
+    for (name, flags), run in zip(DEMO_RUNS, runs, strict=True):
+        extra = _encoder_flags() if name == "pour" else []
+        code = cli.main(["record", *flags, *extra, "--workers", str(args.workers), "--out", str(run)])
         if code != 0:
             return code
-    for name, _ in DEMO_RUNS:
-        code = cli.main(["info", str(out / name)])
-        if code != 0:
+    for run in runs:
+        if (code := cli.main(["info", str(run)])) != 0:
+            return code
+    steps = [
+        ["report", *map(str, runs), "-o", str(out / "report"), "--workers", str(args.workers)],
+        ["export-rrd", str(runs[0]), "-o", str(out / "pour.rrd")],
+    ]
+    for command in steps:
+        if (code := cli.main(command)) != 0:
             return code
     print(f"\ndemo runs are in {out}/")
+    print(f"report: {out / 'report' / 'report.html'}")
+    print(f"rerun file: {out / 'pour.rrd'} (open with `rerun {out / 'pour.rrd'}`)")
     if args.view:
-        print(
-            "the viser viewer is not part of this build yet; inspect runs with `rolldeck info` "
-            "or open an episode in Rerun: `rerun mcap convert EPISODE.mcap -o x.rrd`"
-        )
+        print("serving the viewer (Ctrl-C to stop)")
+        return cli.main(["view", *map(str, runs)])
     return 0
 
 

@@ -79,6 +79,11 @@ def register(subparsers: Any) -> None:
                         help="camera the encoders see (added to the cameras if missing)")
     parser.add_argument("--checkpoint", action="append", default=[], metavar="MODEL=PATH",
                         help="use this checkpoint instead of the shipped one (slots, affordance, conv_vae)")
+    parser.add_argument("--rerun", choices=("spawn", "connect", "save"), default=None,
+                        help="also stream to Rerun: spawn a viewer, connect to one, or save "
+                        "episode_XXXX.rrd beside each episode")
+    parser.add_argument("--rerun-target", default=None,
+                        help="connect: the viewer's URL; save: the .rrd path (one episode)")
     parser.add_argument(
         "--overwrite",
         action="store_true",
@@ -122,6 +127,11 @@ def perception_options(args: argparse.Namespace) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     """Records the episodes; returns the exit code."""
     config = config_from_args(args)
+    if args.rerun is not None and args.workers > 1:
+        raise ValueError("--rerun streams from one process; use --workers 1")
+    if args.rerun == "save" and args.rerun_target and args.episodes > 1:
+        raise ValueError("--rerun-target names one .rrd file; leave it out for several episodes")
+    extra = [rollout.rerun_sink_factory(args.rerun, args.rerun_target)] if args.rerun else []
     encoder_options = perception_options(args)
     perception = rollout.make_perception(encoder_options)  # fail before creating the run
     run_config = {
@@ -179,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
                             path=run_writer.episode_path(index),
                             image_format=args.image_format,
                             perception=perception,
+                            extra_sinks=extra,
                         )
                     )
             finally:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,7 +18,11 @@ from pipelines.sim.config import TaskConfig
 from pipelines.sim.env import PandaTaskEnv
 from pipelines.sim.panda import ARM_JOINTS
 from recorder.mcap_sink import EpisodeWriter
-from recorder.records import EpisodeInfo, EpisodeSummary, Step
+from recorder.records import EpisodeInfo, EpisodeSummary, SceneBundle, Step
+from recorder.sink import Sink
+
+SinkFactory = Callable[[EpisodeInfo, SceneBundle, "pathlib.Path | None"], Sink]
+"""Builds a sink for one episode from its facts, scene and MCAP path (if recorded)."""
 
 POLICIES: tuple[str, ...] = ("expert",)
 """Policies `record` can roll out (learned ones arrive with the models)."""
@@ -63,22 +67,41 @@ def _step_record(
     )
 
 
-def _record(writer: EpisodeWriter | None, env: PandaTaskEnv, step: Step,
-            perception: Perception | None) -> None:
-    if writer is None:
+def _record(sinks: list[Sink], env: PandaTaskEnv, step: Step, perception: Perception | None) -> None:
+    if not sinks:
         return
     frames = env.frames()
-    writer.write_step(step, env.body_poses(), frames)
-    if perception is None:
-        return
-    frame = next(f for f in frames if f.camera == perception.camera)
-    out = perception(frame)
-    if out.slots is not None:
-        writer.write_slots(step.sim_time_ns, out.slots)
-    if out.affordances is not None:
-        writer.write_affordances(step.sim_time_ns, out.affordances)
-    if out.latent is not None:
-        writer.write_latent(step.sim_time_ns, out.latent)
+    poses = env.body_poses()
+    out = None
+    if perception is not None:
+        out = perception(next(f for f in frames if f.camera == perception.camera))
+    for sink in sinks:
+        sink.write_step(step, poses, frames)
+        if out is None:
+            continue
+        if out.slots is not None:
+            sink.write_slots(step.sim_time_ns, out.slots)
+        if out.affordances is not None:
+            sink.write_affordances(step.sim_time_ns, out.affordances)
+        if out.latent is not None:
+            sink.write_latent(step.sim_time_ns, out.latent)
+
+
+def rerun_sink_factory(mode: str, target: str | None) -> SinkFactory:
+    """A factory of Rerun sinks streaming each episode live (spawn/connect) or saving it
+    as `<episode>.rrd` beside its MCAP file (save)."""
+
+    def make(info: EpisodeInfo, scene: SceneBundle, mcap_path: pathlib.Path | None) -> Sink:
+        from recorder.rerun_sink import RerunSink
+        from viewer.meshes import extract_meshes
+
+        path = None
+        if mode == "save":
+            path = pathlib.Path(target) if target else (mcap_path or pathlib.Path("episode.mcap")).with_suffix(".rrd")
+        return RerunSink(info, scene, mode=mode, path=path, url=target if mode == "connect" else None,  # type: ignore[arg-type]
+                         meshes=extract_meshes(scene).parts)
+
+    return make
 
 
 def run_episode(
@@ -91,6 +114,7 @@ def run_episode(
     image_format: str = "jpeg",
     on_step: Callable[[Step], None] | None = None,
     perception: Perception | None = None,
+    extra_sinks: Sequence[SinkFactory] = (),
 ) -> EpisodeResult:
     """Rolls out one episode, recording it to `path` when given.
 
@@ -103,6 +127,7 @@ def run_episode(
         image_format: RGB encoding in the file, "png" or "jpeg".
         on_step: Called with every recorded step (progress, live sinks).
         perception: Models run on every frame of their camera; their outputs are recorded.
+        extra_sinks: Factories of further sinks (e.g. Rerun) fed the same records.
 
     Raises:
         ValueError: Unknown policy.
@@ -112,7 +137,8 @@ def run_episode(
     obs, info = env.reset(seed=seed)
     expert = env.expert()
     writer = None
-    if path is not None:
+    sinks: list[Sink] = []
+    if path is not None or extra_sinks:
         episode = EpisodeInfo(
             task=env.config.task,
             seed=seed,
@@ -125,14 +151,16 @@ def run_episode(
             joint_names=ARM_JOINTS,
             encoder=None if perception is None else perception.name,
         )
-        writer = EpisodeWriter(
-            path, episode, env.scene_bundle(), image_format=image_format, background=True
-        )
+        scene = env.scene_bundle()
+        if path is not None:
+            writer = EpisodeWriter(path, episode, scene, image_format=image_format, background=True)
+            sinks.append(writer)
+        sinks.extend(factory(episode, scene, path) for factory in extra_sinks)
     try:
         initial_reward = float(info["reward"])
         step = _step_record(env, info, initial_reward, np.zeros(8), None)
         reward, success, terminated, truncated = initial_reward, bool(info["success"]), False, False
-        _record(writer, env, step, perception)
+        _record(sinks, env, step, perception)
         if on_step is not None:
             on_step(step)
         while not (terminated or truncated):
@@ -140,7 +168,7 @@ def run_episode(
             obs, reward, terminated, truncated, info = env.step(out.action)
             success = bool(info["success"])
             step = _step_record(env, info, reward, out.action, out.chunk)
-            _record(writer, env, step, perception)
+            _record(sinks, env, step, perception)
             if on_step is not None:
                 on_step(step)
         summary = EpisodeSummary(
@@ -153,11 +181,14 @@ def run_episode(
                 **{k: float(v) for k, v in info["reward_terms"].items()},
             },
         )
+        for sink in sinks:
+            if sink is not writer:
+                sink.finish(summary)
         final = writer.finish(summary) if writer is not None else None
         return EpisodeResult(index=index, seed=seed, summary=summary, path=final)
     finally:
-        if writer is not None:
-            writer.close()
+        for sink in sinks:
+            sink.close()
 
 
 # -- parallel workers: one environment per process, built once -------------------------

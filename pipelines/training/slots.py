@@ -95,6 +95,22 @@ def matched_targets(masks: np.ndarray, seg: np.ndarray) -> np.ndarray:
     return out
 
 
+def balanced_cross_entropy(logits: torch.Tensor, target: torch.Tensor, *, segments_of: torch.Tensor) -> torch.Tensor:
+    """Pixel cross-entropy in which every true segment of a frame weighs the same.
+
+    A plain pixel average is dominated by the table; objects of 100 pixels would barely
+    count. Each pixel is weighted 1 / (its segment's area x segments in the frame).
+    """
+    per_pixel = F.cross_entropy(logits, target.clamp(min=0), reduction="none")  # (B, H, W)
+    labels = torch.where(segments_of <= 1, torch.zeros_like(segments_of), segments_of)
+    weights = torch.zeros_like(per_pixel)
+    for i in range(len(labels)):
+        values, inverse, counts = torch.unique(labels[i], return_inverse=True, return_counts=True)
+        weights[i] = 1.0 / (counts[inverse].float() * len(values))
+    weights = weights * (target != IGNORE)
+    return (per_pixel * weights).sum() / weights.sum().clamp(min=1e-9)
+
+
 def evaluate(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, batch: int = 64) -> dict[str, float]:
     """Mean segmentation scores over frames (NaN frames skipped)."""
     scores: dict[str, list[float]] = {"ari": [], "fg_ari": [], "object_fg_ari": [], "miou": [], "robot_iou": []}
@@ -142,8 +158,8 @@ def train_slots(
         sup = idx[supervised[idx]]
         if recipe.mask_supervision > 0 and len(sup):
             sel = supervised[idx]
-            target = matched_targets(out_.masks[sel].detach().numpy(), seg[sup].numpy())
-            ce = F.cross_entropy(out_.mask_logits[sel], torch.from_numpy(target), ignore_index=IGNORE)
+            target = torch.from_numpy(matched_targets(out_.masks[sel].detach().numpy(), seg[sup].numpy()))
+            ce = balanced_cross_entropy(out_.mask_logits[sel], target, segments_of=seg[sup])
             losses["mask_ce"] = ce
             loss = loss + recipe.mask_weight * ce
         losses["loss"] = loss

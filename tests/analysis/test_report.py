@@ -152,3 +152,17 @@ def test_compare_command_on_two_fixture_runs(capsys: pytest.CaptureFixture[str])
     rows = {r["figure"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
     assert rows["mean_reward"]["a"] == pytest.approx(84.70386939491425)
     assert rows["mean_reward"]["exceeds"] is None  # one episode a side: no spread to judge by
+
+
+def test_report_plots_training_curves(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from recorder.training_run import TrainingRunWriter  # noqa: PLC0415
+
+    with TrainingRunWriter(tmp_path / "vae.train.mcap", {"model": "mlp_vae"}) as w:
+        for epoch in range(3):
+            w.log(epoch, {"train/loss": 10.0 - epoch, "val/loss": 11.0 - epoch})
+        w.finish()
+    out = tmp_path / "rep"
+    code = main(["report", str(RECORDINGS / "push_1obj"), "-o", str(out), "--no-progress",
+                 "--training", str(tmp_path / "vae.train.mcap")])  # fmt: skip
+    assert code == 0
+    assert "<h2>Training curves</h2><img" in (out / "report.html").read_text()

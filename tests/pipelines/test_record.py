@@ -136,3 +136,21 @@ def test_refuses_a_used_run_folder(tmp_path: Path) -> None:
     assert proc.returncode == 1
     assert len(proc.stderr.strip().splitlines()) == 1 and "not empty" in proc.stderr
     assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_record_also_saves_rerun_files(tmp_path: Path) -> None:
+    import shutil
+
+    out = tmp_path / "run"
+    proc = _rolldeck("record", "--task", "push", "--objects", "1", "--out", str(out), *CHEAP,
+                     "--rerun", "save")
+    assert proc.returncode == 0, proc.stderr
+    rrd = out / "episode_0000.rrd"
+    assert rrd.is_file() and rrd.stat().st_size > 0
+    rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    verify = subprocess.run([rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True,
+                            timeout=120, env={**os.environ, "RERUN_ANALYTICS": "off"})
+    assert verify.returncode == 0, verify.stderr
+    bad = _rolldeck("record", "--task", "pour", "--out", str(tmp_path / "x"), *CHEAP,
+                    "--rerun", "spawn", "--workers", "2")
+    assert bad.returncode == 1 and "--workers 1" in bad.stderr
