@@ -30,6 +30,12 @@ ROBOT_ID = 2
 FIRST_OBJECT_ID = 3
 """Object instances are numbered from here, in `ObjectInfo` order."""
 
+SLOT_COLOURS: tuple[tuple[int, int, int], ...] = (
+    (230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
+    (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128), (170, 110, 40),
+)  # fmt: skip
+"""RGB of slot k (mod 12), the same in the viewer, the Rerun export and reports."""
+
 
 @dataclasses.dataclass(frozen=True)
 class ObjectInfo:

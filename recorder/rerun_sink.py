@@ -31,6 +31,7 @@ from recorder.records import (
     AFFORDANCES,
     BACKGROUND_ID,
     ROBOT_ID,
+    SLOT_COLOURS,
     TABLE_ID,
     AffordancePrediction,
     BodyPoses,
@@ -46,20 +47,7 @@ from recorder.records import (
 Mode = Literal["spawn", "connect", "save"]
 SLOT_CLASS_BASE = 1000
 """Class id of slot k in the `slots` segmentation images is SLOT_CLASS_BASE + k."""
-_SLOT_COLOURS = [
-    (230, 25, 75),
-    (60, 180, 75),
-    (255, 225, 25),
-    (0, 130, 200),
-    (245, 130, 48),
-    (145, 30, 180),
-    (70, 240, 240),
-    (240, 50, 230),
-    (210, 245, 60),
-    (250, 190, 212),
-    (0, 128, 128),
-    (170, 110, 40),
-]
+_SLOT_COLOURS = SLOT_COLOURS
 
 
 class MeshLike(Protocol):

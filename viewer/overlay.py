@@ -17,29 +17,14 @@ from recorder.records import (
     AFFORDANCES,
     BACKGROUND_ID,
     ROBOT_ID,
+    SLOT_COLOURS,
     TABLE_ID,
     AffordancePrediction,
     ObjectInfo,
     SlotSet,
 )
 
-SLOT_PALETTE: np.ndarray = np.array(
-    [
-        (230, 25, 75),
-        (60, 180, 75),
-        (255, 225, 25),
-        (0, 130, 200),
-        (245, 130, 48),
-        (145, 30, 180),
-        (70, 240, 240),
-        (240, 50, 230),
-        (210, 245, 60),
-        (250, 190, 212),
-        (0, 128, 128),
-        (170, 110, 40),
-    ],
-    np.uint8,
-)
+SLOT_PALETTE: np.ndarray = np.array(SLOT_COLOURS, np.uint8)
 """(12, 3) RGB of slot k (mod 12): distinct, and the same in every frame."""
 
 _FIXED_IDS = {BACKGROUND_ID: (30, 30, 34), TABLE_ID: (158, 133, 102), ROBOT_ID: (200, 200, 205)}
