@@ -23,6 +23,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     """Builds the top-level parser with every subcommand registered."""
     from analysis import commands as analysis_commands
+    from pipelines import annotate as annotate_command
     from pipelines import record as record_command
     from pipelines import train as train_command
 
@@ -31,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers.required = True
     record_command.register(subparsers)
     train_command.register(subparsers)
+    annotate_command.register(subparsers)
     analysis_commands.register(subparsers)
     __import__("viewer.commands").commands.register(subparsers)
     return parser

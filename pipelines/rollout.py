@@ -18,7 +18,7 @@ from pipelines.sim.config import TaskConfig
 from pipelines.sim.env import PandaTaskEnv
 from pipelines.sim.panda import ARM_JOINTS
 from recorder.mcap_sink import EpisodeWriter
-from recorder.records import EpisodeInfo, EpisodeSummary, SceneBundle, Step
+from recorder.records import BodyPoses, CameraFrame, EpisodeInfo, EpisodeSummary, SceneBundle, Step
 from recorder.sink import Sink
 
 SinkFactory = Callable[[EpisodeInfo, SceneBundle, "pathlib.Path | None"], Sink]
@@ -68,10 +68,13 @@ def _step_record(
 
 
 def _record(sinks: list[Sink], env: PandaTaskEnv, step: Step, perception: Perception | None) -> None:
-    if not sinks:
-        return
-    frames = env.frames()
-    poses = env.body_poses()
+    if sinks:
+        record_step(sinks, step, env.body_poses(), env.frames(), perception)
+
+
+def record_step(sinks: Sequence[Sink], step: Step, poses: BodyPoses, frames: Sequence[CameraFrame],
+                perception: Perception | None) -> None:
+    """Writes one step to every sink, with the perception outputs of its camera's frame."""
     out = None
     if perception is not None:
         out = perception(next(f for f in frames if f.camera == perception.camera))

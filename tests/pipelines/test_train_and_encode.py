@@ -88,3 +88,23 @@ def test_wrong_checkpoint_is_one_line(workdir: Path) -> None:
     assert not (workdir / "bad").exists()
     proc = _rolldeck("train", "slots", "--runs", workdir / "nowhere", "--out", workdir / "x.pt")
     assert proc.returncode == 1 and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_annotate_writes_a_new_run_and_keeps_the_original(workdir: Path) -> None:
+    import hashlib
+
+    original = sorted((workdir / "run").glob("*.mcap"))
+    before = [hashlib.sha256(p.read_bytes()).hexdigest() for p in original]
+    out = workdir / "annotated"
+    proc = _rolldeck("annotate", workdir / "run", "--out", out, "--encoder", "slots",
+                     "--checkpoint", f"slots={workdir / 'slots.pt'}",
+                     "--checkpoint", f"affordance={workdir / 'aff.pt'}")
+    assert proc.returncode == 0, proc.stderr
+    assert [hashlib.sha256(p.read_bytes()).hexdigest() for p in original] == before
+    with open_episode(out / "episode_0000.mcap") as ep, open_episode(original[0]) as src:
+        assert ep.num_steps == src.num_steps and ep.summary == src.summary
+        assert len(list(ep.iter_slots())) == ep.num_steps
+        np.testing.assert_array_equal(ep.step(3).joint_pos, src.step(3).joint_pos)
+        np.testing.assert_array_equal(ep.frame("top", step=2).segmentation, src.frame("top", step=2).segmentation)
+    again = _rolldeck("annotate", workdir / "run", "--out", out, "--encoder", "slots")
+    assert again.returncode == 1 and len(again.stderr.strip().splitlines()) == 1
