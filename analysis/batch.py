@@ -100,7 +100,11 @@ def _evaluate_processes(
     paths: list[str], options: EvalOptions, workers: int, progress: ProgressFn | None
 ) -> list[dict[str, Any]]:
     results: list[dict[str, Any] | None] = [None] * len(paths)
-    ctx = multiprocessing.get_context("spawn")
+    # fork where the platform has it: workers inherit the imported numpy/scipy instead of
+    # paying ~1 s of imports each (spawn), which on a 100-episode report is most of the
+    # gain; workers only read their own files and return plain dicts.
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     with futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         pending = {pool.submit(evaluate_episode, p, options): i for i, p in enumerate(paths)}
         for done, fut in enumerate(futures.as_completed(pending), start=1):
