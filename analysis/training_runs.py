@@ -11,9 +11,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from analysis.errors import AnalysisError
-
-TRAINING_METADATA = "rolldeck.training_run"
-EPOCH_TOPIC = "/train/epoch"
+from recorder.training_run import EPOCH_TOPIC, TRAINING_METADATA
 
 
 def read_training_run(path: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, float | None]]]:

@@ -27,6 +27,7 @@ class FrameSet:
         step: (N,) step index within its episode.
         sources: E episode file paths.
         affordances: {scoring id -> 5-vector} per episode.
+        kinds: {scoring id -> object kind} per episode.
     """
 
     rgb: np.ndarray
@@ -36,13 +37,14 @@ class FrameSet:
     step: np.ndarray
     sources: list[str]
     affordances: list[dict[int, np.ndarray]]
+    kinds: list[dict[int, str]]
 
     def __len__(self) -> int:
         return len(self.rgb)
 
     def subset(self, mask: np.ndarray) -> FrameSet:
         return FrameSet(self.rgb[mask], self.depth[mask], self.seg[mask], self.episode[mask],
-                        self.step[mask], self.sources, self.affordances)
+                        self.step[mask], self.sources, self.affordances, self.kinds)
 
     def data_hash(self) -> str:
         """sha256 over the frames' pixels and labels (what a checkpoint saw)."""
@@ -67,7 +69,8 @@ def load_frames(run_dirs: Sequence[str | pathlib.Path], camera: str, *, every: i
     Raises:
         ValueError: No episode, or an episode without that camera.
     """
-    rgb, depth, seg, episode, steps, sources, affs = [], [], [], [], [], [], []
+    rgb, depth, seg, episode, steps, sources, affs, kinds = [], [], [], [], [], [], [], []
+    seen = 0  # frames passed so far over all episodes: `every` counts across them
     paths = [p for run_dir in run_dirs for p in open_run(run_dir).episode_paths]
     if not paths:
         raise ValueError(f"no finished episodes in {', '.join(map(str, run_dirs))}")
@@ -78,8 +81,13 @@ def load_frames(run_dirs: Sequence[str | pathlib.Path], camera: str, *, every: i
             table = grouping_table((o.instance_id, o.kind) for o in ep.info.objects)
             affs.append({table.get(o.instance_id, o.instance_id): np.array(o.affordances, np.float32)
                          for o in ep.info.objects})
+            kinds.append({table.get(o.instance_id, o.instance_id): o.kind for o in ep.info.objects})
             sources.append(str(path))
-            for k, (_, frame) in enumerate(ep.iter_frames(camera)):
+            for k in range(ep.num_steps):
+                seen += 1
+                if (seen - 1) % every:
+                    continue  # decode only the frames that are kept
+                frame = ep.frame(camera, step=k)
                 if frame.segmentation is None or frame.depth is None:
                     raise ValueError(f"{path}: {camera} frames lack depth or segmentation")
                 rgb.append(frame.rgb)
@@ -87,6 +95,5 @@ def load_frames(run_dirs: Sequence[str | pathlib.Path], camera: str, *, every: i
                 seg.append(group_ids(frame.segmentation.astype(np.int64), table))
                 episode.append(e)
                 steps.append(k)
-    sel = np.arange(len(rgb)) % every == 0
-    return FrameSet(np.stack(rgb)[sel], np.stack(depth)[sel], np.stack(seg)[sel],
-                    np.array(episode)[sel], np.array(steps)[sel], sources, affs)
+    return FrameSet(np.stack(rgb), np.stack(depth), np.stack(seg), np.array(episode),
+                    np.array(steps), sources, affs, kinds)

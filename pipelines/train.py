@@ -93,13 +93,7 @@ def _train_affordance(args: argparse.Namespace) -> int:
 
     slot_model, _ = load_checkpoint(args.slots, expect="slots")
     frames = load_frames(args.runs, args.camera, every=args.every)
-    from analysis.replay import open_episode
-
-    kinds = []
-    for source in frames.sources:
-        with open_episode(source) as ep:
-            kinds.append({o.instance_id: o.kind for o in ep.info.objects})
-    pairs = slot_pairs(slot_model, frames, kinds, seed=args.seed)
+    pairs = slot_pairs(slot_model, frames, seed=args.seed)
     if args.holdout_kinds:
         val_mask = np.isin(pairs.kind, args.holdout_kinds)
         val_mask |= (pairs.object_id < 0) & (np.random.default_rng(args.seed).random(len(val_mask)) < 0.2)

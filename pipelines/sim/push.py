@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from pipelines.sim import scene as scene_lib
-from pipelines.sim.objects import get_kind
+from pipelines.sim.objects import ObjectKind, get_kind
 from pipelines.sim.panda import PandaPhysics
 from pipelines.sim.scene import ObjectSpec, SceneXml
 from pipelines.sim.task import CHUNK, ActionChunk, Evaluation, Expert, Task, min_jerk, register
@@ -38,6 +38,11 @@ SUCCESS_SCORE = 0.5
 def score(distance: np.ndarray) -> np.ndarray:
     """Per-object score exp(-ln 4 * d / 0.10) of distances d (m) to goal."""
     return np.exp(-math.log(4.0) * np.asarray(distance) / SCORE_LENGTH)
+
+
+def _half_height(kind: ObjectKind) -> float:
+    """Height of the centre of an upright object above the table, metres."""
+    return float(kind.size[0] if kind.shape == "sphere" else kind.size[-1])
 
 
 def _footprint(kind_name: str) -> float:
@@ -64,7 +69,7 @@ class PushTask(Task):
         bodies, objects = [], []
         for name, kind_name in zip(self.names, self.kinds, strict=True):
             spec = ObjectSpec(name, get_kind(kind_name))
-            height = spec.kind.size[-1] if spec.kind.shape != "sphere" else spec.kind.size[0]
+            height = _half_height(spec.kind)
             bodies.append(
                 f'<body name="{name}" pos="0.5 0 {height:.4f}"><freejoint/>{scene_lib.object_geoms(spec, touches_robot=True)}</body>'
             )
@@ -104,8 +109,7 @@ class PushTask(Task):
         model, data = physics.model, physics.data
         joint = model.joint(model.body(name).jntadr[0])
         adr = joint.qposadr[0]
-        kind = get_kind(name.rsplit("_", 1)[0])
-        height = kind.size[-1] if kind.shape != "sphere" else kind.size[0]
+        height = _half_height(get_kind(name.rsplit("_", 1)[0]))
         data.qpos[adr : adr + 3] = (xy[0], xy[1], height + 0.001)
         data.qpos[adr + 3 : adr + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         data.qvel[joint.dofadr[0] : joint.dofadr[0] + 6] = 0.0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from collections.abc import Callable
 from typing import Any, ClassVar
 
 import mujoco
@@ -168,5 +167,3 @@ def min_jerk(n: int) -> np.ndarray:
     s = np.arange(1, n + 1) / n
     return 10 * s**3 - 15 * s**4 + 6 * s**5
 
-
-MakeExpert = Callable[[PandaPhysics, np.random.Generator], Expert]

@@ -36,7 +36,7 @@ class SlotPairs:
 
 
 @torch.no_grad()
-def slot_pairs(model: SlotAutoencoder, frames: FrameSet, kinds: list[dict[int, str]], *, seed: int) -> SlotPairs:
+def slot_pairs(model: SlotAutoencoder, frames: FrameSet, *, seed: int) -> SlotPairs:
     """Algorithm 3: per frame and object, the slot claiming most of the object's true pixels
     gets the object's 5-vector; one random slot that claims no object gets zeros."""
     rng = np.random.default_rng(seed)
@@ -58,7 +58,7 @@ def slot_pairs(model: SlotAutoencoder, frames: FrameSet, kinds: list[dict[int, s
                 out_slots.append(out.slots[b, slot].numpy())
                 out_t.append(frames.affordances[ep][int(obj)])
                 out_id.append(int(obj))
-                out_kind.append(kinds[ep].get(int(obj), ""))
+                out_kind.append(frames.kinds[ep].get(int(obj), ""))
                 out_ep.append(ep)
             free = [s for s in range(model.config.num_slots) if s not in taken]
             if taken and free:

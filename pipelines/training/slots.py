@@ -76,22 +76,21 @@ def matched_targets(masks: np.ndarray, seg: np.ndarray) -> np.ndarray:
     hard = masks.argmax(axis=1)  # (B, H, W)
     out = np.full(seg.shape, IGNORE, dtype=np.int64)
     for i in range(b):
-        labels = segments(seg[i])
-        ids = np.unique(labels)
-        inter = np.zeros((len(ids), k))
-        union = np.zeros((len(ids), k))
-        for r, value in enumerate(ids):
-            true = labels == value
-            for s in range(k):
-                pred = hard[i] == s
-                inter[r, s] = np.logical_and(true, pred).sum()
-                union[r, s] = np.logical_or(true, pred).sum()
+        ids, inverse = np.unique(segments(seg[i]), return_inverse=True)
+        inverse = inverse.reshape(-1)  # (HW,) segment index of each pixel
+        true = np.zeros((len(ids), inverse.size))  # (L, HW) one-hot segments
+        true[inverse, np.arange(inverse.size)] = 1.0
+        pred = np.zeros((k, inverse.size))  # (K, HW) one-hot argmax slots
+        pred[hard[i].reshape(-1), np.arange(inverse.size)] = 1.0
+        inter = true @ pred.T  # (L, K)
+        union = true.sum(1, keepdims=True) + pred.sum(1) - inter
         # soft IoU breaks ties when hard masks don't overlap yet
-        soft = np.stack([(masks[i] * (labels == v)).sum(axis=(1, 2)) for v in ids])  # (L, K)
+        soft = true @ masks[i].reshape(k, -1).T  # (L, K)
         score = inter / np.maximum(union, 1) + 1e-3 * soft / np.maximum(soft.sum(), 1e-9)
         rows, cols = linear_sum_assignment(-score)
-        for r, s in zip(rows, cols, strict=True):
-            out[i][labels == ids[r]] = s
+        slot_of_segment = np.full(len(ids), IGNORE, dtype=np.int64)
+        slot_of_segment[rows] = cols
+        out[i] = slot_of_segment[inverse].reshape(seg.shape[1:])
     return out
 
 
