@@ -3,23 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as futures
-import multiprocessing
 import pathlib
 from typing import Any
 
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
 from pipelines import rollout
 from pipelines.encoders import ENCODERS
+from pipelines.jobs import EpisodeJob, run_jobs
 from pipelines.sim.config import CAMERA_NAMES, MESH_MODES, TASK_NAMES, TaskConfig, default_config
 from recorder.run import RunWriter
 
@@ -39,7 +30,8 @@ def register(subparsers: Any) -> None:
     parser = subparsers.add_parser("record", help="roll out a policy and record episodes to MCAP")
     parser.add_argument("--task", required=True, choices=TASK_NAMES)
     parser.add_argument("--episodes", type=_positive, default=1, help="number of episodes")
-    parser.add_argument("--policy", default="expert", choices=rollout.POLICIES)
+    parser.add_argument("--policy", default="expert",
+                        help="expert (default) or bc:<checkpoint.pt>, a trained behaviour-cloning policy")
     parser.add_argument("--out", required=True, type=pathlib.Path, help="run folder to create")
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of episode 0; episode i uses seed+i"
@@ -134,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
     extra = [rollout.rerun_sink_factory(args.rerun, args.rerun_target)] if args.rerun else []
     encoder_options = perception_options(args)
     perception = rollout.make_perception(encoder_options)  # fail before creating the run
+    rollout.make_controller(args.policy)
     run_config = {
         "task_config": config.as_dict(),
         "policy": args.policy,
@@ -145,70 +138,10 @@ def run(args: argparse.Namespace) -> int:
     run_writer = RunWriter(args.out, run_config, overwrite=args.overwrite)
     if perception is not None:
         run_writer.set_checkpoints(perception.hashes)
-    console = Console(stderr=True)
-    jobs = [(i, args.seed + i) for i in range(args.episodes)]
-    successes = 0
-    done = 0
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("success {task.fields[success]}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        console=console,
-        transient=False,
-    ) as progress:
-        bar = progress.add_task(f"record {config.task}", total=len(jobs), success="-")
-
-        def finished(result: rollout.EpisodeResult) -> None:
-            nonlocal successes, done
-            run_writer.add_episode(result.index, result.summary, result.seed)
-            done += 1
-            successes += int(result.summary.success)
-            progress.update(bar, advance=1, success=f"{successes}/{done}")
-            s = result.summary
-            progress.console.print(
-                f"episode {result.index:04d} seed {result.seed}: "
-                f"{'success' if s.success else 'failure'}, reward {s.reward:.1f}, {s.length} steps"
-            )
-
-        if args.workers == 1:
-            from pipelines.sim.env import PandaTaskEnv
-
-            env = PandaTaskEnv(config)
-            try:
-                for index, seed in jobs:
-                    finished(
-                        rollout.run_episode(
-                            env,
-                            seed=seed,
-                            index=index,
-                            policy=args.policy,
-                            path=run_writer.episode_path(index),
-                            image_format=args.image_format,
-                            perception=perception,
-                            extra_sinks=extra,
-                        )
-                    )
-            finally:
-                env.close()
-        else:
-            options = {"policy": args.policy, "image_format": args.image_format, **encoder_options}
-            with futures.ProcessPoolExecutor(
-                max_workers=args.workers,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=rollout.worker_init,
-                initargs=(config.as_dict(), options),
-            ) as pool:
-                pending = [
-                    pool.submit(
-                        rollout.worker_episode, index, seed, str(run_writer.episode_path(index))
-                    )
-                    for index, seed in jobs
-                ]
-                for future in futures.as_completed(pending):
-                    finished(future.result())
-    console.print(f"recorded {done} episode(s) to {args.out} ({successes} successful)")
+    jobs = [EpisodeJob("run", i, args.seed + i, args.policy) for i in range(args.episodes)]
+    options = {"image_format": args.image_format, **encoder_options}
+    results = run_jobs(config, {"run": run_writer}, jobs, workers=args.workers, options=options,
+                       description=f"record {config.task}", extra_sinks=extra)
+    successes = sum(int(r.summary.success) for r in results)
+    Console(stderr=True).print(f"recorded {len(results)} episode(s) to {args.out} ({successes} successful)")
     return 0

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.encoders import Perception
+from pipelines.controllers import Controller, make_controller
+from pipelines.encoders import Perception, PerceptionOutput
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.env import PandaTaskEnv
 from pipelines.sim.panda import ARM_JOINTS
@@ -24,8 +25,6 @@ from recorder.sink import Sink
 SinkFactory = Callable[[EpisodeInfo, SceneBundle, "pathlib.Path | None"], Sink]
 """Builds a sink for one episode from its facts, scene and MCAP path (if recorded)."""
 
-POLICIES: tuple[str, ...] = ("expert",)
-"""Policies `record` can roll out (learned ones arrive with the models)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,16 +66,12 @@ def _step_record(
     )
 
 
-def _record(sinks: list[Sink], env: PandaTaskEnv, step: Step, perception: Perception | None) -> None:
-    if sinks:
-        record_step(sinks, step, env.body_poses(), env.frames(), perception)
-
-
 def record_step(sinks: Sequence[Sink], step: Step, poses: BodyPoses, frames: Sequence[CameraFrame],
-                perception: Perception | None) -> None:
-    """Writes one step to every sink, with the perception outputs of its camera's frame."""
-    out = None
-    if perception is not None:
+                perception: Perception | None, *, outputs: PerceptionOutput | None = None) -> None:
+    """Writes one step to every sink, with perception outputs: `outputs` when given (a
+    controller already encoded the frame), else `perception` applied to its camera's frame."""
+    out = outputs
+    if out is None and perception is not None:
         out = perception(next(f for f in frames if f.camera == perception.camera))
     for sink in sinks:
         sink.write_step(step, poses, frames)
@@ -112,7 +107,7 @@ def run_episode(
     *,
     seed: int,
     index: int = 0,
-    policy: str = "expert",
+    policy: str | Controller = "expert",
     path: pathlib.Path | None = None,
     image_format: str = "jpeg",
     on_step: Callable[[Step], None] | None = None,
@@ -125,34 +120,34 @@ def run_episode(
         env: The task environment (reused across episodes).
         seed: Reset seed; the same seed and config give the same trajectory.
         index: Episode index within its run.
-        policy: Policy name, one of POLICIES.
+        policy: A policy name ("expert", "bc:<checkpoint>") or a built Controller.
         path: Destination `.mcap` file, or None to run without recording.
         image_format: RGB encoding in the file, "png" or "jpeg".
         on_step: Called with every recorded step (progress, live sinks).
-        perception: Models run on every frame of their camera; their outputs are recorded.
+        perception: Models run on every frame of their camera; their outputs are recorded
+            (a controller that encodes frames itself records its own outputs instead).
         extra_sinks: Factories of further sinks (e.g. Rerun) fed the same records.
 
     Raises:
         ValueError: Unknown policy.
     """
-    if policy not in POLICIES:
-        raise ValueError(f"unknown policy {policy!r} (known: {', '.join(POLICIES)})")
+    controller = make_controller(policy) if isinstance(policy, str) else policy
     obs, info = env.reset(seed=seed)
-    expert = env.expert()
+    controller.reset(env)
     writer = None
     sinks: list[Sink] = []
     if path is not None or extra_sinks:
         episode = EpisodeInfo(
             task=env.config.task,
             seed=seed,
-            policy=policy,
+            policy=controller.name,
             episode_index=index,
             control_hz=env.config.control_hz,
             config={**env.config.as_dict(), "task_facts": info["task"]},
             objects=env.object_infos(),
             cameras=env.camera_infos(),
             joint_names=ARM_JOINTS,
-            encoder=None if perception is None else perception.name,
+            encoder=controller.encoder or (None if perception is None else perception.name),
         )
         scene = env.scene_bundle()
         if path is not None:
@@ -163,17 +158,18 @@ def run_episode(
         initial_reward = float(info["reward"])
         step = _step_record(env, info, initial_reward, np.zeros(8), None)
         reward, success, terminated, truncated = initial_reward, bool(info["success"]), False, False
-        _record(sinks, env, step, perception)
-        if on_step is not None:
-            on_step(step)
-        while not (terminated or truncated):
-            out = expert.act(env.physics, env.step_index)
-            obs, reward, terminated, truncated, info = env.step(out.action)
-            success = bool(info["success"])
-            step = _step_record(env, info, reward, out.action, out.chunk)
-            _record(sinks, env, step, perception)
+        while True:
+            done = terminated or truncated
+            command, outputs = (None, None) if done else controller.act(env, env.frames())
+            if sinks:
+                record_step(sinks, step, env.body_poses(), env.frames(), perception, outputs=outputs)
             if on_step is not None:
                 on_step(step)
+            if command is None:
+                break
+            obs, reward, terminated, truncated, info = env.step(command.action)
+            success = bool(info["success"])
+            step = _step_record(env, info, reward, command.action, command.chunk)
         summary = EpisodeSummary(
             success=success,
             reward=float(reward),
@@ -197,7 +193,9 @@ def run_episode(
 # -- parallel workers: one environment per process, built once -------------------------
 _WORKER_ENV: PandaTaskEnv | None = None
 _WORKER_ARGS: dict[str, Any] = {}
+_WORKER_KEY: str | None = None
 _WORKER_PERCEPTION: Perception | None = None
+_WORKER_CONTROLLERS: dict[str, Controller] = {}
 
 
 def make_perception(options: dict[str, Any]) -> Perception | None:
@@ -208,26 +206,48 @@ def make_perception(options: dict[str, Any]) -> Perception | None:
     return Perception(options["encoder_camera"], options["encoders"], checkpoints=checkpoints)
 
 
-def worker_init(config: dict[str, Any], options: dict[str, Any]) -> None:
-    """Process-pool initializer: builds this worker's environment (and models)."""
-    global _WORKER_ENV, _WORKER_ARGS, _WORKER_PERCEPTION
+def worker_init(config: dict[str, Any], options: dict[str, Any], *, threads: int | None = 1,
+                reuse: bool = False) -> None:
+    """Builds this process's environment and models (a pool initializer; with `reuse`,
+    keeps what an earlier call built for the same config and options, as on Ray)."""
+    global _WORKER_ENV, _WORKER_ARGS, _WORKER_PERCEPTION, _WORKER_KEY
+    import json
+
     import torch
 
-    torch.set_num_threads(1)
+    key = json.dumps([config, options], sort_keys=True)
+    if reuse and _WORKER_ENV is not None and key == _WORKER_KEY:
+        return
+    worker_close()
+    if threads is not None:
+        torch.set_num_threads(threads)
     _WORKER_ENV = PandaTaskEnv(TaskConfig.from_dict(config))
-    _WORKER_ARGS = options
+    _WORKER_ARGS, _WORKER_KEY = options, key
     _WORKER_PERCEPTION = make_perception(options)
 
 
-def worker_episode(index: int, seed: int, path: str | None) -> EpisodeResult:
-    """Runs one episode in a worker process."""
+def worker_close() -> None:
+    """Releases this process's environment and models."""
+    global _WORKER_ENV, _WORKER_PERCEPTION
+    if _WORKER_ENV is not None:
+        _WORKER_ENV.close()
+    _WORKER_ENV, _WORKER_PERCEPTION = None, None
+    _WORKER_CONTROLLERS.clear()
+
+
+def worker_episode(index: int, seed: int, path: str | None, policy: str = "expert",
+                   extra_sinks: Sequence[SinkFactory] = ()) -> EpisodeResult:
+    """Runs one episode in a worker process (controllers are built once per policy)."""
     assert _WORKER_ENV is not None, "worker_init was not called"
+    if policy not in _WORKER_CONTROLLERS:
+        _WORKER_CONTROLLERS[policy] = make_controller(policy)
     return run_episode(
         _WORKER_ENV,
         seed=seed,
         index=index,
-        policy=_WORKER_ARGS.get("policy", "expert"),
+        policy=_WORKER_CONTROLLERS[policy],
         path=pathlib.Path(path) if path else None,
         image_format=_WORKER_ARGS.get("image_format", "jpeg"),
         perception=_WORKER_PERCEPTION,
+        extra_sinks=extra_sinks,
     )

@@ -1,0 +1,72 @@
+"""Controllers: what chooses the joint targets of an episode, step by step.
+
+A controller sees the environment (the expert uses its privileged state) and the current
+camera frames, and returns the command for this step as an `ActionChunk`, plus the
+perception outputs it computed on the way (a learned policy encodes its camera's frame;
+those outputs are what the episode records). Policy names: "expert", or
+"bc:<checkpoint.pt>" for a behaviour-cloning policy (`pipelines.models.bc`).
+"""
+
+from __future__ import annotations
+
+import pathlib
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Protocol
+
+from pipelines.sim.task import ActionChunk
+from recorder.records import CameraFrame
+
+if TYPE_CHECKING:
+    from pipelines.encoders import PerceptionOutput
+    from pipelines.sim.env import PandaTaskEnv
+
+
+class Controller(Protocol):
+    """Chooses each step's command.
+
+    Attributes:
+        name: The policy name recorded in the episode ("expert", "bc:slots/seed0").
+        encoder: The encoder whose outputs it records, or None.
+    """
+
+    name: str
+    encoder: str | None
+
+    def reset(self, env: PandaTaskEnv) -> None:
+        """Called after every environment reset."""
+
+    def act(self, env: PandaTaskEnv, frames: Sequence[CameraFrame]) -> tuple[ActionChunk, PerceptionOutput | None]:
+        """The command for the current step, and the perception outputs to record."""
+
+
+class ExpertController:
+    """The task's scripted expert (privileged simulation state)."""
+
+    name = "expert"
+    encoder = None
+
+    def __init__(self) -> None:
+        self._expert = None
+
+    def reset(self, env: PandaTaskEnv) -> None:
+        self._expert = env.expert()
+
+    def act(self, env: PandaTaskEnv, frames: Sequence[CameraFrame]) -> tuple[ActionChunk, None]:
+        assert self._expert is not None, "reset was not called"
+        return self._expert.act(env.physics, env.step_index), None
+
+
+def make_controller(policy: str) -> Controller:
+    """The controller a policy name describes: "expert" or "bc:<checkpoint.pt>".
+
+    Raises:
+        ValueError: Unknown policy name; CheckpointError for a bad checkpoint.
+    """
+    if policy == "expert":
+        return ExpertController()
+    kind, sep, path = policy.partition(":")
+    if kind == "bc" and sep and path:
+        from pipelines.bc_controller import BCController
+
+        return BCController(pathlib.Path(path))
+    raise ValueError(f"unknown policy {policy!r} (known: expert, bc:<checkpoint.pt>)")

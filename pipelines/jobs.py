@@ -1,0 +1,201 @@
+"""Many episodes at once: in this process, on worker processes, or on Ray.
+
+`record` and the experiments hand a list of `EpisodeJob`s (which run, which index and
+seed, which policy) to `run_jobs`; each finished episode is listed in its run's manifest
+as it lands, so a killed batch keeps everything it finished and a rerun (`record_run`)
+records only what is missing.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as futures
+import dataclasses
+import multiprocessing
+import pathlib
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from pipelines import rollout
+from pipelines.sim.config import TaskConfig
+from recorder.run import RunWriter, episode_file_name
+
+console = Console(stderr=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to roll out and record.
+
+    Attributes:
+        run: Key of the run (in `run_jobs`' writers) the episode belongs to.
+        index: Episode index within that run.
+        seed: Reset seed.
+        policy: "expert" or "bc:<checkpoint>" (see `rollout.make_controller`).
+    """
+
+    run: str
+    index: int
+    seed: int
+    policy: str = "expert"
+
+
+def _context() -> multiprocessing.context.BaseContext:
+    # fork is cheap (no re-import) and safe here: workers build their own renderer.
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("fork" if "fork" in methods and sys.platform == "linux" else "spawn")
+
+
+def run_jobs(
+    config: TaskConfig,
+    writers: dict[str, RunWriter],
+    jobs: Sequence[EpisodeJob],
+    *,
+    workers: int = 1,
+    ray_address: str | None = None,
+    options: dict[str, Any] | None = None,
+    description: str = "record",
+    on_done: Callable[[EpisodeJob, rollout.EpisodeResult], None] | None = None,
+    log_episodes: bool = True,
+    extra_sinks: Sequence[rollout.SinkFactory] = (),
+) -> list[rollout.EpisodeResult]:
+    """Records every job into its run folder; returns the results in job order.
+
+    Args:
+        config: The task config every job runs (one environment per worker).
+        writers: Run folders by key; each finished episode is added to its manifest.
+        jobs: The episodes.
+        workers: Worker processes (1: this process).
+        ray_address: Run on Ray instead ("local", "auto", "ray://host:10001").
+        options: Recording options: "image_format", and the perception options
+            ("encoders", "encoder_camera", "checkpoints") of `rollout.make_perception`.
+        description: Progress bar label.
+        on_done: Called after each finished episode.
+        log_episodes: Print one line per finished episode.
+        extra_sinks: Further sinks (Rerun) for every episode; only with one worker.
+    """
+    options = dict(options or {})
+    results: dict[int, rollout.EpisodeResult] = {}
+    successes = 0
+    if not jobs:
+        return []
+    if extra_sinks and (workers > 1 or ray_address is not None):
+        raise ValueError("live sinks (--rerun) stream from one process; use --workers 1")
+    with Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("success {task.fields[success]}"), TimeElapsedColumn(), TextColumn("ETA"),
+        TimeRemainingColumn(), console=console,
+    ) as progress:
+        bar = progress.add_task(description, total=len(jobs), success="-")
+
+        def finished(k: int, result: rollout.EpisodeResult) -> None:
+            nonlocal successes
+            job = jobs[k]
+            writers[job.run].add_episode(result.index, result.summary, result.seed)
+            results[k] = result
+            successes += int(result.summary.success)
+            progress.update(bar, advance=1, success=f"{successes}/{len(results)}")
+            if log_episodes:
+                s = result.summary
+                progress.console.print(
+                    f"{job.run} episode {result.index:04d} seed {result.seed}: "
+                    f"{'success' if s.success else 'failure'}, reward {s.reward:.1f}, {s.length} steps")
+            if on_done is not None:
+                on_done(job, result)
+
+        paths = [str(writers[j.run].episode_path(j.index)) for j in jobs]
+        args = [(j.index, j.seed, p, j.policy) for j, p in zip(jobs, paths, strict=True)]
+        if ray_address is not None:
+            _run_ray(config, options, args, ray_address, finished)
+        elif workers == 1:
+            rollout.worker_init(config.as_dict(), options, threads=None)
+            try:
+                for k, a in enumerate(args):
+                    finished(k, rollout.worker_episode(*a, extra_sinks=extra_sinks))
+            finally:
+                rollout.worker_close()
+        else:
+            with futures.ProcessPoolExecutor(
+                max_workers=workers, mp_context=_context(),
+                initializer=rollout.worker_init, initargs=(config.as_dict(), options),
+            ) as pool:
+                pending = {pool.submit(rollout.worker_episode, *a): k for k, a in enumerate(args)}
+                for future in futures.as_completed(pending):
+                    finished(pending[future], future.result())
+    return [results[k] for k in range(len(jobs))]
+
+
+def _ray_episode(config: dict[str, Any], options: dict[str, Any], args: tuple) -> rollout.EpisodeResult:
+    rollout.worker_init(config, options, reuse=True)
+    return rollout.worker_episode(*args)
+
+
+def _run_ray(config: TaskConfig, options: dict[str, Any], args: list[tuple], address: str,
+             finished: Callable[[int, rollout.EpisodeResult], None]) -> None:
+    from analysis.batch import RayUnavailableError
+
+    try:
+        import ray
+    except ImportError as err:
+        raise RayUnavailableError("--ray needs Ray: pip install 'rolldeck[ray]'") from err
+    started_here = False
+    if not ray.is_initialized():
+        try:
+            ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
+                     log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as err:
+            raise RayUnavailableError(f"cannot connect to Ray at {address!r}: {err}") from err
+        started_here = True
+    try:
+        remote = ray.remote(_ray_episode)
+        refs = {remote.remote(config.as_dict(), options, a): k for k, a in enumerate(args)}
+        waiting = list(refs)
+        while waiting:
+            ready, waiting = ray.wait(waiting, num_returns=1)
+            for ref in ready:
+                finished(refs[ref], ray.get(ref))
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def missing_indices(run_dir: pathlib.Path, episodes: int) -> list[int]:
+    """Indices in 0..episodes-1 whose finished file is not in `run_dir` yet."""
+    return [i for i in range(episodes) if not (run_dir / episode_file_name(i)).is_file()]
+
+
+def record_run(
+    out: pathlib.Path,
+    config: TaskConfig,
+    *,
+    episodes: int,
+    seed: int,
+    policy: str = "expert",
+    workers: int = 1,
+    ray_address: str | None = None,
+    options: dict[str, Any] | None = None,
+    run_config: dict[str, Any] | None = None,
+    description: str | None = None,
+) -> RunWriter:
+    """Records episodes 0..episodes-1 (seed + i) of `config` into the run folder `out`,
+    skipping those already finished there (a rerun completes an interrupted run)."""
+    manifest = {"task_config": config.as_dict(), "policy": policy, "episodes": episodes,
+                "seed": seed, **(run_config or {})}
+    writer = RunWriter(out, manifest, overwrite=True)
+    perception = rollout.make_perception(options or {})
+    if perception is not None:
+        writer.set_checkpoints(perception.hashes)
+    jobs = [EpisodeJob("run", i, seed + i, policy) for i in missing_indices(out, episodes)]
+    run_jobs(config, {"run": writer}, jobs, workers=workers, ray_address=ray_address,
+             options=options, description=description or f"record {out.name}", log_episodes=False)
+    return writer
