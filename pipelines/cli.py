@@ -26,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     from pipelines import annotate as annotate_command
     from pipelines import record as record_command
     from pipelines import train as train_command
+    from pipelines.experiments import commands as experiment_commands
 
     parser = _Parser(prog="rolldeck", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -33,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     record_command.register(subparsers)
     train_command.register(subparsers)
     annotate_command.register(subparsers)
+    experiment_commands.register(subparsers)
     analysis_commands.register(subparsers)
     __import__("viewer.commands").commands.register(subparsers)
     return parser

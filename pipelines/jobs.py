@@ -50,7 +50,7 @@ class EpisodeJob:
     policy: str = "expert"
 
 
-def _context() -> multiprocessing.context.BaseContext:
+def mp_context() -> multiprocessing.context.BaseContext:
     # fork is cheap (no re-import) and safe here: workers build their own renderer.
     methods = multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("fork" if "fork" in methods and sys.platform == "linux" else "spawn")
@@ -126,7 +126,7 @@ def run_jobs(
                 rollout.worker_close()
         else:
             with futures.ProcessPoolExecutor(
-                max_workers=workers, mp_context=_context(),
+                max_workers=workers, mp_context=mp_context(),
                 initializer=rollout.worker_init, initargs=(config.as_dict(), options),
             ) as pool:
                 pending = {pool.submit(rollout.worker_episode, *a): k for k, a in enumerate(args)}

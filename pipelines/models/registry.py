@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from pipelines.models.affordance import AffordanceConfig, AffordanceHead
+from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
 from pipelines.models.vae import MLPVAE, ConvVAE, ConvVAEConfig, MLPVAEConfig
 
@@ -28,6 +29,7 @@ MODELS: dict[str, tuple[type[nn.Module], type[Any]]] = {
     "affordance": (AffordanceHead, AffordanceConfig),
     "mlp_vae": (MLPVAE, MLPVAEConfig),
     "conv_vae": (ConvVAE, ConvVAEConfig),
+    "bc": (BCPolicy, BCConfig),
 }
 """Model name -> (module class, config dataclass)."""
 

@@ -75,6 +75,7 @@ def train_loop(
     data_hash: str,
     resume: pathlib.Path | None = None,
     meta: dict[str, Any] | None = None,
+    quiet: bool = False,
 ) -> list[dict[str, float]]:
     """Runs the epochs; writes the checkpoint after each and the curves as a training run.
 
@@ -88,6 +89,7 @@ def train_loop(
         data_hash: Hash of the training data (stored in the checkpoint).
         resume: A checkpoint of the same model to continue from.
         meta: Extra facts for the checkpoint and the training run.
+        quiet: No progress bar and no per-epoch lines (many small trainings at once).
 
     Returns:
         The per-epoch history.
@@ -113,7 +115,7 @@ def train_loop(
     with TrainingRunWriter(run_path, facts) as log, Progress(
         TextColumn("[bold]train {task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("epoch {task.fields[epoch]} loss {task.fields[loss]}"), TimeRemainingColumn(),
-        console=console,
+        console=console, disable=quiet,
     ) as progress:
         for row in history:
             log.log(int(row["epoch"]), {k: v for k, v in row.items() if k != "epoch"})
@@ -144,7 +146,8 @@ def train_loop(
             log.log(epoch + 1, {k: v for k, v in row.items() if k != "epoch"})
             save_checkpoint(out, model, data_hash=data_hash, epoch=epoch + 1, optimizer=optimizer,
                             history=history, extra=meta)
-            console.print("epoch " + str(epoch + 1) + ": " + ", ".join(
-                f"{k} {v:.4f}" for k, v in row.items() if k != "epoch"))
+            if not quiet:
+                console.print("epoch " + str(epoch + 1) + ": " + ", ".join(
+                    f"{k} {v:.4f}" for k, v in row.items() if k != "epoch"))
         log.finish()
     return history

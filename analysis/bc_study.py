@@ -1,0 +1,209 @@
+"""Study A's policy table from an experiment folder (`rolldeck experiment bc-pour`).
+
+Every number comes from replaying the evaluation runs the folder's `experiment.json`
+lists (episode summaries: success = at least one sphere in the target cup, reward = % of
+the 12 spheres in it) and from the agents' training-run files. The table has the study's
+form: per encoder its representation size, success rate and mean reward as mean +- std
+over the agents (seeds), a Wilson 95% interval of the pooled success rate and a t 95%
+interval of the mean reward over agents. Each cell links to the runs behind it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from analysis import bc_plots
+from analysis.errors import AnalysisError
+from analysis.metrics.stats import policy_summary, seed_table, t_interval
+from analysis.replay import open_episode, open_run
+from analysis.report import esc, json_safe
+from analysis.training_runs import read_training_run
+
+MANIFEST = "experiment.json"
+
+
+def read_layout(root: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(experiment manifest, its layout) of a bc-pour folder.
+
+    Raises:
+        AnalysisError: Not a bc-pour experiment folder, or one without trained agents yet.
+    """
+    path = root / MANIFEST
+    if not path.is_file():
+        raise AnalysisError(f"{root}: not an experiment folder (no {MANIFEST})")
+    manifest = json.loads(path.read_text())
+    if manifest.get("experiment") != "bc-pour" or "layout" not in manifest:
+        raise AnalysisError(f"{root}: not a bc-pour experiment with agents (experiment {manifest.get('experiment')!r})")
+    return manifest, manifest["layout"]
+
+
+def run_episodes(run_dir: Path) -> list[dict[str, Any]]:
+    """Outcome of every finished episode of a run, replayed from its files."""
+    out = []
+    for path in open_run(run_dir).episode_paths:
+        with open_episode(path) as ep:
+            if ep.summary is None:
+                continue
+            out.append({"file": path.name, "index": ep.info.episode_index, "seed": ep.info.seed,
+                        "success": bool(ep.summary.success), "reward": float(ep.summary.reward),
+                        "spheres": float(ep.summary.extra.get("spheres_in_target", float("nan"))),
+                        "length": int(ep.summary.length), "policy": ep.info.policy})
+    return out
+
+
+def _final_val(agent: Path) -> float | None:
+    run = agent.with_name(agent.stem + ".train.mcap")
+    if not run.is_file():
+        return None
+    _, rows = read_training_run(run)
+    vals = [r.get("val/loss") for r in rows if isinstance(r.get("val/loss"), int | float)]
+    return float(vals[-1]) if vals else None
+
+
+def compute(root: Path) -> dict[str, Any]:
+    """The results document (what results.json holds)."""
+    manifest, layout = read_layout(root)
+    demos = run_episodes(root / layout["demos"])
+    encoders = []
+    for name in layout.get("order") or sorted(layout["encoders"]):
+        entry = layout["encoders"][name]
+        per_seed = []
+        for seed, rel in sorted(entry["runs"].items(), key=lambda kv: int(kv[0])):
+            episodes = run_episodes(root / rel)
+            if not episodes:
+                continue
+            summary = policy_summary([e["success"] for e in episodes], [e["reward"] for e in episodes])
+            per_seed.append({"seed": int(seed), "run": rel, "agent": entry["agents"][seed],
+                             "val_loss": _final_val(root / entry["agents"][seed]),
+                             "summary": summary, "episodes": episodes})
+        if not per_seed:
+            continue
+        table = seed_table([s["summary"] for s in per_seed])
+        table["reward_ci95"] = list(t_interval([s["summary"]["mean_reward"] for s in per_seed]))
+        table["episodes"] = sum(s["summary"]["episodes"] for s in per_seed)
+        encoders.append({"name": name, "size": entry["size"], "ablation": entry["ablation"],
+                         "table": table, "seeds": per_seed})
+    if not encoders:
+        raise AnalysisError(f"{root}: no evaluated episodes yet")
+    demo_summary = policy_summary([e["success"] for e in demos], [e["reward"] for e in demos]) if demos else None
+    return {"experiment": "bc-pour", "config": manifest.get("config"), "stages": manifest.get("stages", {}),
+            "code_version": manifest.get("code_version"), "demos": {"run": layout["demos"], "summary": demo_summary},
+            "encoders": encoders}
+
+
+def _pm(mean: float, std: float, digits: int) -> str:
+    if std != std:  # one agent: no spread
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def _ci(pair: list[float]) -> str:
+    lo, hi = pair
+    return "-" if lo != lo or hi != hi else f"[{lo:.3g}, {hi:.3g}]"
+
+
+def _cell(text: str, anchor: str) -> str:
+    return f'<td><a href="#{anchor}">{esc(text)}</a></td>'
+
+
+def _table_html(encoders: list[dict[str, Any]]) -> str:
+    head = ("<tr><th>encoder</th><th>size</th><th>agents</th><th>episodes</th><th>success (mean ± std)</th>"
+            "<th>success Wilson 95% (pooled)</th><th>mean reward (mean ± std)</th><th>reward t 95%</th>"
+            "<th>BC val loss</th></tr>")
+    rows = []
+    for e in encoders:
+        t, a = e["table"], f"runs-{e['name']}"
+        vals = [s["val_loss"] for s in e["seeds"] if s["val_loss"] is not None]
+        rows.append("<tr>" + "".join([
+            _cell(e["name"] + (" (ablation)" if e["ablation"] else ""), a), _cell(str(e["size"]), a),
+            _cell(str(t["seeds"]), a), _cell(str(t["episodes"]), a),
+            _cell(_pm(t["success_mean"], t["success_std"], 2), a), _cell(_ci(t["success_ci95"]), a),
+            _cell(_pm(t["reward_mean"], t["reward_std"], 2), a), _cell(_ci(t["reward_ci95"]), a),
+            _cell(f"{sum(vals) / len(vals):.3f}" if vals else "-", a)]) + "</tr>")
+    return f"<table>{head}{''.join(rows)}</table>"
+
+
+def _view(root: Path, run: str, ep: dict[str, Any]) -> str:
+    return f"rolldeck view {root / run} --episode {ep['index']}"
+
+
+def _runs_html(root: Path, encoders: list[dict[str, Any]]) -> str:
+    parts = ["<h2>Runs behind each row</h2><p class='note'>Each agent's evaluation run; "
+             "open an episode with the command beside it (the viewer cannot be opened at an "
+             "episode from a link). Folder links open the run's files.</p>"]
+    for e in encoders:
+        parts.append(f"<h3 id='runs-{esc(e['name'])}'>{esc(e['name'])}</h3><table><tr><th>agent</th><th>run</th>"
+                     "<th>episodes</th><th>success</th><th>mean reward</th><th>best episode</th>"
+                     "<th>worst episode</th></tr>")
+        for s in e["seeds"]:
+            eps = sorted(s["episodes"], key=lambda x: (x["reward"], x["success"]))
+            worst, best = eps[0], eps[-1]
+            sm = s["summary"]
+            parts.append(
+                f"<tr><td>seed {s['seed']} (<a href='{esc(s['agent'])}'>policy</a>)</td>"
+                f"<td><a href='{esc(s['run'])}/'>{esc(s['run'])}</a></td><td>{sm['episodes']}</td>"
+                f"<td>{sm['success_rate']:.2f}</td><td>{sm['mean_reward']:.2f}</td>"
+                f"<td><code>{esc(_view(root, s['run'], best))}</code> ({best['reward']:.0f})</td>"
+                f"<td><code>{esc(_view(root, s['run'], worst))}</code> ({worst['reward']:.0f})</td></tr>")
+        parts.append("</table>")
+    return "".join(parts)
+
+
+def render_html(root: Path, doc: dict[str, Any]) -> str:
+    """The self-contained report page."""
+    encoders = doc["encoders"]
+    main = [e for e in encoders if not e["ablation"]]
+    demo = doc["demos"]["summary"]
+    stages = doc.get("stages", {})
+    timing = ", ".join(f"{k} {v['seconds'] / 60:.1f} min" for k, v in stages.items())
+    cfg = doc.get("config") or {}
+    figs = [bc_plots.outcome_bars(main, "main table"), bc_plots.ablation_plots(encoders),
+            bc_plots.reward_histograms(encoders), bc_plots.per_scene(encoders)]
+    imgs = "".join(f'<img class="plot" src="data:image/png;base64,{f}">' for f in figs if f)
+    css = ("body{font-family:system-ui,sans-serif;margin:24px;color:#222;max-width:1400px}"
+           "table{border-collapse:collapse;margin:8px 0 18px;font-size:13px}th,td{border:1px solid #ccc;"
+           "padding:3px 8px;text-align:right}th{background:#f0f0f0}td:first-child{text-align:left}"
+           "code{background:#f4f4f4;font-size:11px}img.plot{max-width:100%;display:block;margin:8px 0}"
+           ".note{color:#555;font-size:13px}")
+    demo_line = (f"{demo['episodes']} expert demos, success {demo['success_rate']:.2f}, mean reward "
+                 f"{demo['mean_reward']:.1f}" if demo else "no demos")
+    return (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>bc-pour: {esc(root.name)}</title>"
+        f"<style>{css}</style></head><body><h1>Study A: BC on pour, encoder table</h1>"
+        f"<p class='note'>{esc(str(root))}: {esc(cfg.get('preset', ''))} preset, {esc(demo_line)}; "
+        f"{cfg.get('agents')} agents per encoder × {cfg.get('eval_episodes')} evaluation rollouts "
+        f"(the same scenes for every agent). Success = at least one sphere in the target cup; reward = % "
+        f"of the 12 spheres in it. ± is the std over agents. Stage times: {esc(timing)}.</p>"
+        f"<h2>Table</h2>{_table_html(encoders)}"
+        "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
+        "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
+        "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
+        f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders)}</body></html>")
+
+
+def write_report(root: str | os.PathLike[str]) -> dict[str, Any]:
+    """Writes `report.html` and `results.json` into the experiment folder; returns the results."""
+    root = Path(root)
+    doc = compute(root)
+    (root / "results.json").write_text(json.dumps(json_safe(doc), indent=1) + "\n")
+    (root / "report.html").write_text(render_html(root, doc))
+    return doc
+
+
+def print_table(doc: dict[str, Any]) -> None:
+    """The table on the terminal."""
+    table = Table(title="bc-pour: success and mean reward over agents")
+    for col in ("encoder", "size", "agents", "success", "Wilson 95%", "mean reward", "t 95%"):
+        table.add_column(col, justify="left" if col == "encoder" else "right")
+    for e in doc["encoders"]:
+        t = e["table"]
+        table.add_row(e["name"] + (" *" if e["ablation"] else ""), str(e["size"]), str(t["seeds"]),
+                      _pm(t["success_mean"], t["success_std"], 2), _ci(t["success_ci95"]),
+                      _pm(t["reward_mean"], t["reward_std"], 2), _ci(t["reward_ci95"]))
+    Console().print(table)

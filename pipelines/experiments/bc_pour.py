@@ -1,0 +1,229 @@
+"""`rolldeck experiment bc-pour`: study A's visuomotor policy table, end to end.
+
+Stages (each resumable; rerun the command on the same folder to finish an interrupted run):
+
+1. demos: expert `pour` episodes with the encoder camera, recorded with the slot model's
+   and the conv VAE's outputs (so the slot and VAE representations are in the recording).
+2. features: every demo frame encoded once, per representation (`pipelines.representations`),
+   paired with the joints and the expert's planned chunk (`demos/pairs.npz`).
+3. train: one BC policy per representation and agent seed (`agents/<encoder>/seed<k>.pt`,
+   with its training run `.train.mcap`).
+4. evaluate: every agent on the same `eval_episodes` randomised scenes (seeds eval_seed + i),
+   each episode recorded with the encoder's outputs (`eval/<encoder>/seed<k>/`).
+5. report: `analysis.bc_study` replays the evaluation runs and writes `report.html` and
+   `results.json`: success rate and mean reward, mean +- std over agents, with 95% intervals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as futures
+import dataclasses
+import pathlib
+from typing import Any
+
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from pipelines.encoders import DEFAULTS
+from pipelines.experiments.common import ExperimentDir, add_common_flags, console, load_config
+from pipelines.jobs import EpisodeJob, missing_indices, mp_context, record_run, run_jobs
+from pipelines.representations import get_spec
+from pipelines.sim.config import TaskConfig, default_config
+from pipelines.training.bc import DemoPairs, demo_pairs, train_bc
+from pipelines.training.common import LoopConfig
+from recorder.run import RunWriter
+
+
+@dataclasses.dataclass(frozen=True)
+class BCPourConfig:
+    """The experiment's settings (the full preset is the default; `--quick` shrinks it).
+
+    Attributes:
+        demos: Expert demonstrations recorded (the study had about 100, 82 for training).
+        demo_seed: Seed of demo 0 (demo i uses demo_seed + i).
+        encoders: Representations of the main table (names in `representations.PRESETS`).
+        ablations: Further representations for the ablation plots (slot counts).
+        backbone: A local ViT weights file (DINOv2 layout); adds the `backbone` encoder.
+        agents: Agent seeds per representation.
+        eval_episodes: Evaluation rollouts per agent (the same scenes for every agent).
+        eval_seed: Seed of evaluation scene 0.
+        camera, resolution, mesh: The camera the encoders see, its image side, its meshes.
+        episode_seconds: Episode length (the expert's pour is over by 9 s).
+        epochs, batch_size, lr, hidden, val_fraction: BC training (study: 80 epochs, lr 1e-3).
+        replan: Steps between policy queries (10: execute each chunk whole).
+    """
+
+    demos: int = 100
+    demo_seed: int = 10_000
+    encoders: tuple[str, ...] = ("slots", "slots_what", "conv_vae", "random_cnn", "proprio")
+    ablations: tuple[str, ...] = ("slots6", "slots8")
+    backbone: str | None = None
+    agents: int = 5
+    eval_episodes: int = 100
+    eval_seed: int = 20_000
+    camera: str = "close"
+    resolution: int = 64
+    mesh: str = "collision"
+    episode_seconds: float = 10.0
+    epochs: int = 80
+    batch_size: int = 256
+    lr: float = 1e-3
+    hidden: int = 256
+    val_fraction: float = 0.2
+    replan: int = 10
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "encoders", tuple(self.encoders))
+        object.__setattr__(self, "ablations", tuple(self.ablations))
+        for name in self.all_encoders:
+            get_spec(name)
+        if self.backbone is None and "backbone" in self.all_encoders:
+            raise ValueError("encoder 'backbone' needs config key backbone (a local ViT weights file)")
+        if self.backbone is not None and not pathlib.Path(self.backbone).is_file():
+            raise ValueError(f"{self.backbone}: no such backbone weights file")
+        for key in ("demos", "agents", "eval_episodes", "epochs", "batch_size", "replan"):
+            if int(getattr(self, key)) < 1:
+                raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+        if self.demos < 2:
+            raise ValueError("demos must be >= 2 (one episode is held out for validation)")
+
+    @property
+    def all_encoders(self) -> tuple[str, ...]:
+        extra = ("backbone",) if self.backbone is not None and "backbone" not in self.encoders else ()
+        return tuple(dict.fromkeys((*self.encoders, *extra, *self.ablations)))
+
+    def task_config(self) -> TaskConfig:
+        return default_config("pour", cameras=(self.camera,), resolution=self.resolution, mesh=self.mesh,
+                              episode_seconds=self.episode_seconds, depth=False)
+
+
+QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6",),
+                         "episode_seconds": 9.0}
+"""The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
+
+
+def register(subparsers: Any) -> None:
+    """Adds `experiment bc-pour`."""
+    parser = subparsers.add_parser("bc-pour", help="study A: BC policies on slot and baseline encoders (pour)")
+    add_common_flags(parser)
+    parser.add_argument("--backbone", default=None, help="local ViT weights file: adds the backbone encoder")
+    parser.set_defaults(handler=run)
+
+
+def _agent_path(root: pathlib.Path, encoder: str, seed: int) -> pathlib.Path:
+    return root / "agents" / encoder / f"seed{seed}.pt"
+
+
+def _eval_dir(root: pathlib.Path, encoder: str, seed: int) -> pathlib.Path:
+    return root / "eval" / encoder / f"seed{seed}"
+
+
+def _trained(path: pathlib.Path, epochs: int) -> bool:
+    if not path.is_file():
+        return False
+    from pipelines.models.registry import read_checkpoint
+
+    return int(read_checkpoint(path).get("epoch", 0)) >= epochs
+
+
+def _train_one(task: tuple[str, str, int, dict[str, Any], dict[str, Any]]) -> str:
+    import torch
+
+    pairs_path, encoder, seed, cfg, meta = task
+    torch.set_num_threads(1)
+    demos = DemoPairs.load(pathlib.Path(pairs_path))
+    loop = LoopConfig(epochs=cfg["epochs"], batch_size=cfg["batch_size"], lr=cfg["lr"], warmup=100, seed=seed)
+    out = pathlib.Path(meta.pop("out"))
+    train_bc(demos, get_spec(encoder), loop=loop, out=out, hidden=cfg["hidden"],
+             val_fraction=cfg["val_fraction"], meta=meta)
+    return str(out)
+
+
+def _train_agents(exp: ExperimentDir, cfg: BCPourConfig, pairs: pathlib.Path, demos: DemoPairs,
+                  workers: int) -> None:
+    checkpoints = {"slots": str(DEFAULTS["slots"]), "affordance": str(DEFAULTS["affordance"]),
+                   "conv_vae": str(DEFAULTS["conv_vae"])}
+    tasks = []
+    for encoder in cfg.all_encoders:
+        for seed in range(cfg.agents):
+            out = _agent_path(exp.path, encoder, seed)
+            if _trained(out, cfg.epochs):
+                continue
+            meta = {"out": str(out), "camera": cfg.camera, "replan": cfg.replan, "label": f"{encoder}/seed{seed}",
+                    "encoder_checkpoints": checkpoints, "encoder_hashes": demos.encoder_hashes,
+                    "backbone": cfg.backbone}
+            tasks.append((str(pairs), encoder, seed, dataclasses.asdict(cfg), meta))
+    if not tasks:
+        console.print("every agent is trained already")
+        return
+    with Progress(TextColumn("[bold]train agents"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=console) as progress:
+        bar = progress.add_task("", total=len(tasks))
+        if workers == 1:
+            for task in tasks:
+                _train_one(task)
+                progress.advance(bar)
+        else:
+            with futures.ProcessPoolExecutor(max_workers=workers, mp_context=mp_context()) as pool:
+                for _ in futures.as_completed([pool.submit(_train_one, t) for t in tasks]):
+                    progress.advance(bar)
+
+
+def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], workers: int,
+              ray: str | None) -> None:
+    writers: dict[str, RunWriter] = {}
+    jobs: list[EpisodeJob] = []
+    for encoder in cfg.all_encoders:
+        for seed in range(cfg.agents):
+            run_dir = _eval_dir(exp.path, encoder, seed)
+            agent = _agent_path(exp.path, encoder, seed)
+            key = f"{encoder}/seed{seed}"
+            writers[key] = RunWriter(run_dir, {
+                "experiment": "bc-pour", "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
+                "policy": f"bc:{agent}", "task_config": cfg.task_config().as_dict(),
+                "episodes": cfg.eval_episodes, "seed": cfg.eval_seed}, overwrite=True)
+            jobs += [EpisodeJob(key, i, cfg.eval_seed + i, f"bc:{agent}")
+                     for i in missing_indices(run_dir, cfg.eval_episodes)]
+    run_jobs(cfg.task_config(), writers, jobs, workers=workers, ray_address=ray,
+             description="evaluate agents", log_episodes=False)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Runs (or resumes) the experiment; returns the exit code."""
+    preset = dict(QUICK) if args.quick else {}
+    cfg: BCPourConfig = load_config(BCPourConfig, preset, args.config, {"backbone": args.backbone})
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    exp = ExperimentDir(args.out, "bc-pour", {**dataclasses.asdict(cfg), "preset": "quick" if args.quick else "full"})
+    demos_dir, pairs = exp.path / "demos", exp.path / "demos" / "pairs.npz"
+    with exp.stage("demos"):
+        options = {"encoders": ["slots", "vae"], "encoder_camera": cfg.camera, "checkpoints": {}}
+        record_run(demos_dir, cfg.task_config(), episodes=cfg.demos, seed=cfg.demo_seed, workers=args.workers,
+                   ray_address=args.ray, options=options, run_config={"experiment": "bc-pour", "role": "demos"},
+                   description="record demos")
+    with exp.stage("features"):
+        if not pairs.is_file():
+            specs = [get_spec(n) for n in cfg.all_encoders]
+            demos = demo_pairs(demos_dir, specs, cfg.camera,
+                               backbone=pathlib.Path(cfg.backbone) if cfg.backbone else None)
+            demos.save(pairs)
+        demos = DemoPairs.load(pairs)
+        sizes = {n: int(demos.features[n].shape[1]) for n in cfg.all_encoders}
+        console.print(f"{len(demos.joints)} (frame, chunk) pairs from {len(demos.sources)} demos; sizes "
+                      + ", ".join(f"{n} {d}" for n, d in sizes.items()))
+    with exp.stage("train"):
+        _train_agents(exp, cfg, pairs, demos, args.workers)
+    exp.set("layout", {"demos": "demos", "order": list(cfg.all_encoders), "encoders": {
+        n: {"size": sizes[n], "ablation": n not in cfg.encoders and n != "backbone",
+            "runs": {str(s): str(_eval_dir(exp.path, n, s).relative_to(exp.path)) for s in range(cfg.agents)},
+            "agents": {str(s): str(_agent_path(exp.path, n, s).relative_to(exp.path)) for s in range(cfg.agents)}}
+        for n in cfg.all_encoders}})
+    with exp.stage("evaluate"):
+        _evaluate(exp, cfg, sizes, args.workers, args.ray)
+    with exp.stage("report"):
+        from analysis.bc_study import print_table, write_report
+
+        results = write_report(exp.path)
+    print_table(results)
+    console.print(f"report: {exp.path / 'report.html'}")
+    return 0

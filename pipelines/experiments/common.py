@@ -1,0 +1,139 @@
+"""What both experiments share: the experiment folder, its manifest and timed stages.
+
+An experiment folder holds `experiment.json` (the experiment, its config, the code
+version and how long each stage took) beside the runs, checkpoints and the report it
+made. Stages are resumable: rerunning the same command on the same folder skips what
+is finished (recorded episodes, trained checkpoints) and redoes nothing else; a
+different config in an existing folder is refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import os
+import pathlib
+import time
+from collections.abc import Iterator
+from typing import Any
+
+from rich.console import Console
+
+from recorder.run import code_version
+
+MANIFEST = "experiment.json"
+console = Console(stderr=True)
+
+
+class ExperimentDirError(ValueError):
+    """The folder holds another experiment, or a different config of this one."""
+
+
+def load_config(cls: type, preset: dict[str, Any], path: pathlib.Path | None,
+                overrides: dict[str, Any]) -> Any:
+    """A config dataclass from a preset, a JSON file's keys on top, then flag overrides.
+
+    Raises:
+        ValueError: Unreadable file or an unknown key (one line, naming the key).
+    """
+    values = dict(preset)
+    if path is not None:
+        try:
+            loaded = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise ValueError(f"{path}: unreadable config ({err})") from None
+        if not isinstance(loaded, dict):
+            raise ValueError(f"{path}: a config file holds one JSON object")
+        values.update(loaded)
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ValueError(f"unknown config key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    return cls(**values)
+
+
+class ExperimentDir:
+    """An experiment's folder and manifest.
+
+    Args:
+        path: The folder (created if missing).
+        experiment: The experiment's name ("bc-pour", "vae-objects").
+        config: Its config, JSON-serialisable; must match an existing folder's.
+
+    Raises:
+        ExperimentDirError: The folder holds another experiment or another config.
+    """
+
+    def __init__(self, path: pathlib.Path, experiment: str, config: dict[str, Any]) -> None:
+        self.path = pathlib.Path(path)
+        self.manifest_path = self.path / MANIFEST
+        config = json.loads(json.dumps(config))
+        if self.path.exists() and not self.path.is_dir():
+            raise ExperimentDirError(f"{self.path}: exists and is not a folder")
+        if self.manifest_path.is_file():
+            old = read_experiment(self.path)
+            if old.get("experiment") != experiment:
+                raise ExperimentDirError(f"{self.path}: holds experiment {old.get('experiment')!r}, not {experiment!r}")
+            if old.get("config") != config:
+                changed = sorted(k for k in set(config) | set(old.get("config", {}))
+                                 if config.get(k) != old.get("config", {}).get(k))
+                raise ExperimentDirError(f"{self.path}: holds this experiment with another config "
+                                         f"(differs in {', '.join(changed)}); choose a new --out")
+            self.manifest = old
+        else:
+            if self.path.exists() and any(self.path.iterdir()):
+                raise ExperimentDirError(f"{self.path}: not empty and not an experiment folder; choose a new --out")
+            self.path.mkdir(parents=True, exist_ok=True)
+            self.manifest = {"experiment": experiment, "config": config, "created_unix": time.time(),
+                             "stages": {}}
+        self.manifest["code_version"] = code_version()
+        self._write()
+
+    @contextlib.contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        """Times a stage and records it in the manifest (seconds of each run of it)."""
+        console.rule(f"[bold]{name}")
+        start = time.perf_counter()
+        yield
+        entry = self.manifest["stages"].setdefault(name, {"seconds": 0.0, "runs": 0})
+        entry["seconds"] = round(entry["seconds"] + time.perf_counter() - start, 3)
+        entry["runs"] += 1
+        self._write()
+
+    def set(self, key: str, value: Any) -> None:
+        """Stores a fact in the manifest (e.g. the layout of its runs)."""
+        self.manifest[key] = json.loads(json.dumps(value))
+        self._write()
+
+    def _write(self) -> None:
+        tmp = self.manifest_path.with_name(f".{MANIFEST}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(self.manifest, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, self.manifest_path)
+
+
+def read_experiment(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The `experiment.json` of an experiment folder.
+
+    Raises:
+        ValueError: No such folder or manifest, or an unreadable one.
+    """
+    manifest = pathlib.Path(path) / MANIFEST
+    if not manifest.is_file():
+        raise ValueError(f"{path}: not an experiment folder (no {MANIFEST})")
+    try:
+        return json.loads(manifest.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{manifest}: unreadable ({err})") from None
+
+
+def add_common_flags(parser: argparse.ArgumentParser) -> None:
+    """--out, --config, --quick, --workers, --ray: the flags every experiment takes."""
+    parser.add_argument("--out", required=True, type=pathlib.Path, help="experiment folder (rerun to resume)")
+    parser.add_argument("--config", type=pathlib.Path, default=None, help="JSON file overriding the preset's keys")
+    parser.add_argument("--quick", action="store_true", help="the small preset (minutes on 2 cores): tests and demo")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes for rollouts")
+    parser.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                        help="run rollouts on Ray (local, auto, ray://host:10001)")

@@ -1,0 +1,139 @@
+"""`rolldeck experiment bc-pour --quick` end to end: real demos, training, recorded rollouts,
+and a report whose every cell is recomputed here from the recordings it links to."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from analysis.metrics.stats import mean_std
+from analysis.replay import open_episode, open_run
+from pipelines.bc_controller import BCController
+from pipelines.encoders import PerceptionOutput
+from pipelines.experiments.bc_pour import QUICK, BCPourConfig
+from pipelines.representations import Encoded, get_spec, vector
+
+
+def _rolldeck(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pipelines.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("bc") / "exp"
+    proc = _rolldeck("experiment", "bc-pour", "--quick", "--out", str(out), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
+    cfg = BCPourConfig(**QUICK)
+    results = json.loads((experiment / "results.json").read_text())
+    names = [e["name"] for e in results["encoders"]]
+    assert names == list(cfg.all_encoders)
+    for entry in results["encoders"]:
+        rates, rewards = [], []
+        assert len(entry["seeds"]) == cfg.agents
+        for seed in entry["seeds"]:
+            run = open_run(experiment / seed["run"])
+            assert len(run.episode_paths) == cfg.eval_episodes and not run.incomplete_paths
+            outcomes = []
+            for path in run.episode_paths:
+                with open_episode(path) as ep:
+                    assert ep.info.policy == f"bc:{entry['name']}/seed{seed['seed']}"
+                    outcomes.append((ep.summary.success, ep.summary.reward, ep.info.seed))
+            assert sorted(o[2] for o in outcomes) == [cfg.eval_seed + i for i in range(cfg.eval_episodes)]
+            rates.append(np.mean([o[0] for o in outcomes]))
+            rewards.append(np.mean([o[1] for o in outcomes]))
+            assert seed["summary"]["success_rate"] == pytest.approx(rates[-1])
+            manifest = json.loads((experiment / seed["run"] / "run.json").read_text())
+            assert manifest["config"]["rep_dim"] == entry["size"]
+            assert (experiment / seed["agent"]).is_file()
+        table = entry["table"]
+        assert (table["success_mean"], table["reward_mean"]) == pytest.approx((mean_std(rates)[0], mean_std(rewards)[0]))
+        assert table["success_std"] == pytest.approx(mean_std(rates)[1])
+    sizes = {e["name"]: e["size"] for e in results["encoders"]}
+    assert sizes["slots"] == 912 and sizes["slots_what"] == 512 and sizes["slots6"] == 6 * 228
+    assert sizes["proprio"] == 0 and sizes["conv_vae"] == 32
+
+
+def test_report_cells_link_to_runs_that_exist(experiment: Path) -> None:
+    html = (experiment / "report.html").read_text()
+    assert html.count("<img") >= 3
+    anchors = set(re.findall(r'href="#(runs-[\w]+)"', html))
+    assert anchors == {f"runs-{n}" for n in BCPourConfig(**QUICK).all_encoders}
+    for anchor in anchors:
+        assert f"id='{anchor}'" in html
+    folders = re.findall(r"<a href='(eval/[\w/]+)/'>", html)
+    assert folders and all((experiment / f / "run.json").is_file() for f in folders)
+    for run, index in re.findall(r"rolldeck view (\S+) --episode (\d+)", html):
+        assert any(f"episode_{int(index):04d}" in p.name for p in open_run(run).episode_paths)
+
+
+def test_recorded_slots_reproduce_the_policy_chunk(experiment: Path) -> None:
+    """The slot set recorded at a query step, through the representation and the saved
+    policy, gives exactly the chunk the episode recorded: the table traces to the file."""
+    agent = experiment / "agents" / "slots" / "seed0.pt"
+    controller = BCController(agent)
+    path = open_run(experiment / "eval" / "slots" / "seed0").episode_paths[0]
+    with open_episode(path) as ep:
+        steps = list(ep.steps())
+        slot_times = [t for t, _ in ep.iter_slots()]
+        assert len(slot_times) == -(-(len(steps) - 1) // 10)  # one encoding per chunk
+        slots = ep.slots(step=0)
+        rep = vector(get_spec("slots"), Encoded(PerceptionOutput(slots, None, None), None))
+        with torch.no_grad():
+            chunk = controller.model(torch.from_numpy(rep)[None], torch.from_numpy(steps[0].joint_pos[:7].astype(np.float32))[None])[0]
+        np.testing.assert_allclose(steps[1].action_chunk, chunk.numpy(), atol=1e-5)
+        assert ep.affordances(step=0) is not None
+
+
+def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
+    files = sorted(experiment.rglob("*.mcap")) + sorted(experiment.rglob("*.pt"))
+    before = {p: p.stat().st_mtime_ns for p in files}
+    proc = _rolldeck("experiment", "bc-pour", "--quick", "--out", str(experiment), "--workers", "1")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert {p: p.stat().st_mtime_ns for p in files} == before
+    stages = json.loads((experiment / "experiment.json").read_text())["stages"]
+    assert stages["evaluate"]["runs"] == 2
+
+
+def test_record_runs_a_trained_policy(experiment: Path, tmp_path: Path) -> None:
+    agent = experiment / "agents" / "proprio" / "seed0.pt"
+    out = tmp_path / "run"
+    proc = _rolldeck("record", "--task", "pour", "--policy", f"bc:{agent}", "--episodes", "1", "--camera", "close",
+                     "--resolution", "64", "--mesh", "collision", "--seconds", "2", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    with open_episode(open_run(out).episode_paths[0]) as ep:
+        assert ep.info.policy == "bc:proprio/seed0" and ep.num_steps == 21
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--config", "missing.json"], "unreadable config"),
+    (["--quick", "--config", "{bad}"], "unreadable config"),
+])
+def test_bad_config_is_one_line(tmp_path: Path, args: list[str], message: str) -> None:
+    if args[-1] == "{bad}":
+        (tmp_path / "bad.json").write_text('{"demoz": 3}')
+        args = [*args[:-1], str(tmp_path / "bad.json")]
+        message = "unknown config key(s) demoz"
+    else:
+        args = [args[0], str(tmp_path / args[1])]
+    proc = _rolldeck("experiment", "bc-pour", "--out", str(tmp_path / "exp"), *args)
+    assert proc.returncode != 0
+    assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "exp").exists()
+
+
+def test_another_config_in_the_same_folder_is_refused(experiment: Path) -> None:
+    proc = _rolldeck("experiment", "bc-pour", "--out", str(experiment))
+    assert proc.returncode == 1
+    assert "another config" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
