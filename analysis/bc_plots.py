@@ -96,3 +96,27 @@ def per_scene(encoders: list[dict[str, Any]]) -> str | None:
     ax.set_title("fraction of agents succeeding, per scene", fontsize=9)
     fig.colorbar(im, ax=ax)
     return to_base64(fig)
+
+
+def bc_curves(encoders: list[dict[str, Any]]) -> str | None:
+    """BC training and validation loss per epoch (normalised MSE), mean over agents."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
+    drawn = False
+    for e in encoders:
+        for ax, key in zip(axes, ("train/loss", "val/loss"), strict=True):
+            curves = [[r[key] for r in s["curve"] if isinstance(r.get(key), int | float)] for s in e["seeds"]]
+            curves = [c for c in curves if c]
+            if not curves:
+                continue
+            n = min(len(c) for c in curves)
+            ax.plot(np.arange(1, n + 1), np.mean([c[:n] for c in curves], axis=0), label=e["name"])
+            drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    for ax, title in zip(axes, ("BC train loss", "BC validation loss (held-out demos)"), strict=True):
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7)
+    return to_base64(fig)

@@ -10,6 +10,7 @@ interval of the mean reward over agents. Each cell links to the runs behind it.
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 from pathlib import Path
@@ -57,12 +58,13 @@ def run_episodes(run_dir: Path) -> list[dict[str, Any]]:
     return out
 
 
-def _final_val(agent: Path) -> float | None:
+def _curve(agent: Path) -> list[dict[str, Any]]:
     run = agent.with_name(agent.stem + ".train.mcap")
-    if not run.is_file():
-        return None
-    _, rows = read_training_run(run)
-    vals = [r.get("val/loss") for r in rows if isinstance(r.get("val/loss"), int | float)]
+    return read_training_run(run)[1] if run.is_file() else []
+
+
+def _final(rows: list[dict[str, Any]], key: str) -> float | None:
+    vals = [r.get(key) for r in rows if isinstance(r.get(key), int | float)]
     return float(vals[-1]) if vals else None
 
 
@@ -79,8 +81,10 @@ def compute(root: Path) -> dict[str, Any]:
             if not episodes:
                 continue
             summary = policy_summary([e["success"] for e in episodes], [e["reward"] for e in episodes])
+            curve = _curve(root / entry["agents"][seed])
             per_seed.append({"seed": int(seed), "run": rel, "agent": entry["agents"][seed],
-                             "val_loss": _final_val(root / entry["agents"][seed]),
+                             "val_loss": _final(curve, "val/loss"), "val_joint_rmse": _final(curve, "val/joint_rmse"),
+                             "curve": curve,
                              "summary": summary, "episodes": episodes})
         if not per_seed:
             continue
@@ -164,7 +168,8 @@ def render_html(root: Path, doc: dict[str, Any]) -> str:
     timing = ", ".join(f"{k} {v['seconds'] / 60:.1f} min" for k, v in stages.items())
     cfg = doc.get("config") or {}
     figs = [bc_plots.outcome_bars(main, "main table"), bc_plots.ablation_plots(encoders),
-            bc_plots.reward_histograms(encoders), bc_plots.per_scene(encoders)]
+            bc_plots.reward_histograms(encoders), bc_plots.per_scene(encoders), bc_plots.bc_curves(encoders)]
+    figs += [base64.b64encode(p.read_bytes()).decode("ascii") for p in sorted((root / "figures").glob("*.png"))]
     imgs = "".join(f'<img class="plot" src="data:image/png;base64,{f}">' for f in figs if f)
     css = ("body{font-family:system-ui,sans-serif;margin:24px;color:#222;max-width:1400px}"
            "table{border-collapse:collapse;margin:8px 0 18px;font-size:13px}th,td{border:1px solid #ccc;"

@@ -173,8 +173,9 @@ class Episode:
 
     # ------------------------------------------------------------------ lookups
 
-    def _k(self, idx: ChannelIndex, *, step: int | None, time_ns: int | None) -> int:
-        """Position in `idx` of the message nearest the time of `step` or `time_ns`."""
+    def _k(self, idx: ChannelIndex, *, step: int | None, time_ns: int | None, latest: bool = False) -> int:
+        """Position in `idx` of the message nearest the time of `step` or `time_ns` (with
+        `latest`, the last one at or before it; -1 when there is none)."""
         if (step is None) == (time_ns is None):
             raise LookupFailedError("give exactly one of step= or time_ns=")
         if step is not None:
@@ -186,6 +187,8 @@ class Episode:
             time_ns = int(times[step])
         if len(idx.times) == 0:
             raise LookupFailedError(f"{self.path}: no messages on {idx.topic}")
+        if latest:
+            return int(np.searchsorted(idx.times, time_ns, side="right")) - 1
         k = int(np.searchsorted(idx.times, time_ns))
         if k == len(idx.times) or (k > 0 and time_ns - idx.times[k - 1] <= idx.times[k] - time_ns):
             k -= 1
@@ -276,37 +279,36 @@ class Episode:
     # ------------------------------------------------------------------ perception
 
     def _at(
-        self, topic: str, cls: Any, conv: Callable[[Any], T], step: int | None, time_ns: int | None
+        self, topic: str, cls: Any, conv: Callable[[Any], T], step: int | None, time_ns: int | None,
+        latest: bool = False,
     ) -> T | None:
         idx = self._mcap.channel_index(topic)
         if len(idx.times) == 0:
             return None
-        return conv(self._decode(topic, self._k(idx, step=step, time_ns=time_ns), cls)[1])
+        k = self._k(idx, step=step, time_ns=time_ns, latest=latest)
+        return None if k < 0 else conv(self._decode(topic, k, cls)[1])
 
     def _iter(self, topic: str, cls: Any, conv: Callable[[Any], T]) -> Iterator[tuple[int, T]]:
         idx = self._mcap.channel_index(topic)
         for t, data in self._mcap.iter_messages(idx):
             yield t, conv(_parse(cls, data, f"{self.path} {topic}"))
 
-    def slots(self, *, step: int | None = None, time_ns: int | None = None) -> SlotSet | None:
-        """Returns the slot set nearest a step or time, or None if none was recorded."""
-        return self._at(schema.SLOTS_TOPIC, pb.SlotSet, convert.slots_from_proto, step, time_ns)
+    def slots(self, *, step: int | None = None, time_ns: int | None = None,
+              latest: bool = False) -> SlotSet | None:
+        """Returns the slot set nearest a step or time (with `latest`: the last one at or
+        before it, as a policy encoding every few steps saw it), or None if none."""
+        return self._at(schema.SLOTS_TOPIC, pb.SlotSet, convert.slots_from_proto, step, time_ns, latest)
 
     def iter_slots(self) -> Iterator[tuple[int, SlotSet]]:
         """Yields (sim_time_ns, slot set) in time order."""
         return self._iter(schema.SLOTS_TOPIC, pb.SlotSet, convert.slots_from_proto)
 
     def affordances(
-        self, *, step: int | None = None, time_ns: int | None = None
+        self, *, step: int | None = None, time_ns: int | None = None, latest: bool = False
     ) -> AffordancePrediction | None:
-        """Returns the affordance prediction nearest a step or time, or None."""
-        return self._at(
-            schema.AFFORDANCES_TOPIC,
-            pb.AffordancePrediction,
-            convert.affordances_from_proto,
-            step,
-            time_ns,
-        )
+        """Returns the affordance prediction nearest a step or time (`latest`: see slots)."""
+        return self._at(schema.AFFORDANCES_TOPIC, pb.AffordancePrediction,
+                        convert.affordances_from_proto, step, time_ns, latest)
 
     def iter_affordances(self) -> Iterator[tuple[int, AffordancePrediction]]:
         """Yields (sim_time_ns, affordance prediction) in time order."""
@@ -322,12 +324,11 @@ class Episode:
         )
 
     def latent(
-        self, name: str, *, step: int | None = None, time_ns: int | None = None
+        self, name: str, *, step: int | None = None, time_ns: int | None = None, latest: bool = False
     ) -> Latent | None:
-        """Returns the latent of model `name` nearest a step or time, or None."""
-        return self._at(
-            schema.latent_topic(name), pb.Latent, convert.latent_from_proto, step, time_ns
-        )
+        """Returns the latent of model `name` nearest a step or time (`latest`: see slots)."""
+        return self._at(schema.latent_topic(name), pb.Latent, convert.latent_from_proto, step,
+                        time_ns, latest)
 
     def iter_latents(self, name: str) -> Iterator[tuple[int, Latent]]:
         """Yields (sim_time_ns, latent) of model `name` in time order."""

@@ -1,5 +1,6 @@
 """`make demo`: record expert episodes of each task (the pour run with perception outputs
-from the shipped checkpoints), write a report and a Rerun file, then serve the viewer.
+from the shipped checkpoints), write a report and a Rerun file, run both study pipelines
+with their quick presets, then serve the viewer.
 
 Everything goes to a new folder under --out (an earlier demo is never overwritten).
 """
@@ -19,6 +20,9 @@ DEMO_RUNS: tuple[tuple[str, list[str]], ...] = (
     ("push-1obj", ["--task", "push", "--objects", "1", "--episodes", "2", "--seed", "0"]),
     ("push-3obj", ["--task", "push", "--objects", "3", "--episodes", "2", "--seed", "0"]),
 )
+
+EXPERIMENTS: tuple[str, ...] = ("bc-pour", "vae-objects")
+"""Study pipelines the demo runs with their `--quick` preset."""
 
 
 def _fresh_dir(base: pathlib.Path) -> pathlib.Path:
@@ -60,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     steps = [
         ["report", *map(str, runs), "-o", str(out / "report"), "--workers", str(args.workers)],
         ["export-rrd", str(runs[0]), "-o", str(out / "pour.rrd")],
+        *[["experiment", name, "--quick", "--out", str(out / name), "--workers", str(args.workers)]
+          for name in EXPERIMENTS],
     ]
     for command in steps:
         if (code := cli.main(command)) != 0:
@@ -67,9 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\ndemo runs are in {out}/")
     print(f"report: {out / 'report' / 'report.html'}")
     print(f"rerun file: {out / 'pour.rrd'} (open with `rerun {out / 'pour.rrd'}`)")
+    for name in EXPERIMENTS:
+        print(f"experiment {name} (quick preset): {out / name / 'report.html'}")
     if args.view:
         print("serving the viewer (Ctrl-C to stop)")
-        return cli.main(["view", *map(str, runs)])
+        return cli.main(["view", *map(str, runs), str(out / "bc-pour" / "eval" / "slots" / "seed0")])
     return 0
 
 

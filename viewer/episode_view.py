@@ -135,9 +135,9 @@ class EpisodeView:
         if self.mode == "depth" and frame.depth is not None:
             return overlay.colorize_depth(frame.depth)
         if self.mode == "slots" and self.has_slots:
-            slots = self.ep.slots(step=step)
+            slots = self.ep.slots(step=step, latest=True)  # what a policy acting every few steps saw
             if slots is not None and slots.camera == frame.camera:
-                aff = self.ep.affordances(step=step) if self.has_affordances else None
+                aff = self.ep.affordances(step=step, latest=True) if self.has_affordances else None
                 return overlay.slot_overlay(frame.rgb, slots, aff)
         return frame.rgb
 
@@ -158,7 +158,7 @@ class EpisodeView:
                 self._frustums[name].image = frame.rgb
                 self._panels[name].image = overlay.upscale(self._panel_image(frame, step))
             for name, handle in self._recon.items():
-                lat = self.ep.latent(name, step=step)
+                lat = self.ep.latent(name, step=step, latest=True)
                 if lat is None or lat.reconstruction is None:
                     handle.visible = False
                     continue

@@ -222,7 +222,10 @@ def run(args: argparse.Namespace) -> int:
         _evaluate(exp, cfg, sizes, args.workers, args.ray)
     with exp.stage("report"):
         from analysis.bc_study import print_table, write_report
+        from pipelines.experiments.bc_figures import slot_merge_figure
 
+        if "slots" in cfg.all_encoders:
+            slot_merge_figure(_eval_dir(exp.path, "slots", 0), exp.path / "figures" / "slot_merges.png")
         results = write_report(exp.path)
     print_table(results)
     console.print(f"report: {exp.path / 'report.html'}")

@@ -113,6 +113,26 @@ def test_perception_round_trip(tmp_path: Path) -> None:
         assert len(list(ep.iter_affordances())) == len(list(ep.iter_latents("conv_vae"))) == 3
 
 
+def test_sparse_perception_latest_at(tmp_path: Path) -> None:
+    """A policy encoding every few steps records slots sparsely: `latest` gives the set it
+    acted on (at or before the step), the default the nearest one."""
+    path = tmp_path / "sparse.mcap"
+    info, scene = make_info(), make_scene()
+    sets = {}
+    with EpisodeWriter(path, info, scene) as writer:
+        for step, poses, frames in make_records(info, scene, 6):
+            writer.write_step(step, poses, frames)
+            if step.index in (1, 4):
+                sets[step.index] = SlotSet("front", np.full((2, 3), step.index, np.float32),
+                                           np.full((2, 4, 4), 0.5, np.float32))
+                writer.write_slots(step.sim_time_ns, sets[step.index])
+        writer.finish(summary_for(6))
+    with open_episode(path) as ep:
+        assert ep.slots(step=0, latest=True) is None
+        assert [float(ep.slots(step=k, latest=True).slots[0, 0]) for k in range(1, 6)] == [1, 1, 1, 4, 4]
+        assert [float(ep.slots(step=k).slots[0, 0]) for k in range(6)] == [1, 1, 1, 4, 4, 4]
+
+
 def test_partial_episodes_open_as_incomplete(tmp_path: Path) -> None:
     # closed without finish: indexed, no summary
     write_episode(tmp_path / "a.mcap", 5, finish=False)

@@ -137,3 +137,16 @@ def test_another_config_in_the_same_folder_is_refused(experiment: Path) -> None:
     proc = _rolldeck("experiment", "bc-pour", "--out", str(experiment))
     assert proc.returncode == 1
     assert "another config" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_rollouts_run_on_ray(tmp_path: Path) -> None:
+    pytest.importorskip("ray", reason="ray (the [ray] extra) is not installed")
+    config = tmp_path / "tiny.json"
+    config.write_text(json.dumps({"demos": 2, "agents": 1, "encoders": ["proprio"], "ablations": [],
+                                  "eval_episodes": 2, "epochs": 2, "episode_seconds": 2.0}))
+    out = tmp_path / "exp"
+    proc = _rolldeck("experiment", "bc-pour", "--config", str(config), "--out", str(out), "--ray", "local")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for run in (out / "demos", out / "eval" / "proprio" / "seed0"):
+        assert len(open_run(run).episode_paths) == 2
+    assert json.loads((out / "results.json").read_text())["encoders"][0]["table"]["episodes"] == 2

@@ -1,0 +1,74 @@
+"""Policy representations (study A) and the BC policy: shapes, normalisation, checkpoints."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pipelines.models.backbone import VisionTransformer, ViTConfig
+from pipelines.models.bc import BCConfig, BCPolicy
+from pipelines.models.registry import load_checkpoint, save_checkpoint
+from pipelines.representations import WHERE_SIDE, FamilyEncoder, get_spec, slot_vector, vector
+from recorder.records import CameraFrame, SlotSet
+
+
+def _frame(seed: int = 0, size: int = 64) -> CameraFrame:
+    rgb = np.random.default_rng(seed).integers(0, 255, (size, size, 3), dtype=np.uint8)
+    return CameraFrame("close", rgb, None, None)
+
+
+def _slot_set(k: int = 8) -> SlotSet:
+    rng = np.random.default_rng(3)
+    logits = rng.normal(size=(k, 16, 16))
+    masks = np.exp(logits) / np.exp(logits).sum(0)
+    return SlotSet("close", rng.normal(size=(k, 128)).astype(np.float32),
+                   np.round(masks * 255).astype(np.uint8))
+
+
+@pytest.mark.parametrize("merge_to, where, size", [(4, True, 912), (4, False, 512), (6, True, 1368), (8, True, 1824)])
+def test_slot_vector_sizes(merge_to: int, where: bool, size: int) -> None:
+    vec = slot_vector(_slot_set(), merge_to, where)
+    assert vec.shape == (size,) and vec.dtype == np.float32
+    if where:  # the sharpened grids are a softmax across the merged slots at every cell
+        grids = vec.reshape(merge_to, 128 + WHERE_SIDE**2)[:, 128:]
+        np.testing.assert_allclose(grids.sum(axis=0), 1.0, rtol=1e-5)
+
+
+def test_slot_vector_is_ordered_by_mask_area_not_slot_index() -> None:
+    slots = _slot_set()
+    order = np.random.default_rng(0).permutation(8)
+    permuted = SlotSet("close", slots.slots[order], slots.masks[order])
+    np.testing.assert_allclose(slot_vector(slots, 4, True), slot_vector(permuted, 4, True), atol=1e-5)
+
+
+def test_random_cnn_is_fixed_and_backbone_reads_a_local_file(tmp_path: Path) -> None:
+    a, b = FamilyEncoder("random_cnn", "close"), FamilyEncoder("random_cnn", "close")
+    fa, fb = a(_frame()).features, b(_frame()).features
+    assert fa.shape == (1024,)
+    np.testing.assert_array_equal(fa, fb)
+    tiny = VisionTransformer(ViTConfig(dim=32, depth=2, heads=2, patch=14, num_positions=1 + 64))
+    torch.save(tiny.state_dict(), tmp_path / "vit.pth")
+    enc = FamilyEncoder("backbone", "close", backbone=tmp_path / "vit.pth")
+    assert vector(get_spec("backbone"), enc(_frame())).shape == (32,)
+    with pytest.raises(ValueError, match="weights file"):
+        FamilyEncoder("backbone", "close")
+    assert vector(get_spec("proprio"), FamilyEncoder("proprio", "close")(None)).shape == (0,)
+
+
+def test_bc_policy_denormalises_and_keeps_its_statistics(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    policy = BCPolicy(BCConfig(rep_dim=5, hidden=16))
+    rep, joints = torch.randn(64, 5) * 3 + 1, torch.randn(64, 7)
+    targets = torch.randn(64, 10, 7) * 0.1 + 2.0
+    policy.set_normalisation(torch.cat([rep, joints], 1), targets)
+    torch.nn.init.zeros_(policy.net[-1].weight)
+    torch.nn.init.zeros_(policy.net[-1].bias)
+    out = policy.eval()(rep, joints)  # a zero network predicts the training mean
+    torch.testing.assert_close(out, targets.mean(0).expand_as(out))
+    path = save_checkpoint(tmp_path / "bc.pt", policy, data_hash="x")
+    loaded, _ = load_checkpoint(path, expect="bc")
+    torch.testing.assert_close(loaded(rep, joints), out)
+    assert loaded.config.rep_dim == 5 and torch.equal(loaded.in_std, policy.in_std)
