@@ -21,6 +21,7 @@ from rich.table import Table
 
 from analysis import bc_plots
 from analysis.errors import AnalysisError
+from analysis.links import episode_link
 from analysis.metrics.stats import policy_summary, seed_table, t_interval
 from analysis.replay import open_episode, open_run
 from analysis.report import esc, json_safe
@@ -137,24 +138,35 @@ def _view(root: Path, run: str, ep: dict[str, Any]) -> str:
     return f"rolldeck view {root / run} --episode {ep['index']}"
 
 
+def _episode_links(root: Path, run: str, episodes: list[dict[str, Any]]) -> str:
+    links = []
+    for ep in sorted(episodes, key=lambda e: e["index"]):
+        cls = "ok" if ep["success"] else "ko"
+        links.append(f"<a class='{cls}' href='{esc(episode_link(root / run, ep['index']))}' "
+                     f"title='seed {ep['seed']}: reward {ep['reward']:.0f}'>{ep['index']}</a>")
+    return " ".join(links)
+
+
 def _runs_html(root: Path, encoders: list[dict[str, Any]]) -> str:
-    parts = ["<h2>Runs behind each row</h2><p class='note'>Each agent's evaluation run; "
-             "open an episode with the command beside it (the viewer cannot be opened at an "
-             "episode from a link). Folder links open the run's files.</p>"]
+    parts = [f"<h2>Runs behind each row</h2><p class='note'>Each agent's evaluation run. Start the viewer "
+             f"with <code>rolldeck view {esc(str(root / 'eval'))}</code> (port 8080); then a click on an episode "
+             "number (green: success, red: failure; hover for its reward) opens that episode in it. Folder "
+             "links open the run's files; the commands open an episode from a terminal.</p>"]
     for e in encoders:
         parts.append(f"<h3 id='runs-{esc(e['name'])}'>{esc(e['name'])}</h3><table><tr><th>agent</th><th>run</th>"
-                     "<th>episodes</th><th>success</th><th>mean reward</th><th>best episode</th>"
-                     "<th>worst episode</th></tr>")
+                     "<th>success</th><th>mean reward</th><th>episodes (open in the viewer)</th>"
+                     "<th>best and worst episode</th></tr>")
         for s in e["seeds"]:
             eps = sorted(s["episodes"], key=lambda x: (x["reward"], x["success"]))
             worst, best = eps[0], eps[-1]
             sm = s["summary"]
             parts.append(
                 f"<tr><td>seed {s['seed']} (<a href='{esc(s['agent'])}'>policy</a>)</td>"
-                f"<td><a href='{esc(s['run'])}/'>{esc(s['run'])}</a></td><td>{sm['episodes']}</td>"
+                f"<td><a href='{esc(s['run'])}/'>{esc(s['run'])}</a></td>"
                 f"<td>{sm['success_rate']:.2f}</td><td>{sm['mean_reward']:.2f}</td>"
-                f"<td><code>{esc(_view(root, s['run'], best))}</code> ({best['reward']:.0f})</td>"
-                f"<td><code>{esc(_view(root, s['run'], worst))}</code> ({worst['reward']:.0f})</td></tr>")
+                f"<td class='eps'>{_episode_links(root, s['run'], s['episodes'])}</td>"
+                f"<td><code>{esc(_view(root, s['run'], best))}</code> ({best['reward']:.0f})<br>"
+                f"<code>{esc(_view(root, s['run'], worst))}</code> ({worst['reward']:.0f})</td></tr>")
         parts.append("</table>")
     return "".join(parts)
 
@@ -175,7 +187,8 @@ def render_html(root: Path, doc: dict[str, Any]) -> str:
            "table{border-collapse:collapse;margin:8px 0 18px;font-size:13px}th,td{border:1px solid #ccc;"
            "padding:3px 8px;text-align:right}th{background:#f0f0f0}td:first-child{text-align:left}"
            "code{background:#f4f4f4;font-size:11px}img.plot{max-width:100%;display:block;margin:8px 0}"
-           ".note{color:#555;font-size:13px}")
+           ".note{color:#555;font-size:13px}td.eps{text-align:left;max-width:520px;font-size:11px}"
+           "a.ok{color:#080}a.ko{color:#b00}")
     demo_line = (f"{demo['episodes']} expert demos, success {demo['success_rate']:.2f}, mean reward "
                  f"{demo['mean_reward']:.1f}" if demo else "no demos")
     return (

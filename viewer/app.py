@@ -18,6 +18,7 @@ from types import TracebackType
 import numpy as np
 import viser
 
+from analysis.links import parse_episode_path
 from analysis.replay import open_episode
 from viewer.catalog import SORT_KEYS, Catalog, EpisodeEntry, markdown_table
 from viewer.episode_view import IMAGE_MODES, EpisodeView
@@ -105,6 +106,7 @@ class ViewerApp:
             self.set_step(step)
         self._player = threading.Thread(target=self._play_loop, name="rolldeck-play", daemon=True)
         self._player.start()
+        self.server.on_client_connect(self._on_connect)
 
     # ------------------------------------------------------------------ GUI
 
@@ -395,6 +397,31 @@ class ViewerApp:
                     self._playing = False
                 else:
                     self.set_step(nxt)
+
+    # ------------------------------------------------------------------ links
+
+    def open_link(self, request_path: str) -> bool:
+        """Opens the episode an `analysis.links` path names, if this viewer serves it."""
+        parsed = parse_episode_path(request_path)
+        if parsed is None:
+            return False
+        run, index, step = parsed
+        name = f"episode_{index:04d}"
+        for entry in self.catalog.entries:
+            if entry.loadable and entry.path.parent.resolve() == run.resolve() and entry.path.name.startswith(name + "."):
+                if entry.key != self.a_key:
+                    self.load(entry.key)
+                self.set_step(step)
+                return True
+        return False
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        # viser keeps each client's websocket connection; its request path carries the link
+        connections = getattr(getattr(self.server, "_websock_server", None), "_live_connections", {})
+        connection = connections.get(client.client_id)
+        request = getattr(connection, "request", None)
+        if request is not None:
+            self.open_link(request.path)
 
     # ------------------------------------------------------------------ lifecycle
 

@@ -11,6 +11,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from analysis.batch import find_runs
 from analysis.errors import AnalysisError
 from analysis.replay import Episode, open_episode, open_run
 from recorder.errors import RecorderError
@@ -102,6 +103,13 @@ def entry_from_episode(ep: Episode, key: str) -> EpisodeEntry:
     )
 
 
+def _relative_label(root: Path, runs: Sequence[Path]) -> str:
+    """A run's label when several share a name: its path below their common folder."""
+    common = Path(os.path.commonpath([str(r) for r in runs]))
+    rel = root.relative_to(common) if root != common else Path(root.name)
+    return str(rel) if str(rel) != "." else root.name
+
+
 class Catalog:
     """Every episode of the given run folders, in folder then file order.
 
@@ -113,12 +121,12 @@ class Catalog:
     """
 
     def __init__(self, runs: Sequence[str | os.PathLike[str]]) -> None:
-        self.runs = [Path(r).resolve() for r in runs]
+        self.runs = [r.resolve() for r in find_runs(runs)]  # a folder of runs: each of them
         names = [r.name for r in self.runs]
         entries: list[EpisodeEntry] = []
         for root, name in zip(self.runs, names, strict=True):
             run = open_run(root)
-            label = name if names.count(name) == 1 else str(root)
+            label = name if names.count(name) == 1 else _relative_label(root, self.runs)
             for p in [*run.episode_paths, *run.incomplete_paths]:
                 entries.append(_entry(p, label))
         self.entries: tuple[EpisodeEntry, ...] = tuple(entries)

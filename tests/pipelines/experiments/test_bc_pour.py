@@ -7,12 +7,15 @@ import json
 import re
 import subprocess
 import sys
+import urllib.parse
+from html import unescape as html_unescape
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from analysis.links import parse_episode_path
 from analysis.metrics.stats import mean_std
 from analysis.replay import open_episode, open_run
 from pipelines.bc_controller import BCController
@@ -76,6 +79,13 @@ def test_report_cells_link_to_runs_that_exist(experiment: Path) -> None:
     assert folders and all((experiment / f / "run.json").is_file() for f in folders)
     for run, index in re.findall(r"rolldeck view (\S+) --episode (\d+)", html):
         assert any(f"episode_{int(index):04d}" in p.name for p in open_run(run).episode_paths)
+    links = re.findall(r"href='(http://127\.0\.0\.1:8080/\?websocket=[^']+)'", html)
+    cfg = BCPourConfig(**QUICK)
+    assert len(links) == len(cfg.all_encoders) * cfg.agents * cfg.eval_episodes  # every episode, into the viewer
+    for link in links:
+        ws = urllib.parse.parse_qs(urllib.parse.urlparse(html_unescape(link)).query)["websocket"][0]
+        run, index, step = parse_episode_path(urllib.parse.urlparse(ws).path)
+        assert any(p.name == f"episode_{index:04d}.mcap" for p in open_run(run).episode_paths) and step == 0
 
 
 def test_recorded_slots_reproduce_the_policy_chunk(experiment: Path) -> None:
