@@ -21,7 +21,7 @@ from rich.table import Table
 
 from analysis import bc_plots
 from analysis.errors import AnalysisError
-from analysis.links import episode_link
+from analysis.links import DEFAULT_VIEWER, episode_link
 from analysis.metrics.stats import policy_summary, seed_table, t_interval
 from analysis.replay import open_episode, open_run
 from analysis.report import esc, json_safe
@@ -138,18 +138,18 @@ def _view(root: Path, run: str, ep: dict[str, Any]) -> str:
     return f"rolldeck view {root / run} --episode {ep['index']}"
 
 
-def _episode_links(root: Path, run: str, episodes: list[dict[str, Any]]) -> str:
+def _episode_links(root: Path, run: str, episodes: list[dict[str, Any]], viewer: str) -> str:
     links = []
     for ep in sorted(episodes, key=lambda e: e["index"]):
         cls = "ok" if ep["success"] else "ko"
-        links.append(f"<a class='{cls}' href='{esc(episode_link(root / run, ep['index']))}' "
+        links.append(f"<a class='{cls}' href='{esc(episode_link(root / run, ep['index'], viewer=viewer))}' "
                      f"title='seed {ep['seed']}: reward {ep['reward']:.0f}'>{ep['index']}</a>")
     return " ".join(links)
 
 
-def _runs_html(root: Path, encoders: list[dict[str, Any]]) -> str:
+def _runs_html(root: Path, encoders: list[dict[str, Any]], viewer: str) -> str:
     parts = [f"<h2>Runs behind each row</h2><p class='note'>Each agent's evaluation run. Start the viewer "
-             f"with <code>rolldeck view {esc(str(root / 'eval'))}</code> (port 8080); then a click on an episode "
+             f"with <code>rolldeck view {esc(str(root / 'eval'))}</code> (at {esc(viewer)}); then a click on an episode "
              "number (green: success, red: failure; hover for its reward) opens that episode in it. Folder "
              "links open the run's files; the commands open an episode from a terminal.</p>"]
     for e in encoders:
@@ -164,14 +164,14 @@ def _runs_html(root: Path, encoders: list[dict[str, Any]]) -> str:
                 f"<tr><td>seed {s['seed']} (<a href='{esc(s['agent'])}'>policy</a>)</td>"
                 f"<td><a href='{esc(s['run'])}/'>{esc(s['run'])}</a></td>"
                 f"<td>{sm['success_rate']:.2f}</td><td>{sm['mean_reward']:.2f}</td>"
-                f"<td class='eps'>{_episode_links(root, s['run'], s['episodes'])}</td>"
+                f"<td class='eps'>{_episode_links(root, s['run'], s['episodes'], viewer)}</td>"
                 f"<td><code>{esc(_view(root, s['run'], best))}</code> ({best['reward']:.0f})<br>"
                 f"<code>{esc(_view(root, s['run'], worst))}</code> ({worst['reward']:.0f})</td></tr>")
         parts.append("</table>")
     return "".join(parts)
 
 
-def render_html(root: Path, doc: dict[str, Any]) -> str:
+def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER) -> str:
     """The self-contained report page."""
     encoders = doc["encoders"]
     main = [e for e in encoders if not e["ablation"]]
@@ -202,15 +202,16 @@ def render_html(root: Path, doc: dict[str, Any]) -> str:
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
-        f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders)}</body></html>")
+        f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}</body></html>")
 
 
-def write_report(root: str | os.PathLike[str]) -> dict[str, Any]:
-    """Writes `report.html` and `results.json` into the experiment folder; returns the results."""
+def write_report(root: str | os.PathLike[str], *, viewer: str = DEFAULT_VIEWER) -> dict[str, Any]:
+    """Writes `report.html` and `results.json` into the experiment folder; returns the results.
+    Episode links open in the viewer at `viewer` (host:port)."""
     root = Path(root)
     doc = compute(root)
     (root / "results.json").write_text(json.dumps(json_safe(doc), indent=1) + "\n")
-    (root / "report.html").write_text(render_html(root, doc))
+    (root / "report.html").write_text(render_html(root, doc, viewer=viewer))
     return doc
 
 

@@ -7,6 +7,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 import urllib.parse
 from html import unescape as html_unescape
 from pathlib import Path
@@ -160,3 +161,26 @@ def test_rollouts_run_on_ray(tmp_path: Path) -> None:
     for run in (out / "demos", out / "eval" / "proprio" / "seed0"):
         assert len(open_run(run).episode_paths) == 2
     assert json.loads((out / "results.json").read_text())["encoders"][0]["table"]["episodes"] == 2
+
+
+def test_report_cell_click_reaches_the_episode_in_the_viewer(experiment: Path) -> None:
+    """From the report opened from disk: a table cell leads to its runs, an episode link
+    there opens that episode in a running viewer."""
+    from analysis.bc_study import write_report
+    from viewer import browser
+    from viewer.app import ViewerApp
+
+    if not browser.available():
+        pytest.skip("needs playwright + chromium")
+    with ViewerApp([experiment / "eval"], port=0) as app:
+        write_report(experiment, viewer=f"127.0.0.1:{app.port}")
+        with browser.chromium_page() as page:
+            page.goto((experiment / "report.html").as_uri())
+            page.locator("table").first.locator("a").nth(13).click()  # row 2 (slots_what), success column
+            assert page.evaluate("location.hash") == "#runs-slots_what"
+            page.locator("#runs-slots_what + table a.ok, #runs-slots_what + table a.ko").nth(2).click()
+            page.get_by_text("Timeline").first.wait_for(timeout=60_000)
+            deadline = time.monotonic() + 60
+            while app.a_key != "slots_what/seed0/episode_0002" and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert app.a_key == "slots_what/seed0/episode_0002"
