@@ -110,7 +110,10 @@ def _pm(mean: float, std: float, digits: int) -> str:
 
 def _ci(pair: list[float]) -> str:
     lo, hi = pair
-    return "-" if lo != lo or hi != hi else f"[{lo:.3g}, {hi:.3g}]"
+    if lo != lo or hi != hi:
+        return "-"
+    lo = 0.0 if abs(lo) < 1e-9 else lo  # Wilson's lower bound at 0 successes is 0 up to rounding
+    return f"[{lo:.3g}, {hi:.3g}]"
 
 
 def _cell(text: str, anchor: str) -> str:

@@ -1,9 +1,422 @@
-"""`rolldeck experiment vae-objects`: study B (being written)."""
+"""`rolldeck experiment vae-objects`: study B's object-count study, end to end.
+
+Stages (each resumable; rerun the command on the same folder to finish an interrupted run):
+
+1. record: expert `push` episodes with 1, 2 and 3 objects, top camera (RGB + true
+   segmentation, whose object pixels are the foreground masks): `runs/push_<n>obj/`.
+2. goals: for every push episode, a one-step episode of its goal arrangement in
+   `runs/push_<n>obj_goal/` (same index and seed, so the same `goal_xy`): reset, objects
+   moved to their goals (`PushTask.set_goal_state`), the arm swung out of the camera's view
+   (at its home pose it would hide goals near the table centre), one frame rendered.
+3. frames: the same number of training and of validation frames for every object count
+   (whole episodes held out; the study did not control this), drawn from every `every`-th
+   step and listed by (episode file, step) in `datasets/frames_<n>obj.json`.
+4. train: study B's MLP VAE on the masks (latent 7n) and the conv VAE on RGB (latent 7n)
+   per object count: `models/{mlp,conv}_vae_<n>obj.pt` with their `.train.mcap` curves.
+5. annotate: copies of the push and goal runs with both models' latents (mean, log-variance,
+   reconstruction) on `/perception/latent/{mlp,conv}_vae_<n>obj`: `runs/push_<n>obj_latents/`
+   and `runs/push_<n>obj_goal_latents/`.
+6. report: `analysis.vae_study` replays those runs and training runs and writes
+   `report.html` and `results.json`.
+"""
 
 from __future__ import annotations
 
+import argparse
+import concurrent.futures as futures
+import dataclasses
+import json
+import pathlib
+from collections import defaultdict
+from collections.abc import Callable
 from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from analysis.replay import open_episode, open_run
+from pipelines.datasets import FrameSet
+from pipelines.experiments.common import ExperimentDir, add_common_flags, console, load_config
+from pipelines.jobs import mp_context, record_run
+from pipelines.models.registry import file_hash, load_checkpoint, read_checkpoint
+from pipelines.sim.cameras import CameraRig
+from pipelines.sim.config import TaskConfig, default_config
+from pipelines.sim.env import PandaTaskEnv
+from pipelines.sim.panda import ARM_JOINTS
+from pipelines.sim.scene import segmentation_lut
+from pipelines.training.common import LoopConfig
+from pipelines.training.others import foreground_masks, train_vae
+from pipelines.training.slots import to_tensors
+from recorder.mcap_sink import EpisodeWriter
+from recorder.records import CameraFrame, EpisodeInfo, EpisodeSummary, Latent, Step
+from recorder.run import MANIFEST_NAME, RunWriter, episode_file_name, read_manifest
+
+CAMERA = "top"
+ARM_AWAY = np.array([2.8, -0.5, 0.0, -2.5, 0.0, 2.0, 0.785])
+"""Arm joints of the goal image: swung behind the base, outside the top camera's view."""
+MODELS = ("mlp", "conv")
+
+
+@dataclasses.dataclass(frozen=True)
+class VAEObjectsConfig:
+    """The experiment's settings (the full preset is the default; `--quick` shrinks it).
+
+    Attributes:
+        object_counts: Object counts to compare (push supports 1 to 3).
+        episodes: Expert push episodes per object count.
+        seed: Seed of episode 0 (episode i of every count uses seed + i).
+        resolution: Top camera image side = mask side (the study: 240 x 320 masks).
+        mesh: Meshes the camera renders ("collision": ~5x cheaper, same silhouettes).
+        episode_seconds: Episode length per object count; empty: the push default 4 + 8n s.
+        every: Candidate training frames are every `every`-th step of each episode.
+        val_fraction: Fraction of episodes held out for validation (the study: 20% of frames).
+        epochs: MLP VAE epochs (the study: 30).
+        conv_epochs: Conv VAE epochs (0: no conv VAE).
+        batch_size: Frames per batch (the study: 128).
+        lr: Peak Adam learning rate (Keras' default 1e-3; here warm-up, then decay to lr/10).
+        warmup: Linear warm-up steps.
+        train_seed: Seed of the frame draw, initialisation and batch order.
+    """
+
+    object_counts: tuple[int, ...] = (1, 2, 3)
+    episodes: int = 40
+    seed: int = 30_000
+    resolution: int = 64
+    mesh: str = "collision"
+    episode_seconds: tuple[float, ...] = ()
+    every: int = 1
+    val_fraction: float = 0.2
+    epochs: int = 30
+    conv_epochs: int = 15
+    batch_size: int = 128
+    lr: float = 1e-3
+    warmup: int = 100
+    train_seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "object_counts", tuple(int(n) for n in self.object_counts))
+        object.__setattr__(self, "episode_seconds", tuple(float(s) for s in self.episode_seconds))
+        counts = self.object_counts
+        if not counts or len(set(counts)) != len(counts) or not set(counts) <= {1, 2, 3}:
+            raise ValueError(f"object_counts must be distinct values of 1, 2, 3, got {list(counts)}")
+        if self.episode_seconds and len(self.episode_seconds) != len(counts):
+            raise ValueError(f"episode_seconds needs one value per object count, got {list(self.episode_seconds)}")
+        if self.episodes < 2:
+            raise ValueError(f"episodes must be >= 2 (whole episodes are held out), got {self.episodes}")
+        if self.resolution % 8 or not 16 <= self.resolution <= 256:
+            raise ValueError(f"resolution must be a multiple of 8 in [16, 256], got {self.resolution}")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        for key in ("every", "epochs", "batch_size"):
+            if int(getattr(self, key)) < 1:
+                raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+        if self.conv_epochs < 0:
+            raise ValueError(f"conv_epochs must be >= 0, got {self.conv_epochs}")
+        for n in counts:
+            self.task_config(n)  # a bad length fails now, not after recording
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """The VAEs trained per object count."""
+        return MODELS if self.conv_epochs > 0 else MODELS[:1]
+
+    def task_config(self, n: int) -> TaskConfig:
+        extra = {"episode_seconds": self.episode_seconds[self.object_counts.index(n)]} if self.episode_seconds else {}
+        return default_config("push", cameras=(CAMERA,), resolution=self.resolution, mesh=self.mesh,
+                              n_objects=n, depth=False, **extra)
+
+    def loop(self, kind: str) -> LoopConfig:
+        return LoopConfig(epochs=self.epochs if kind == "mlp" else self.conv_epochs, batch_size=self.batch_size,
+                          lr=self.lr, warmup=self.warmup, seed=self.train_seed)
+
+
+QUICK: dict[str, Any] = {"episodes": 4, "resolution": 48, "epochs": 20, "conv_epochs": 8, "batch_size": 32,
+                         "warmup": 20}
+"""The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
 
 
 def register(subparsers: Any) -> None:
-    """Adds nothing yet: study B lands in the next commit."""
+    """Adds `experiment vae-objects`."""
+    parser = subparsers.add_parser("vae-objects", help="study B: VAEs on push scenes with 1, 2, 3 objects")
+    add_common_flags(parser)
+    parser.set_defaults(handler=run)
+
+
+def layout(cfg: VAEObjectsConfig) -> dict[str, Any]:
+    """Where everything of each object count lives, relative to the experiment folder."""
+    out: dict[str, Any] = {"camera": CAMERA, "resolution": cfg.resolution, "counts": {}}
+    for n in cfg.object_counts:
+        run = f"runs/push_{n}obj"
+        out["counts"][str(n)] = {
+            "push": run, "goal": f"{run}_goal", "latents": f"{run}_latents", "goal_latents": f"{run}_goal_latents",
+            "frames": f"datasets/frames_{n}obj.json",
+            "models": {k: {"name": f"{k}_vae_{n}obj", "checkpoint": f"models/{k}_vae_{n}obj.pt",
+                           "training_run": f"models/{k}_vae_{n}obj.train.mcap", "latent_dim": 7 * n,
+                           "epochs": cfg.loop(k).epochs} for k in cfg.kinds}}
+    return out
+
+
+# -- goal arrangements ---------------------------------------------------------------------
+
+
+def record_goals(out: pathlib.Path, config: TaskConfig, *, episodes: int, seed: int) -> None:
+    """One-step episodes 0..episodes-1 (seed + i) of the goal arrangement (skips finished ones)."""
+    writer = RunWriter(out, {"task_config": config.as_dict(), "policy": "goal-state", "episodes": episodes,
+                             "seed": seed, "experiment": "vae-objects", "role": "goal"}, overwrite=True)
+    missing = [i for i in range(episodes) if not (out / episode_file_name(i)).is_file()]
+    if not missing:
+        return
+    env = PandaTaskEnv(config)
+    rig = CameraRig(env.model, env.config, segmentation_lut(env.model, env.scene_xml.objects))
+    try:
+        for i in missing:
+            _, info = env.reset(seed=seed + i)
+            env.task.set_goal_state(env.physics)  # type: ignore[attr-defined]
+            env.physics.set_joint_pos(ARM_AWAY)
+            mujoco.mj_forward(env.model, env.data)
+            evaluation = env.task.evaluate(env.physics)
+            physics = env.physics
+            episode = EpisodeInfo(
+                task=config.task, seed=seed + i, policy="goal-state", episode_index=i, control_hz=config.control_hz,
+                config={**config.as_dict(), "task_facts": info["task"],
+                        "goal_view": "objects at goal_xy (yaw 0), arm swung out of the camera's view"},
+                objects=env.object_infos(), cameras=env.camera_infos(), joint_names=ARM_JOINTS)
+            step = Step(index=0, sim_time_ns=0, joint_pos=physics.joint_pos(), joint_vel=physics.joint_vel(),
+                        gripper=physics.gripper_opening(), action=np.zeros(8), action_chunk=None,
+                        reward=float(evaluation.reward), reward_terms=dict(evaluation.terms))
+            summary = EpisodeSummary(success=evaluation.success, reward=float(evaluation.reward), length=1,
+                                     terminated=True)
+            with EpisodeWriter(writer.episode_path(i), episode, env.scene_bundle(), image_format="png") as w:
+                w.write_step(step, env.body_poses(), rig.render_all(env.data))
+                w.finish(summary)
+            writer.add_episode(i, summary, seed + i)
+    finally:
+        rig.close()
+        env.close()
+
+
+# -- the frames each model sees --------------------------------------------------------------
+
+
+def _candidates(run_dir: pathlib.Path, every: int) -> list[list[tuple[str, int]]]:
+    """Per episode (file order), its candidate (file name, step) frames."""
+    out = []
+    for path in open_run(run_dir).episode_paths:
+        with open_episode(path) as ep:
+            out.append([(path.name, k) for k in range(0, ep.num_steps, every)])
+    return out
+
+
+def draw_frames(root: pathlib.Path, cfg: VAEObjectsConfig, lay: dict[str, Any]) -> None:
+    """Writes each count's frames file: the same number of train and of validation frames
+    for every count (the fewest any count has), drawn uniformly at random, whole episodes
+    held out (the same episode indices for every count)."""
+    counts = cfg.object_counts
+    if all((root / lay["counts"][str(n)]["frames"]).is_file() for n in counts):
+        return
+    rng = np.random.default_rng(cfg.train_seed)
+    n_val = min(max(1, round(cfg.val_fraction * cfg.episodes)), cfg.episodes - 1)
+    val_eps = sorted(int(e) for e in rng.permutation(cfg.episodes)[:n_val])
+    pools = {}
+    for n in counts:
+        per_episode = _candidates(root / lay["counts"][str(n)]["push"], cfg.every)
+        if len(per_episode) != cfg.episodes:
+            raise ValueError(f"{lay['counts'][str(n)]['push']}: {len(per_episode)} episodes, expected {cfg.episodes}")
+        pools[n] = {split: [f for e, frames in enumerate(per_episode) if (e in val_eps) == (split == "val")
+                            for f in frames] for split in ("train", "val")}
+    size = {s: min(len(p[s]) for p in pools.values()) for s in ("train", "val")}
+    for n in counts:
+        doc: dict[str, Any] = {"run": lay["counts"][str(n)]["push"], "camera": CAMERA, "every": cfg.every,
+                               "val_episodes": val_eps, "available": {}, "frames": {}}
+        for split in ("train", "val"):
+            pool = pools[n][split]
+            pick = np.sort(np.random.default_rng([cfg.train_seed, n, int(split == "val")]).choice(
+                len(pool), size[split], replace=False))
+            doc["available"][split] = len(pool)
+            doc["frames"][split] = [list(pool[k]) for k in pick]
+        path = root / lay["counts"][str(n)]["frames"]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(doc) + "\n")
+
+
+def _frameset(frames: list[CameraFrame], episode: list[int], steps: list[int], sources: list[str]) -> FrameSet:
+    """A FrameSet of top-camera frames (no depth recorded: zeros stand in, unused by the VAEs)."""
+    rgb = np.stack([f.rgb for f in frames])
+    seg = np.stack([f.segmentation for f in frames]).astype(np.int64)  # type: ignore[misc]
+    empty: list[dict] = [{} for _ in sources]
+    return FrameSet(rgb, np.zeros(seg.shape, np.float32), seg, np.array(episode), np.array(steps), sources,
+                    empty, list(empty))
+
+
+def load_split(root: pathlib.Path, frames_file: pathlib.Path, split: str) -> FrameSet:
+    """The frames of one split of a frames file, read through replay."""
+    doc = json.loads(frames_file.read_text())
+    by_file: dict[str, list[int]] = defaultdict(list)
+    for name, step in doc["frames"][split]:
+        by_file[name].append(int(step))
+    frames, episode, steps, sources = [], [], [], []
+    for e, (name, wanted) in enumerate(sorted(by_file.items())):
+        path = root / doc["run"] / name
+        sources.append(str(path))
+        with open_episode(path) as ep:
+            for k in wanted:
+                frames.append(ep.frame(doc["camera"], step=k))
+                episode.append(e)
+                steps.append(k)
+    return _frameset(frames, episode, steps, sources)
+
+
+def _train_one(task: tuple[str, dict[str, Any], int, str, dict[str, Any], bool]) -> str:
+    """Trains (or resumes) one VAE; on a worker process with one thread and no output of its own
+    (two PyTorch processes of one thread keep 2 cores busy, and degrade gracefully when other
+    jobs share them: one process of 2 threads was 3-7x slower per batch under contention)."""
+    root_s, cfg_dict, n, kind, model, worker = task
+    root, cfg = pathlib.Path(root_s), VAEObjectsConfig(**cfg_dict)
+    if worker:
+        from pipelines.training import common
+
+        torch.set_num_threads(1)
+        common.console.quiet = True  # the parent shows one bar over all models
+    out = root / model["checkpoint"]
+    done = int(read_checkpoint(out).get("epoch", 0)) if out.is_file() else 0
+    frames_file = root / layout(cfg)["counts"][str(n)]["frames"]
+    train, val = load_split(root, frames_file, "train"), load_split(root, frames_file, "val")
+    train_vae(train, val, kind=kind, resolution=cfg.resolution, n_objects=n, latent_dim=model["latent_dim"],
+              loop=cfg.loop(kind), out=out, resume=out if done else None)
+    return str(model["name"])
+
+
+def _pool_map(fn: Callable[[Any], str], tasks: list[Any], workers: int, label: str) -> None:
+    """Runs `fn` over `tasks`, in this process (workers 1) or on worker processes."""
+    if workers == 1 or len(tasks) < 2:
+        for task in tasks:
+            console.print(f"{label}: {fn(task)}")
+        return
+    with Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TextColumn("{task.fields[last]}"), console=console) as progress, \
+            futures.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=mp_context()) as pool:
+        bar = progress.add_task("", total=len(tasks), last="")
+        for future in futures.as_completed([pool.submit(fn, t) for t in tasks]):
+            progress.update(bar, advance=1, last=f"done {future.result()}")
+
+
+def train_models(root: pathlib.Path, cfg: VAEObjectsConfig, lay: dict[str, Any], workers: int) -> None:
+    """Trains every missing or unfinished VAE (an unfinished one resumes), the slowest first."""
+    tasks = []
+    for kind in reversed(cfg.kinds):  # conv VAEs take ~3x the MLP's time
+        for n in cfg.object_counts:
+            model = lay["counts"][str(n)]["models"][kind]
+            out = root / model["checkpoint"]
+            if not (out.is_file() and int(read_checkpoint(out).get("epoch", 0)) >= model["epochs"]):
+                tasks.append((str(root), dataclasses.asdict(cfg), n, kind, model, workers > 1))
+    _pool_map(_train_one, tasks, workers, "train")
+    for n in cfg.object_counts:
+        for model in lay["counts"][str(n)]["models"].values():
+            net, _ = load_checkpoint(root / model["checkpoint"])
+            model["params"] = int(sum(p.numel() for p in net.parameters()))
+
+
+# -- latents into copies of the runs --------------------------------------------------------
+
+
+@torch.no_grad()
+def _latents(models: dict[str, tuple[str, torch.nn.Module]], fs: FrameSet, resolution: int) -> list[list[Latent]]:
+    """Per frame, one Latent per model (mean, log-variance, reconstruction as uint8)."""
+    out: list[list[Latent]] = [[] for _ in range(len(fs))]
+    for kind, (name, net) in models.items():
+        x = foreground_masks(fs, resolution) if kind == "mlp" else to_tensors(fs, resolution, 2.0)[0]
+        res = net(x)
+        recon = (res.reconstruction.permute(0, 2, 3, 1).squeeze(-1).numpy() * 255.0).round().astype(np.uint8)
+        for i in range(len(fs)):
+            out[i].append(Latent(name, res.mean[i].numpy().astype(np.float32),
+                                 res.logvar[i].numpy().astype(np.float32), recon[i]))
+    return out
+
+
+def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str, tuple[str, pathlib.Path]],
+                 resolution: int) -> None:
+    """Copies every finished episode of `source` into `out` with each model's latent per step
+    (skips episodes already there; refuses a folder annotated by other checkpoints)."""
+    hashes = {name: file_hash(path) for name, path in checkpoints.values()}
+    if (out / MANIFEST_NAME).is_file():
+        old = read_manifest(out).get("checkpoints", {})
+        if old and old != hashes:
+            raise ValueError(f"{out}: annotated by other checkpoints; delete the folder to annotate again")
+    src = open_run(source)
+    writer = RunWriter(out, {"annotated_from": str(source), "experiment": "vae-objects",
+                             "latents": sorted(hashes), "source_config": (src.manifest or {}).get("config")},
+                       overwrite=True)
+    writer.set_checkpoints(hashes)
+    models = {kind: (name, load_checkpoint(path)[0]) for kind, (name, path) in checkpoints.items()}
+    for path in src.episode_paths:
+        if (out / path.name).is_file():
+            continue
+        with open_episode(path) as ep:
+            frames = [f for _, f in ep.iter_frames(CAMERA)]
+            steps = list(ep.steps())
+            if len(frames) != len(steps):
+                raise ValueError(f"{path}: {len(frames)} {CAMERA} frames for {len(steps)} steps")
+            latents = _latents(models, _frameset(frames, [0] * len(frames), list(range(len(frames))),
+                                                 [str(path)]), resolution)
+            info = dataclasses.replace(ep.info, encoder="+".join(name for name, _ in models.values()))
+            index = ep.info.episode_index
+            with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png",
+                               background=True) as w:
+                for i, step in enumerate(steps):
+                    w.write_step(step, ep.poses(i), [frames[i]])
+                    for latent in latents[i]:
+                        w.write_latent(step.sim_time_ns, latent)
+                assert ep.summary is not None
+                w.finish(ep.summary)
+            writer.add_episode(index, ep.summary, ep.info.seed)
+
+
+def _annotate_one(task: tuple[str, str, dict[str, tuple[str, str]], int, bool]) -> str:
+    source, out, checkpoints, resolution, worker = task
+    if worker:
+        torch.set_num_threads(1)
+    annotate_run(pathlib.Path(source), pathlib.Path(out),
+                 {k: (name, pathlib.Path(p)) for k, (name, p) in checkpoints.items()}, resolution)
+    return pathlib.Path(out).name
+
+
+def run(args: argparse.Namespace) -> int:
+    """Runs (or resumes) the experiment; returns the exit code."""
+    preset = dict(QUICK) if args.quick else {}
+    cfg: VAEObjectsConfig = load_config(VAEObjectsConfig, preset, args.config, {})
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    exp = ExperimentDir(args.out, "vae-objects", {**dataclasses.asdict(cfg), "preset": "quick" if args.quick else "full"})
+    root, lay = exp.path, layout(cfg)
+    with exp.stage("record"):
+        for n in cfg.object_counts:
+            record_run(root / lay["counts"][str(n)]["push"], cfg.task_config(n), episodes=cfg.episodes,
+                       seed=cfg.seed, workers=args.workers, ray_address=args.ray, options={"image_format": "png"},
+                       run_config={"experiment": "vae-objects", "role": "push", "n_objects": n},
+                       description=f"record push {n} object(s)")
+    with exp.stage("goals"):
+        for n in cfg.object_counts:
+            record_goals(root / lay["counts"][str(n)]["goal"], cfg.task_config(n), episodes=cfg.episodes,
+                         seed=cfg.seed)
+    with exp.stage("frames"):
+        draw_frames(root, cfg, lay)
+    with exp.stage("train"):
+        train_models(root, cfg, lay, args.workers)
+    exp.set("layout", lay)
+    with exp.stage("annotate"):
+        tasks = []
+        for n in sorted(cfg.object_counts, reverse=True):  # the longest episodes first
+            entry = lay["counts"][str(n)]
+            checkpoints = {k: (m["name"], str(root / m["checkpoint"])) for k, m in entry["models"].items()}
+            tasks += [(str(root / entry[src]), str(root / entry[dst]), checkpoints, cfg.resolution, args.workers > 1)
+                      for src, dst in (("push", "latents"), ("goal", "goal_latents"))]
+        _pool_map(_annotate_one, tasks, args.workers, "annotate")
+    with exp.stage("report"):
+        from analysis.vae_study import print_table, write_report
+
+        results = write_report(root)
+    print_table(results)
+    console.print(f"report: {root / 'report.html'}")
+    return 0

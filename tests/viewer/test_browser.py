@@ -125,17 +125,15 @@ def test_selecting_another_episode_loads_it(app: ViewerApp, page: Any) -> None:
     assert page.get_by_text("damaged").first.is_visible()
 
 
-def test_a_report_link_opens_its_episode_in_the_viewer(app: ViewerApp) -> None:
+def test_a_report_link_opens_its_episode_in_the_viewer(app: ViewerApp, page: Any) -> None:
     """`analysis.links.episode_link` (what experiment reports link to) opens that episode at
     that step; a link to a run the viewer does not serve changes nothing."""
     from analysis.links import episode_link
 
     viewer = f"127.0.0.1:{app.port}"
     app.load(app.catalog.entries[0].key)
-    with browser.chromium_page() as pg:
-        pg.goto(episode_link(POUR, 1, step=7, viewer=viewer))
-        assert _until(lambda: app.a_key == "pour/episode_0001" and app.current_step == 7, 60), (app.a_key, app.current_step)
-    with browser.chromium_page() as pg:
-        pg.goto(episode_link(REPO_ROOT / "recordings" / "push_1obj", 0, viewer=viewer))
-        browser.wait_for_scene(pg)
-        assert app.a_key == "pour/episode_0001"
+    page.goto(episode_link(POUR, 1, step=7, viewer=viewer))
+    assert _until(lambda: app.a_key == "pour/episode_0001" and app.current_step == 7, 60), (app.a_key, app.current_step)
+    page.goto(episode_link(REPO_ROOT / "recordings" / "push_1obj", 0, viewer=viewer))
+    browser.wait_for_scene(page)
+    assert app.a_key == "pour/episode_0001"
