@@ -96,16 +96,18 @@ def _evaluate_serial(
     return out
 
 
+def worker_context() -> multiprocessing.context.BaseContext:
+    """fork where the platform has it: workers inherit the imported numpy/scipy/torch instead
+    of paying ~1 s of imports each (spawn); they build their own renderers and files."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+
+
 def _evaluate_processes(
     paths: list[str], options: EvalOptions, workers: int, progress: ProgressFn | None
 ) -> list[dict[str, Any]]:
     results: list[dict[str, Any] | None] = [None] * len(paths)
-    # fork where the platform has it: workers inherit the imported numpy/scipy instead of
-    # paying ~1 s of imports each (spawn), which on a 100-episode report is most of the
-    # gain; workers only read their own files and return plain dicts.
-    methods = multiprocessing.get_all_start_methods()
-    ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    with futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with futures.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context()) as pool:
         pending = {pool.submit(evaluate_episode, p, options): i for i, p in enumerate(paths)}
         for done, fut in enumerate(futures.as_completed(pending), start=1):
             results[pending[fut]] = fut.result()

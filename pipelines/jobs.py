@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import concurrent.futures as futures
 import dataclasses
-import multiprocessing
 import pathlib
-import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -26,6 +24,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from analysis.batch import worker_context
 from pipelines import rollout
 from pipelines.sim.config import TaskConfig
 from recorder.run import RunWriter, episode_file_name
@@ -48,12 +47,6 @@ class EpisodeJob:
     index: int
     seed: int
     policy: str = "expert"
-
-
-def mp_context() -> multiprocessing.context.BaseContext:
-    # fork is cheap (no re-import) and safe here: workers build their own renderer.
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("fork" if "fork" in methods and sys.platform == "linux" else "spawn")
 
 
 def run_jobs(
@@ -126,7 +119,7 @@ def run_jobs(
                 rollout.worker_close()
         else:
             with futures.ProcessPoolExecutor(
-                max_workers=workers, mp_context=mp_context(),
+                max_workers=workers, mp_context=worker_context(),
                 initializer=rollout.worker_init, initargs=(config.as_dict(), options),
             ) as pool:
                 pending = {pool.submit(rollout.worker_episode, *a): k for k, a in enumerate(args)}

@@ -24,9 +24,10 @@ from typing import Any
 
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from analysis.batch import worker_context
 from pipelines.encoders import DEFAULTS
 from pipelines.experiments.common import ExperimentDir, add_common_flags, console, load_config
-from pipelines.jobs import EpisodeJob, missing_indices, mp_context, record_run, run_jobs
+from pipelines.jobs import EpisodeJob, missing_indices, record_run, run_jobs
 from pipelines.representations import get_spec
 from pipelines.sim.config import TaskConfig, default_config
 from pipelines.training.bc import DemoPairs, demo_pairs, train_bc
@@ -131,7 +132,7 @@ def _train_one(task: tuple[str, str, int, dict[str, Any], dict[str, Any]]) -> st
 
     pairs_path, encoder, seed, cfg, meta = task
     torch.set_num_threads(1)
-    demos = DemoPairs.load(pathlib.Path(pairs_path))
+    demos = DemoPairs.load(pathlib.Path(pairs_path), features=[encoder])
     loop = LoopConfig(epochs=cfg["epochs"], batch_size=cfg["batch_size"], lr=cfg["lr"], warmup=100, seed=seed)
     out = pathlib.Path(meta.pop("out"))
     train_bc(demos, get_spec(encoder), loop=loop, out=out, hidden=cfg["hidden"],
@@ -164,7 +165,7 @@ def _train_agents(exp: ExperimentDir, cfg: BCPourConfig, pairs: pathlib.Path, de
                 _train_one(task)
                 progress.advance(bar)
         else:
-            with futures.ProcessPoolExecutor(max_workers=workers, mp_context=mp_context()) as pool:
+            with futures.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context()) as pool:
                 for _ in futures.as_completed([pool.submit(_train_one, t) for t in tasks]):
                     progress.advance(bar)
 

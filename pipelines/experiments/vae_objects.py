@@ -36,10 +36,11 @@ import numpy as np
 import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from analysis.batch import worker_context
 from analysis.replay import open_episode, open_run
 from pipelines.datasets import FrameSet
 from pipelines.experiments.common import ExperimentDir, add_common_flags, console, load_config
-from pipelines.jobs import mp_context, record_run
+from pipelines.jobs import record_run
 from pipelines.models.registry import file_hash, load_checkpoint, read_checkpoint
 from pipelines.sim.cameras import CameraRig
 from pipelines.sim.config import TaskConfig, default_config
@@ -275,16 +276,14 @@ def _train_one(task: tuple[str, dict[str, Any], int, str, dict[str, Any], bool])
     root_s, cfg_dict, n, kind, model, worker = task
     root, cfg = pathlib.Path(root_s), VAEObjectsConfig(**cfg_dict)
     if worker:
-        from pipelines.training import common
-
         torch.set_num_threads(1)
-        common.console.quiet = True  # the parent shows one bar over all models
     out = root / model["checkpoint"]
     done = int(read_checkpoint(out).get("epoch", 0)) if out.is_file() else 0
     frames_file = root / layout(cfg)["counts"][str(n)]["frames"]
     train, val = load_split(root, frames_file, "train"), load_split(root, frames_file, "val")
     train_vae(train, val, kind=kind, resolution=cfg.resolution, n_objects=n, latent_dim=model["latent_dim"],
-              loop=cfg.loop(kind), out=out, resume=out if done else None)
+              loop=cfg.loop(kind), out=out, resume=out if done else None,
+              quiet=worker)  # on a worker the parent shows one bar over all models
     return str(model["name"])
 
 
@@ -296,7 +295,7 @@ def _pool_map(fn: Callable[[Any], str], tasks: list[Any], workers: int, label: s
         return
     with Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   TextColumn("{task.fields[last]}"), console=console) as progress, \
-            futures.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=mp_context()) as pool:
+            futures.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=worker_context()) as pool:
         bar = progress.add_task("", total=len(tasks), last="")
         for future in futures.as_completed([pool.submit(fn, t) for t in tasks]):
             progress.update(bar, advance=1, last=f"done {future.result()}")

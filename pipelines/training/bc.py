@@ -24,7 +24,7 @@ from pipelines.encoders import PerceptionOutput
 from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.representations import Encoded, FamilyEncoder, RepresentationSpec, vector
 from pipelines.training.common import LoopConfig, train_loop
-from recorder.schema import SLOTS_TOPIC
+from recorder.schema import SLOTS_TOPIC, latent_topic
 
 
 @dataclasses.dataclass
@@ -57,19 +57,22 @@ class DemoPairs:
                  hashes=np.array([f"{k}={v}" for k, v in self.encoder_hashes.items()]), **arrays)
 
     @classmethod
-    def load(cls, path: pathlib.Path) -> DemoPairs:
+    def load(cls, path: pathlib.Path, features: Sequence[str] | None = None) -> DemoPairs:
+        """Reads the pairs; only the named representations' features when `features` is given."""
         with np.load(path) as z:
-            features = {k.split("/", 1)[1]: z[k] for k in z.files if k.startswith("features/")}
+            names = [k.split("/", 1)[1] for k in z.files if k.startswith("features/")]
+            features_ = {n: z[f"features/{n}"] for n in names if features is None or n in features}
             hashes = dict(str(h).split("=", 1) for h in z["hashes"])
-            return cls(features, z["joints"], z["targets"], z["episode"], z["step"], float(z["gripper"]),
+            return cls(features_, z["joints"], z["targets"], z["episode"], z["step"], float(z["gripper"]),
                        [str(s) for s in z["sources"]], hashes)
 
 
 def _recorded(ep: Any, family: str, t: int, topics: set[str]) -> Encoded | None:
+    """The recorded outputs of step t (`topics`: the episode's topics), or None."""
     if family == "slots" and SLOTS_TOPIC in topics:
         slots = ep.slots(step=t)
         return None if slots is None else Encoded(PerceptionOutput(slots, None, None), None)
-    if family == "conv_vae" and "conv_vae" in ep.latent_names():
+    if family == "conv_vae" and latent_topic("conv_vae") in topics:
         return Encoded(PerceptionOutput(None, None, ep.latent("conv_vae", step=t)), None)
     return None
 

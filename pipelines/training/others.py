@@ -110,7 +110,7 @@ def foreground_masks(frames: FrameSet, resolution: int) -> torch.Tensor:
 
 def train_vae(train: FrameSet, val: FrameSet, *, kind: str, resolution: int, n_objects: int,
               latent_dim: int, loop: LoopConfig, out: pathlib.Path,
-              resume: pathlib.Path | None = None) -> list[dict[str, float]]:
+              resume: pathlib.Path | None = None, quiet: bool = False) -> list[dict[str, float]]:
     """Trains study B's MLP VAE on foreground masks (kind "mlp") or the conv VAE on RGB."""
     torch.manual_seed(loop.seed)
     if kind == "mlp":
@@ -135,4 +135,4 @@ def train_vae(train: FrameSet, val: FrameSet, *, kind: str, resolution: int, n_o
 
     return train_loop(model, n_train=len(x), step_fn=step, eval_fn=evaluate, cfg=loop, out=out,
                       data_hash=train.data_hash(), resume=resume,
-                      meta={"train_frames": len(train), "val_frames": len(val)})
+                      meta={"train_frames": len(train), "val_frames": len(val)}, quiet=quiet)
