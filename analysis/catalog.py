@@ -19,6 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from analysis.batch import find_runs
+from analysis.metrics.grouping import object_counts
 from analysis.replay import open_episode, open_run
 from analysis.where import select
 from recorder import schema
@@ -54,7 +55,7 @@ def episode_row(path: Path) -> dict[str, Any]:
                 policy=info.policy,
                 encoder=info.encoder or "",
                 episode_index=info.episode_index,
-                n_objects=len(info.objects),
+                **object_counts(o.kind for o in info.objects),
                 cameras=",".join(c.name for c in info.cameras),
                 steps=ep.num_steps,
                 duration_s=ep.duration_ns / 1e9,

@@ -12,17 +12,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
 from analysis.errors import AnalysisError
 from analysis.metrics import affordance as aff_metrics
 from analysis.metrics.episode import FIRST_EVENT_PREFIXES, action_smoothness, first_event_time
-from analysis.metrics.grouping import GROUPED_KINDS, group_ids, grouping_table
+from analysis.metrics.grouping import GROUPED_KINDS, group_ids, grouping_table, object_counts
 from analysis.metrics.latent import bce_sum, latent_statistics
 from analysis.metrics.segmentation import OBJECT_MIN_ID, segmentation_scores
 from analysis.replay import Episode, open_episode
 from recorder import schema
 from recorder.errors import RecorderError
-from recorder.records import AFFORDANCES
+from recorder.records import AFFORDANCES, Latent, ModelSource
 
 SEG_KEYS: tuple[str, ...] = ("ari", "fg_ari", "object_fg_ari", "miou", "robot_iou")
 """Per-frame segmentation figures kept as series (see `analysis.metrics.segmentation`)."""
@@ -37,8 +38,9 @@ class EvalOptions:
 
     Attributes:
         perception: Compute segmentation, affordance and latent metrics when recorded.
-        latent_camera: Camera whose frame is a latent's reconstruction target; None picks
-            "top" if present, else the first camera.
+        latent_camera: Camera whose frame is a latent's reconstruction target when the
+            latent does not record it (schema 1 files); None infers it (`Episode.latent`),
+            else picks "top" if present, else the first camera.
         worst_frames: How many lowest-scoring frames per episode to keep for thumbnails.
         group_kinds: Object kinds whose instances are scored as one object (default: the
             pour task's 12 spheres form one object; `analysis.metrics.grouping`).
@@ -116,7 +118,7 @@ def episode_metrics(ep: Episode) -> dict[str, Any]:
         "reward": float(ep.summary.reward),
         "length": int(ep.summary.length),
         "duration_s": ep.duration_ns / 1e9,
-        "n_objects": len(ep.info.objects),
+        **object_counts(o.kind for o in ep.info.objects),
     }
     if ep.info.task in FIRST_EVENT_PREFIXES:
         name, prefix = FIRST_EVENT_PREFIXES[ep.info.task]
@@ -236,26 +238,39 @@ def affordance_scores(
     return aff_metrics.multilabel_scores(y_true, y_prob, thresholds=thresholds)
 
 
-def _latent_camera(ep: Episode, options: EvalOptions) -> str:
-    names = [c.name for c in ep.info.cameras]
+def _latent_camera(ep: Episode, latent: Latent | None, options: EvalOptions) -> tuple[str, str]:
+    """(camera a latent is scored against, where that came from).
+
+    The latent's own record says (schema 2: "recorded"); else `options.latent_camera`
+    ("option"); else what replay inferred for a schema 1 file ("inferred"); else "top" if
+    present, or the first camera ("guessed").
+    """
+    if latent is not None and latent.camera and ep.schema_version >= 2:
+        return latent.camera, "recorded"
     if options.latent_camera is not None:
-        return options.latent_camera
-    return "top" if "top" in names else names[0]
+        return options.latent_camera, "option"
+    if latent is not None and latent.camera:
+        return latent.camera, "inferred"
+    names = [c.name for c in ep.info.cameras]
+    return ("top" if "top" in names else names[0]), "guessed"
 
 
 def _latent(ep: Episode, name: str, options: EvalOptions) -> dict[str, Any]:
-    camera = _latent_camera(ep, options)
+    camera, camera_from = _latent_camera(ep, ep.latent(name, step=0), options)
     means: list[np.ndarray] = []
     logvars: list[np.ndarray] = []
     bces: list[float] = []
     pixels = 0
     bce_skipped = 0
+    sources: set[tuple[Any, ...]] = set()
     for t, lat in ep.iter_latents(name):
         means.append(np.asarray(lat.mean, np.float64).ravel())
         logvars.append(np.asarray(lat.logvar, np.float64).ravel())
+        if lat.source is not None:
+            sources.add(dataclasses.astuple(lat.source))
         if lat.reconstruction is None:
             continue
-        target = _reconstruction_target(ep, camera, t, np.asarray(lat.reconstruction))
+        target = _reconstruction_target(ep, camera, t, np.asarray(lat.reconstruction), lat.source)
         if target is None:
             bce_skipped += 1
             continue
@@ -283,6 +298,8 @@ def _latent(ep: Episode, name: str, options: EvalOptions) -> dict[str, Any]:
     stats.update(
         {
             "camera": camera,
+            "camera_from": camera_from,
+            "sources": [dict(zip(_SOURCE_FIELDS, src, strict=True)) for src in sorted(sources)],
             "bce": float(bce.mean()) if bce.size else float("nan"),
             "bce_per_pixel": float(bce.mean() / pixels) if bce.size and pixels else float("nan"),
             "bce_frames": int(bce.size),
@@ -293,24 +310,38 @@ def _latent(ep: Episode, name: str, options: EvalOptions) -> dict[str, Any]:
     return stats
 
 
-def _reconstruction_target(
-    ep: Episode, camera: str, t: int, recon: np.ndarray
-) -> np.ndarray | None:
-    """The image a reconstruction is scored against, or None when none fits.
+_SOURCE_FIELDS = tuple(f.name for f in dataclasses.fields(ModelSource))
 
-    (H, W) or (H, W, 1) reconstructions are scored against the objects' foreground mask
-    (true id >= 3, study B's input); (H, W, 3) ones against the RGB frame scaled to [0, 1].
+
+def _reconstruction_target(
+    ep: Episode, camera: str, t: int, recon: np.ndarray, source: ModelSource | None
+) -> np.ndarray | None:
+    """The image a reconstruction is scored against: what the model saw, or None.
+
+    With a recorded source, the model's input is rebuilt from the camera's frame as the
+    encoder made it: "rgb" = RGB / 255 resized (bilinear, antialiased) to the input size,
+    "object_mask" = (true id >= 3) after a nearest-neighbour resize. Without one (schema 1),
+    (H, W) or (H, W, 1) reconstructions are scored against the object mask and (H, W, 3)
+    ones against the RGB frame, both at the camera's own size.
     """
     try:
         frame = ep.frame(camera, time_ns=t)
     except AnalysisError:
         return None
     shape = recon.shape
-    if len(shape) == 3 and shape[2] == 3:
-        return frame.rgb.astype(np.float64) / 255.0 if frame.rgb.shape == shape else None
+    kind = source.input if source is not None else ("rgb" if len(shape) == 3 and shape[2] == 3 else "object_mask")
+    size = (source.input_width, source.input_height) if source is not None else None
+    if kind == "rgb":
+        rgb = frame.rgb
+        if size is not None and (rgb.shape[1], rgb.shape[0]) != size:
+            rgb = np.asarray(Image.fromarray(rgb).resize(size, Image.Resampling.BILINEAR))
+        return rgb.astype(np.float64) / 255.0 if rgb.shape == shape else None
     if frame.segmentation is None:
         return None
-    mask = (frame.segmentation >= OBJECT_MIN_ID).astype(np.float64)
+    seg = frame.segmentation
+    if size is not None and (seg.shape[1], seg.shape[0]) != size:
+        seg = np.asarray(Image.fromarray(seg.astype(np.int32)).resize(size, Image.Resampling.NEAREST))
+    mask = (seg >= OBJECT_MIN_ID).astype(np.float64)
     if mask.size != recon.size or mask.shape != shape[:2]:
         return None
     return mask.reshape(shape)

@@ -55,7 +55,7 @@ def outcome_bars(runs: list[dict[str, Any]]) -> str | None:
         vals = np.array([r["policy_summary"][key] for r in runs], np.float64)
         lo = np.array([r["policy_summary"][ci][0] for r in runs], np.float64)
         hi = np.array([r["policy_summary"][ci][1] for r in runs], np.float64)
-        err = np.nan_to_num(np.vstack([vals - lo, hi - vals]), nan=0.0)
+        err = np.clip(np.nan_to_num(np.vstack([vals - lo, hi - vals]), nan=0.0), 0.0, None)
         ax.bar(x, np.nan_to_num(vals), yerr=err, capsize=4, color="#4c72b0")
         ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
         ax.set_title(title, fontsize=10)

@@ -4,6 +4,11 @@ Each run folder holds `golden_metrics.json`: the scalar figures of every episode
 `analysis.aggregate.flat_metrics` names them) and optional per-metric tolerance overrides.
 `--update` rewrites the golden files from the current code; without it, any figure outside
 its tolerance, a missing episode or figure, or a damaged fixture fails (exit 1).
+
+A golden file records the provenance (`recorder.provenance`) of the environment that
+computed it. When the Python or package versions of this environment differ from it, a
+one-line notice names the differences and the figures are compared within
+`DEFAULT_TOLERANCES` widened to `CROSS_VERSION_FLOOR`.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from analysis.batch import evaluate_runs, find_runs
 from analysis.episode_eval import EvalOptions
 from analysis.errors import AnalysisError
 from analysis.report import json_safe
+from recorder.provenance import differences as provenance_differences
+from recorder.provenance import provenance
 
 GOLDEN_NAME = "golden_metrics.json"
 GOLDEN_FORMAT = "rolldeck.golden_metrics"
@@ -45,6 +52,22 @@ DEFAULT_TOLERANCES: tuple[tuple[str, dict[str, float]], ...] = (
 )
 """(glob pattern, tolerance) in priority order; the first matching pattern applies.
 A value passes when |now - golden| <= abs + rel * |golden|."""
+
+
+CROSS_VERSION_FLOOR: dict[str, float] = {"abs": 1e-6, "rel": 1e-4}
+"""When the golden file was computed under other versions, every tolerance that is not
+exact (counts, flags, seeds stay exact) is widened to at least this. Measured (2026-12):
+MEASUREMENT_PENDING."""
+
+
+def _note_versions(golden: dict[str, Any], where: str) -> bool:
+    """Prints the version notice for a golden file; True if versions differ."""
+    diffs = provenance_differences(golden.get("provenance"), provenance())
+    if diffs:
+        print(f"note {where}: golden figures computed with {', '.join(diffs)}; comparing "
+              f"within the cross-version tolerances (floats at least abs 1e-6 + rel 1e-4, "
+              f"counts exact)")  # fmt: skip
+    return bool(diffs)
 
 
 class GoldenFileError(AnalysisError):
@@ -72,12 +95,19 @@ class Finding:
 
 
 def tolerance_for(
-    metric: str, overrides: dict[str, dict[str, float]] | None = None
+    metric: str,
+    overrides: dict[str, dict[str, float]] | None = None,
+    *,
+    cross_version: bool = False,
 ) -> dict[str, float]:
-    """The tolerance of a metric: golden-file overrides first, then `DEFAULT_TOLERANCES`."""
+    """The tolerance of a metric: golden-file overrides first, then `DEFAULT_TOLERANCES`
+    (widened to `CROSS_VERSION_FLOOR` when the golden file was computed under other versions)."""
     for pattern, tol in [*(overrides or {}).items(), *DEFAULT_TOLERANCES]:
         if fnmatch.fnmatchcase(metric, pattern):
-            return {"abs": float(tol.get("abs", 0.0)), "rel": float(tol.get("rel", 0.0))}
+            out = {"abs": float(tol.get("abs", 0.0)), "rel": float(tol.get("rel", 0.0))}
+            if cross_version and (out["abs"] or out["rel"]):
+                out = {k: max(v, CROSS_VERSION_FLOOR[k]) for k, v in out.items()}
+            return out
     return {"abs": 0.0, "rel": 0.0}
 
 
@@ -95,7 +125,8 @@ def within(golden: Any, now: Any, tol: dict[str, float]) -> bool:
 
 
 def compare_run(
-    golden: dict[str, Any], current: dict[str, dict[str, Any]], where: str
+    golden: dict[str, Any], current: dict[str, dict[str, Any]], where: str,
+    *, cross_version: bool = False,
 ) -> list[Finding]:
     """Findings of one run folder: golden document vs recomputed episode figures."""
     overrides = golden.get("tolerances") or {}
@@ -112,7 +143,7 @@ def compare_run(
             continue
         g, c = gold_eps[name], current[name]
         for metric in sorted(set(g) | set(c)):
-            tol = tolerance_for(metric, overrides)
+            tol = tolerance_for(metric, overrides, cross_version=cross_version)
             text = f"abs {tol['abs']:g} + rel {tol['rel']:g}"
             if metric not in c:
                 out.append(Finding(f"{where}/{name}", metric, g[metric], "(not computed)", text))
@@ -163,7 +194,7 @@ def run_regress(args: argparse.Namespace) -> int:
             failures += 1
         if args.update:
             old = _load_golden(golden_path) if golden_path.exists() else {}
-            doc = {"format": GOLDEN_FORMAT, "version": GOLDEN_VERSION,
+            doc = {"format": GOLDEN_FORMAT, "version": GOLDEN_VERSION, "provenance": provenance(),
                    "tolerances": old.get("tolerances", {}), "episodes": figures}  # fmt: skip
             golden_path.write_text(
                 json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n"
@@ -176,7 +207,9 @@ def run_regress(args: argparse.Namespace) -> int:
             )
             failures += 1
             continue
-        findings = compare_run(_load_golden(golden_path), figures, str(run_dir))
+        golden = _load_golden(golden_path)
+        cross = _note_versions(golden, str(run_dir))
+        findings = compare_run(golden, figures, str(run_dir), cross_version=cross)
         for f in findings:
             print(f.line())
         bad = sum(f.fails for f in findings)

@@ -24,7 +24,7 @@ from google.protobuf.message import DecodeError
 from analysis.errors import LookupFailedError, NotARunError, PathNotFoundError
 from analysis.mcap_index import ChannelIndex, McapIndex
 from recorder import convert, schema
-from recorder.errors import CorruptEpisodeError, NotAnEpisodeError
+from recorder.errors import CorruptEpisodeError, NotAnEpisodeError, RecorderError
 from recorder.proto import rolldeck_pb2 as pb
 from recorder.records import (
     AffordancePrediction,
@@ -120,6 +120,24 @@ class Episode:
                 )
 
     # ------------------------------------------------------------------ facts
+
+    @property
+    def schema_version(self) -> int:
+        """The episode format version the file was written with (1 or 2)."""
+        return int(self._mcap.metadata[schema.EPISODE_METADATA]["schema_version"])
+
+    @property
+    def provenance(self) -> dict[str, str] | None:
+        """Versions of Python, the key packages and the code that wrote the file
+        (`recorder.provenance`); None for files written before schema 2."""
+        meta = self._mcap.metadata.get(schema.PROVENANCE_METADATA)
+        return None if meta is None else dict(meta)
+
+    @property
+    def conventions(self) -> dict[str, str] | None:
+        """The file's `rolldeck.conventions` metadata (None before schema 2)."""
+        meta = self._mcap.metadata.get(schema.CONVENTIONS_METADATA)
+        return None if meta is None else dict(meta)
 
     @property
     def recovered(self) -> bool:
@@ -326,13 +344,41 @@ class Episode:
     def latent(
         self, name: str, *, step: int | None = None, time_ns: int | None = None, latest: bool = False
     ) -> Latent | None:
-        """Returns the latent of model `name` nearest a step or time (`latest`: see slots)."""
-        return self._at(schema.latent_topic(name), pb.Latent, convert.latent_from_proto, step,
+        """Returns the latent of model `name` nearest a step or time (`latest`: see slots).
+
+        In schema 1 files, which do not record a latent's camera, `camera` is inferred
+        (see `legacy_latent_camera`)."""
+        return self._at(schema.latent_topic(name), pb.Latent, self._latent_from_proto, step,
                         time_ns, latest)
 
     def iter_latents(self, name: str) -> Iterator[tuple[int, Latent]]:
-        """Yields (sim_time_ns, latent) of model `name` in time order."""
-        return self._iter(schema.latent_topic(name), pb.Latent, convert.latent_from_proto)
+        """Yields (sim_time_ns, latent) of model `name` in time order (camera as in `latent`)."""
+        return self._iter(schema.latent_topic(name), pb.Latent, self._latent_from_proto)
+
+    def _latent_from_proto(self, msg: pb.Latent) -> Latent:
+        latent = convert.latent_from_proto(msg)
+        if not latent.camera and self.schema_version == 1:
+            latent.camera = self.legacy_latent_camera
+        return latent
+
+    @cached_property
+    def legacy_latent_camera(self) -> str:
+        """The camera a schema 1 file's latents came from, which such files do not record.
+
+        `record --encoder` fed every model the same camera: the camera of the file's slot
+        sets if it has any, else the run manifest's `encoders.encoder_camera` beside the
+        file; "" when neither says (then the camera is unknown).
+        """
+        first = self._at(schema.SLOTS_TOPIC, pb.SlotSet, convert.slots_from_proto, 0, None)
+        if first is not None and first.camera:
+            return first.camera
+        try:
+            config = read_manifest(self.path.parent).get("config") or {}
+        except RecorderError:
+            return ""
+        encoders = config.get("encoders") if isinstance(config, dict) else None
+        camera = encoders.get("encoder_camera") if isinstance(encoders, dict) else None
+        return camera if isinstance(camera, str) else ""
 
     # ------------------------------------------------------------------ lifecycle
 

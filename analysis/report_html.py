@@ -81,7 +81,7 @@ def _runs_section(doc: dict[str, Any]) -> str:
 
 def _episodes_section(doc: dict[str, Any]) -> str:
     keys = ["reward", "length", "time_to_first_sphere_s", "time_to_first_object_at_goal_s",
-            "action_speed_rms", "action_jerk_rms"]  # fmt: skip
+            "action_speed_rms", "action_accel_rms", "action_jerk_rms"]  # fmt: skip
     rows = [
         [f"{Path(e['run']).name}/{Path(e['path']).name}", e["episode"]["seed"],
          "yes" if e["episode"]["success"] else "no", *[e["episode"].get(k) for k in keys],

@@ -19,7 +19,7 @@ from torch.nn import functional as F
 
 from pipelines.models.merge import cluster_slots
 from pipelines.models.registry import file_hash, load_checkpoint
-from recorder.records import AffordancePrediction, CameraFrame, Latent, SlotSet
+from recorder.records import AffordancePrediction, CameraFrame, Latent, ModelSource, SlotSet
 
 CHECKPOINTS = pathlib.Path(__file__).resolve().parent / "checkpoints"
 DEFAULTS: dict[str, pathlib.Path] = {
@@ -85,6 +85,12 @@ class Perception:
         """Encoder name for the episode facts, e.g. "slots+affordance+conv_vae"."""
         return "+".join(self.hashes)
 
+    def _source(self, model: str, *, size: int | None = None) -> ModelSource:
+        """What produced an output: the checkpoint's hash and the (square) input it was fed."""
+        if size is None:
+            size = {"slots": self.slots, "conv_vae": self.vae}[model].config.resolution
+        return ModelSource(model, self.hashes[model], size, size, "rgb")
+
     @staticmethod
     def _input(rgb: np.ndarray, size: int) -> torch.Tensor:
         x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255.0
@@ -105,13 +111,15 @@ class Perception:
             assignment = None
             if self.merge_to is not None and self.merge_to < len(vectors):
                 assignment = cluster_slots(vectors, num=self.merge_to).astype(np.int32)
-            slots_rec = SlotSet(self.camera, vectors, quantised, assignment)
+            slots_rec = SlotSet(self.camera, vectors, quantised, assignment, self._source("slots"))
             if self.affordance is not None:
                 probs = self.affordance(out.slots[0]).probabilities.numpy().astype(np.float32)
-                aff_rec = AffordancePrediction(self.camera, np.arange(len(vectors), dtype=np.int32), probs)
+                aff_rec = AffordancePrediction(self.camera, np.arange(len(vectors), dtype=np.int32), probs,
+                                               self._source("affordance", size=self.slots.config.resolution))
         if self.vae is not None:
             out = self.vae(self._input(frame.rgb, self.vae.config.resolution))
             recon = (out.reconstruction[0].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
             latent = Latent("conv_vae", out.mean[0].numpy().astype(np.float32),
-                            out.logvar[0].numpy().astype(np.float32), recon)
+                            out.logvar[0].numpy().astype(np.float32), recon, camera=self.camera,
+                            source=self._source("conv_vae"))
         return PerceptionOutput(slots_rec, aff_rec, latent)

@@ -14,6 +14,7 @@ from recorder.records import CameraInfo as CameraInfo
 from recorder.records import EpisodeInfo as EpisodeInfo
 from recorder.records import EpisodeSummary as EpisodeSummary
 from recorder.records import Latent as Latent
+from recorder.records import ModelSource as ModelSource
 from recorder.records import ObjectInfo as ObjectInfo
 from recorder.records import SceneBundle as SceneBundle
 from recorder.records import SlotSet as SlotSet

@@ -30,6 +30,7 @@ from recorder.records import (
     EpisodeInfo,
     EpisodeSummary,
     Latent,
+    ModelSource,
     ObjectInfo,
     SceneBundle,
     SlotSet,
@@ -287,6 +288,35 @@ def _opt(msg: Any, field: str) -> np.ndarray | None:
     return tensor_from_proto(getattr(msg, field)) if msg.HasField(field) else None
 
 
+def source_to_proto(source: ModelSource | None) -> pb.ModelSource | None:
+    """Encodes a ModelSource; None stays None."""
+    if source is None:
+        return None
+    return pb.ModelSource(
+        model=source.model,
+        checkpoint_sha256=source.checkpoint_sha256,
+        input_width=source.input_width,
+        input_height=source.input_height,
+        input=source.input,
+    )
+
+
+def source_from_proto(msg: Any) -> ModelSource | None:
+    """Decodes the `source` field of a perception message (None when absent).
+
+    Raises:
+        CorruptEpisodeError: The recorded input kind is not one of `MODEL_INPUTS`.
+    """
+    if not msg.HasField("source"):
+        return None
+    src = msg.source
+    try:
+        return ModelSource(src.model, src.checkpoint_sha256, src.input_width, src.input_height,
+                           src.input or "rgb")  # fmt: skip
+    except ValueError as err:
+        raise CorruptEpisodeError(f"{msg.DESCRIPTOR.name}.source: {err}") from err
+
+
 def slots_to_proto(rec: SlotSet) -> pb.SlotSet:
     """Encodes a SlotSet."""
     return pb.SlotSet(
@@ -294,16 +324,18 @@ def slots_to_proto(rec: SlotSet) -> pb.SlotSet:
         slots=tensor_to_proto(rec.slots),
         masks=tensor_to_proto(rec.masks),
         assignment=tensor_to_proto(rec.assignment),
+        source=source_to_proto(rec.source),
     )
 
 
 def slots_from_proto(msg: pb.SlotSet) -> SlotSet:
-    """Decodes a SlotSet."""
+    """Decodes a SlotSet (schema 1 messages have no source: None)."""
     return SlotSet(
         camera=msg.camera,
         slots=tensor_from_proto(msg.slots),
         masks=tensor_from_proto(msg.masks),
         assignment=_opt(msg, "assignment"),
+        source=source_from_proto(msg),
     )
 
 
@@ -313,15 +345,17 @@ def affordances_to_proto(rec: AffordancePrediction) -> pb.AffordancePrediction:
         camera=rec.camera,
         slot_ids=tensor_to_proto(rec.slot_ids),
         probabilities=tensor_to_proto(rec.probabilities),
+        source=source_to_proto(rec.source),
     )
 
 
 def affordances_from_proto(msg: pb.AffordancePrediction) -> AffordancePrediction:
-    """Decodes an AffordancePrediction."""
+    """Decodes an AffordancePrediction (schema 1 messages have no source: None)."""
     return AffordancePrediction(
         camera=msg.camera,
         slot_ids=tensor_from_proto(msg.slot_ids),
         probabilities=tensor_from_proto(msg.probabilities),
+        source=source_from_proto(msg),
     )
 
 
@@ -332,16 +366,20 @@ def latent_to_proto(rec: Latent) -> pb.Latent:
         mean=tensor_to_proto(rec.mean),
         logvar=tensor_to_proto(rec.logvar),
         reconstruction=tensor_to_proto(rec.reconstruction),
+        camera=rec.camera,
+        source=source_to_proto(rec.source),
     )
 
 
 def latent_from_proto(msg: pb.Latent) -> Latent:
-    """Decodes a Latent."""
+    """Decodes a Latent (schema 1 messages have camera "" and no source)."""
     return Latent(
         name=msg.name,
         mean=tensor_from_proto(msg.mean),
         logvar=tensor_from_proto(msg.logvar),
         reconstruction=_opt(msg, "reconstruction"),
+        camera=msg.camera,
+        source=source_from_proto(msg),
     )
 
 

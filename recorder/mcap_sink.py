@@ -6,6 +6,9 @@ so a killed or failed episode stays recognisably incomplete. Layout: `recorder/S
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import json
 import os
 import queue
 import threading
@@ -18,13 +21,18 @@ from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-from mcap.well_known import MessageEncoding
+from google.protobuf import descriptor_pb2
+from google.protobuf.descriptor_pb2 import FileDescriptorSet
+from google.protobuf.message import DecodeError
+from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
 from recorder import convert, schema
-from recorder.errors import RunDirError, WriterStateError
+from recorder.conventions import conventions
+from recorder.errors import RecorderError, RunDirError, WriterStateError
 from recorder.proto import rolldeck_pb2 as pb
+from recorder.provenance import provenance
 from recorder.records import (
     AffordancePrediction,
     BodyPoses,
@@ -32,6 +40,7 @@ from recorder.records import (
     EpisodeInfo,
     EpisodeSummary,
     Latent,
+    ModelSource,
     SceneBundle,
     SlotSet,
     Step,
@@ -115,6 +124,7 @@ class EpisodeWriter:
         self._queue: queue.Queue[tuple[Callable[..., None], tuple[Any, ...]] | None] | None = None
         self._thread: threading.Thread | None = None
         self._thread_error: BaseException | None = None
+        self._sources: dict[str, set[str]] = {}
         self.begin()
         if background:
             self._queue = queue.Queue(maxsize=64)
@@ -137,6 +147,8 @@ class EpisodeWriter:
         )
         self._writer.start(profile=schema.PROFILE, library=schema.LIBRARY)
         self._writer.add_metadata(schema.EPISODE_METADATA, convert.info_to_metadata(self.info))
+        self._writer.add_metadata(schema.PROVENANCE_METADATA, provenance())
+        self._writer.add_metadata(schema.CONVENTIONS_METADATA, conventions())
         scene_meta, attachments = convert.scene_to_mcap(self.scene)
         self._writer.add_metadata(schema.SCENE_METADATA, scene_meta)
         for name, media_type, data in attachments:
@@ -179,6 +191,9 @@ class EpisodeWriter:
         self._stop_thread()
         writer = self._live()
         writer.add_metadata(schema.SUMMARY_METADATA, convert.summary_to_metadata(summary))
+        if self._sources:
+            writer.add_metadata(schema.PERCEPTION_METADATA, self._perception_metadata())
+            self._sources = {}
         self._finished = True
         self._close_file(durable=True)
         os.replace(self.partial_path, self.path)
@@ -244,6 +259,8 @@ class EpisodeWriter:
             return
         try:
             if writer is not None:
+                if self._sources:  # an unfinished episode still says what produced its outputs
+                    writer.add_metadata(schema.PERCEPTION_METADATA, self._perception_metadata())
                 writer.finish()
             stream.flush()
             if durable:
@@ -297,17 +314,32 @@ class EpisodeWriter:
 
     def write_slots(self, sim_time_ns: int, record: SlotSet) -> None:
         """Writes a SlotSet on `/perception/slots`."""
+        self._note_source(schema.SLOTS_TOPIC, record.camera, record.source)
         self._write(schema.SLOTS_TOPIC, sim_time_ns, convert.slots_to_proto(record))
 
     def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
         """Writes an AffordancePrediction on `/perception/affordances`."""
+        self._note_source(schema.AFFORDANCES_TOPIC, record.camera, record.source)
         self._write(schema.AFFORDANCES_TOPIC, sim_time_ns, convert.affordances_to_proto(record))
 
     def write_latent(self, sim_time_ns: int, record: Latent) -> None:
         """Writes a Latent on `/perception/latent/<record.name>`."""
         if not record.name or "/" in record.name:
             raise ValueError(f"latent name must be non-empty without '/', got {record.name!r}")
-        self._write(schema.latent_topic(record.name), sim_time_ns, convert.latent_to_proto(record))
+        topic = schema.latent_topic(record.name)
+        self._note_source(topic, record.camera, record.source)
+        self._write(topic, sim_time_ns, convert.latent_to_proto(record))
+
+    def _note_source(self, topic: str, camera: str, source: ModelSource | None) -> None:
+        """Remembers what produced a topic's messages, for the `rolldeck.perception` metadata."""
+        entry = {"camera": camera, **(dataclasses.asdict(source) if source else {"model": None})}
+        self._sources.setdefault(topic, set()).add(json.dumps(entry, sort_keys=True))
+
+    def _perception_metadata(self) -> dict[str, str]:
+        return {
+            topic: json.dumps([json.loads(e) for e in sorted(entries)])
+            for topic, entries in sorted(self._sources.items())
+        }
 
     def _write(self, topic: str, sim_time_ns: int, msg: Any) -> None:
         self._submit(self._write_now, topic, sim_time_ns, msg)
@@ -324,7 +356,13 @@ class EpisodeWriter:
         writer = self._live()
         name = message_class.DESCRIPTOR.full_name
         if name not in self._schemas:
-            self._schemas[name] = register_schema(writer, message_class)
+            if message_class.DESCRIPTOR.file.name == pb.DESCRIPTOR.name:
+                # rolldeck's own messages: the descriptor set with the .proto's comments
+                self._schemas[name] = writer.register_schema(
+                    name=name, encoding=SchemaEncoding.Protobuf, data=_rolldeck_descriptor_set()
+                )
+            else:
+                self._schemas[name] = register_schema(writer, message_class)
         channel = writer.register_channel(
             topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=self._schemas[name]
         )
@@ -336,6 +374,28 @@ class EpisodeWriter:
             state = "finished" if self._finished else "closed"
             raise WriterStateError(f"{self.partial_path}: episode writer is already {state}")
         return self._writer
+
+
+@functools.lru_cache(maxsize=1)
+def _rolldeck_descriptor_set() -> bytes:
+    """`rolldeck.binpb`: rolldeck.proto's FileDescriptorSet with source info (field comments).
+
+    Raises:
+        RecorderError: The file is missing or does not describe the compiled messages.
+    """
+    path = Path(pb.__file__).with_name("rolldeck.binpb")
+    try:
+        data = path.read_bytes()
+        fds = FileDescriptorSet.FromString(data)
+    except (OSError, DecodeError) as err:
+        raise RecorderError(f"{path}: unreadable schema descriptor set ({err})") from err
+    files = {f.name: f for f in fds.file}
+    compiled = descriptor_pb2.FileDescriptorProto()
+    pb.DESCRIPTOR.CopyToProto(compiled)
+    ours = files.get(pb.DESCRIPTOR.name)
+    if ours is None or [m.name for m in ours.message_type] != [m.name for m in compiled.message_type]:
+        raise RecorderError(f"{path}: out of date with rolldeck_pb2; run recorder/proto/generate.py")
+    return data
 
 
 def _fsync_dir(path: Path) -> None:

@@ -213,6 +213,35 @@ class EpisodeSummary:
     extra: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
+@dataclasses.dataclass(frozen=True)
+class ModelSource:
+    """Which model produced a perception output, and from what input.
+
+    Attributes:
+        model: Model name ("slots", "affordance", "conv_vae", "mlp_vae", ...).
+        checkpoint_sha256: sha256 (hex) of the checkpoint file the weights came from.
+        input_width: Width in pixels of the image the model was fed.
+        input_height: Height in pixels of the image the model was fed.
+        input: What the model was fed, made from the camera frame: one of `MODEL_INPUTS`.
+    """
+
+    model: str
+    checkpoint_sha256: str
+    input_width: int
+    input_height: int
+    input: str = "rgb"
+
+    def __post_init__(self) -> None:
+        if self.input not in MODEL_INPUTS:
+            raise ValueError(f"ModelSource.input must be one of {MODEL_INPUTS}, got {self.input!r}")
+
+
+MODEL_INPUTS: tuple[str, ...] = ("rgb", "object_mask")
+"""`rgb`: the RGB frame / 255, resized bilinearly (antialiased) to the input size;
+`object_mask`: 1 where the true segmentation id, resized nearest-neighbour to the input size,
+is >= FIRST_OBJECT_ID, else 0."""
+
+
 @dataclasses.dataclass
 class SlotSet:
     """Slot attention output for one camera image.
@@ -220,15 +249,18 @@ class SlotSet:
     Attributes:
         camera: Camera whose image the slots were computed from.
         slots: (K, D) float32 slot vectors.
-        masks: (K, H, W) float32 soft masks, summing to 1 over K at every pixel.
+        masks: (K, H, W) soft masks at the camera's resolution, summing to 1 over K at every
+            pixel: float32, or uint8 holding round(255 m).
         assignment: (K,) int32 merged group of every slot (e.g. 8 slots merged to 4), or
             None when the slots were not merged.
+        source: The slot model and its input; None when not recorded (schema 1 files).
     """
 
     camera: str
     slots: np.ndarray
     masks: np.ndarray
     assignment: np.ndarray | None = None
+    source: ModelSource | None = None
 
 
 @dataclasses.dataclass
@@ -239,11 +271,14 @@ class AffordancePrediction:
         camera: Camera whose slots were scored.
         slot_ids: (K,) int32 indices of the slots the rows refer to.
         probabilities: (K, 5) float32 probabilities in `AFFORDANCES` order.
+        source: The affordance head (its input size is the slot model's); None when not
+            recorded (schema 1 files).
     """
 
     camera: str
     slot_ids: np.ndarray
     probabilities: np.ndarray
+    source: ModelSource | None = None
 
 
 @dataclasses.dataclass
@@ -254,10 +289,17 @@ class Latent:
         name: Which model produced it (e.g. "mlp_vae"); also names its topic.
         mean: (L,) float32 posterior mean.
         logvar: (L,) float32 posterior log-variance.
-        reconstruction: The decoded image, e.g. (H, W, 3) uint8, or None.
+        reconstruction: The decoded image at the model's input size, (H, W, 3) for "rgb"
+            input or (H, W) for "object_mask" input: float32 in [0, 1], or uint8 holding
+            round(255 v); None when not decoded.
+        camera: Camera whose frame the model encoded; "" when not recorded (schema 1
+            files, where `analysis.replay` infers it).
+        source: The model and its input; None when not recorded (schema 1 files).
     """
 
     name: str
     mean: np.ndarray
     logvar: np.ndarray
     reconstruction: np.ndarray | None = None
+    camera: str = ""
+    source: ModelSource | None = None

@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import time
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
 from recorder import schema
 from recorder.errors import ManifestError, RunDirError
+from recorder.provenance import code_version as code_version
+from recorder.provenance import provenance
 from recorder.records import EpisodeSummary
 
 MANIFEST_NAME = "run.json"
@@ -30,28 +30,6 @@ def episode_file_name(index: int) -> str:
     if index < 0:
         raise ValueError(f"episode index must be >= 0, got {index}")
     return f"episode_{index:04d}.mcap"
-
-
-def code_version() -> str:
-    """Returns `git describe --always --dirty` of the source tree, else the package version."""
-    repo = Path(__file__).resolve().parent.parent
-    try:
-        out = subprocess.run(
-            ["git", "describe", "--always", "--dirty"],
-            cwd=repo,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-        if out.returncode == 0 and out.stdout.strip():
-            return out.stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    try:
-        return importlib_metadata.version("rolldeck")
-    except importlib_metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
@@ -133,6 +111,7 @@ class RunWriter:
             "schema_version": schema.SCHEMA_VERSION,
             "created_unix": time.time(),
             "code_version": code_version(),
+            "provenance": provenance(),
             "config": config,
             "checkpoints": {},
             "seeds": [],

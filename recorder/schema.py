@@ -6,10 +6,15 @@ nothing else spells a topic.
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 1
-"""Version of the rolldeck episode format written by this code (metadata `schema_version`)."""
+SCHEMA_VERSION = 2
+"""Version of the rolldeck episode format written by this code (metadata `schema_version`).
 
-KNOWN_SCHEMA_VERSIONS: frozenset[int] = frozenset({1})
+2: perception messages carry their model source (checkpoint sha256, input size and kind)
+and latents their camera; files carry `rolldeck.provenance`, `rolldeck.conventions` and
+`rolldeck.perception` metadata and embed the schemas with their field comments.
+1: the first format (still read: see `analysis.replay` for how its gaps are filled)."""
+
+KNOWN_SCHEMA_VERSIONS: frozenset[int] = frozenset({1, 2})
 """Versions this code reads. A reader refuses every other version."""
 
 PROFILE = ""
@@ -45,6 +50,14 @@ SCENE_METADATA = "rolldeck.scene"
 """Metadata written at open: body names and asset attachment names (JSON)."""
 SUMMARY_METADATA = "rolldeck.episode_summary"
 """Metadata written by `finish`: EpisodeSummary. Its absence marks an incomplete episode."""
+PROVENANCE_METADATA = "rolldeck.provenance"
+"""Metadata written at open (schema 2): versions of Python, the key packages and the code."""
+CONVENTIONS_METADATA = "rolldeck.conventions"
+"""Metadata written at open (schema 2): label names, units, id meanings and encodings, so a
+reader with only mcap + protobuf can interpret every message (`recorder.conventions`)."""
+PERCEPTION_METADATA = "rolldeck.perception"
+"""Metadata written at close (schema 2) when perception was recorded: topic -> the model
+source(s) of its messages as JSON."""
 
 SCENE_ATTACHMENT = "scene.xml"
 """Attachment holding `SceneBundle.mjcf_xml`."""

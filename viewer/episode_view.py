@@ -162,8 +162,8 @@ class EpisodeView:
                 if lat is None or lat.reconstruction is None:
                     handle.visible = False
                     continue
-                first = next(iter(frames.values()))
-                handle.image = overlay.upscale(overlay.side_by_side(first.rgb, lat.reconstruction))
+                seen = frames.get(lat.camera) or next(iter(frames.values()))  # the frame it encoded
+                handle.image = overlay.upscale(overlay.side_by_side(seen.rgb, lat.reconstruction))
                 handle.visible = True
 
     def set_mode(self, mode: str) -> None:

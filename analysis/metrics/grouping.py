@@ -36,3 +36,24 @@ def group_ids(true_ids: np.ndarray, table: dict[int, int]) -> np.ndarray:
     for src, dst in table.items():
         lut[src] = dst
     return lut[ids]
+
+
+def object_counts(kinds: Iterable[str], *, grouped: tuple[str, ...] = GROUPED_KINDS) -> dict[str, int]:
+    """How many objects an episode has, counted the way its task config counts them.
+
+    Instances of a grouped kind are not objects of their own (pour has 2 cups, and its 12
+    spheres are the cup's content): they are counted apart, as `n_<kind>s`.
+
+    Args:
+        kinds: The kind of every object instance (`ObjectInfo.kind`).
+        grouped: Kinds counted apart.
+
+    Returns:
+        `n_objects` and one `n_<kind>s` per grouped kind (0 when absent), e.g. pour:
+        {"n_objects": 2, "n_spheres": 12}.
+    """
+    kinds = list(kinds)
+    counts = {"n_objects": sum(k not in grouped for k in kinds)}
+    for kind in grouped:
+        counts[f"n_{kind}s"] = sum(k == kind for k in kinds)
+    return counts

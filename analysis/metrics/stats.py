@@ -29,7 +29,10 @@ def wilson_interval(successes: int, n: int, *, z: float = Z95) -> tuple[float, f
         z: Normal quantile (1.96 for 95%).
 
     Returns:
-        (low, high); (NaN, NaN) when n == 0.
+        (low, high) with 0 <= low <= successes / n <= high <= 1; (NaN, NaN) when n == 0.
+        Rounding can put the textbook formula's bounds a hair past the proportion (its
+        upper bound at k = n is 0.9999999999999999 for n = 10, 13, 25, ...), so the bounds
+        are clamped to the proportion and to [0, 1].
     """
     if not 0 <= successes <= n:
         raise ValueError(f"successes must be in [0, n={n}], got {successes}")
@@ -39,7 +42,9 @@ def wilson_interval(successes: int, n: int, *, z: float = Z95) -> tuple[float, f
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    low = min(p, max(0.0, centre - half))
+    high = max(p, min(1.0, centre + half))
+    return low, high
 
 
 def _finite(values: Sequence[float]) -> np.ndarray:

@@ -21,6 +21,7 @@ from typing import Any
 
 from rich.console import Console
 
+from recorder.provenance import provenance
 from recorder.run import code_version
 
 MANIFEST = "experiment.json"
@@ -90,6 +91,7 @@ class ExperimentDir:
             self.manifest = {"experiment": experiment, "config": config, "created_unix": time.time(),
                              "stages": {}}
         self.manifest["code_version"] = code_version()
+        self.manifest["provenance"] = provenance()
         self._write()
 
     @contextlib.contextmanager

@@ -51,7 +51,7 @@ from pipelines.training.common import LoopConfig
 from pipelines.training.others import foreground_masks, train_vae
 from pipelines.training.slots import to_tensors
 from recorder.mcap_sink import EpisodeWriter
-from recorder.records import CameraFrame, EpisodeInfo, EpisodeSummary, Latent, Step
+from recorder.records import CameraFrame, EpisodeInfo, EpisodeSummary, Latent, ModelSource, Step
 from recorder.run import MANIFEST_NAME, RunWriter, episode_file_name, read_manifest
 
 CAMERA = "top"
@@ -321,16 +321,19 @@ def train_models(root: pathlib.Path, cfg: VAEObjectsConfig, lay: dict[str, Any],
 
 
 @torch.no_grad()
-def _latents(models: dict[str, tuple[str, torch.nn.Module]], fs: FrameSet, resolution: int) -> list[list[Latent]]:
-    """Per frame, one Latent per model (mean, log-variance, reconstruction as uint8)."""
+def _latents(models: dict[str, tuple[str, torch.nn.Module]], fs: FrameSet, resolution: int,
+             hashes: dict[str, str]) -> list[list[Latent]]:
+    """Per frame, one Latent per model (mean, log-variance, reconstruction as uint8), each
+    saying which camera, checkpoint (`hashes` by model name) and input it came from."""
     out: list[list[Latent]] = [[] for _ in range(len(fs))]
     for kind, (name, net) in models.items():
         x = foreground_masks(fs, resolution) if kind == "mlp" else to_tensors(fs, resolution, 2.0)[0]
+        source = ModelSource(name, hashes[name], resolution, resolution, "object_mask" if kind == "mlp" else "rgb")
         res = net(x)
         recon = (res.reconstruction.permute(0, 2, 3, 1).squeeze(-1).numpy() * 255.0).round().astype(np.uint8)
         for i in range(len(fs)):
             out[i].append(Latent(name, res.mean[i].numpy().astype(np.float32),
-                                 res.logvar[i].numpy().astype(np.float32), recon[i]))
+                                 res.logvar[i].numpy().astype(np.float32), recon[i], camera=CAMERA, source=source))
     return out
 
 
@@ -358,7 +361,7 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str,
             if len(frames) != len(steps):
                 raise ValueError(f"{path}: {len(frames)} {CAMERA} frames for {len(steps)} steps")
             latents = _latents(models, _frameset(frames, [0] * len(frames), list(range(len(frames))),
-                                                 [str(path)]), resolution)
+                                                 [str(path)]), resolution, hashes)
             info = dataclasses.replace(ep.info, encoder="+".join(name for name, _ in models.values()))
             index = ep.info.episode_index
             with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png",

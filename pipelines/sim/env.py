@@ -18,6 +18,7 @@ from pipelines.sim import panda
 from pipelines.sim.cameras import CameraRig
 from pipelines.sim.config import TaskConfig, default_config
 from pipelines.sim.panda import PandaPhysics
+from pipelines.sim.registration import register_envs as register_envs  # noqa: F401 (old home)
 from pipelines.sim.scene import segmentation_lut
 from pipelines.sim.task import Expert, make_task
 from recorder.records import BodyPoses, CameraFrame, CameraInfo, ObjectInfo, SceneBundle
@@ -89,6 +90,10 @@ class PandaTaskEnv(gym.Env):
         super().reset(seed=seed)
         mujoco.mj_resetData(self.model, self.data)
         self.task.initialize_episode(self.physics, self.np_random)
+        # Derived quantities (body poses, contacts) must match the state the task set:
+        # experts read them, and without this a later mj_kinematics (e.g. camera_infos when
+        # recording) changed what they read, so a recorded rollout differed from an unrecorded one.
+        mujoco.mj_forward(self.model, self.data)
         self._t0_ns = int(round(self.data.time * 1e9))
         self._step = 0
         evaluation = self.task.evaluate(self.physics)
@@ -200,15 +205,3 @@ class PandaTaskEnv(gym.Env):
             "segmentation": {f.camera: f.segmentation for f in self._frames},
             "task": self.task.facts(),
         }
-
-
-def register_envs() -> None:
-    """Registers `rolldeck/Pour-v0` and `rolldeck/Push-v0` with gymnasium (idempotent)."""
-    for env_id, task in (("rolldeck/Pour-v0", "pour"), ("rolldeck/Push-v0", "push")):
-        if env_id not in gym.registry:
-            gym.register(
-                id=env_id,
-                entry_point="pipelines.sim.env:PandaTaskEnv",
-                kwargs={"task": task},
-                disable_env_checker=True,
-            )

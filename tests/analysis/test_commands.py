@@ -14,6 +14,7 @@ import pytest
 from rolldeck_test_helpers import REPO, make_foreign_mcap, make_newer_schema_episode, run_cli
 
 from analysis.replay import open_episode, open_run
+from recorder import schema
 from recorder.run import read_manifest
 
 
@@ -86,7 +87,7 @@ def test_bad_inputs_get_one_line_and_exit_1(
     if before is not None:
         assert path.read_bytes() == before  # nothing modified
     if kind == "newer":
-        assert "schema version 2" in line
+        assert f"schema version {max(schema.KNOWN_SCHEMA_VERSIONS) + 1}" in line
 
 
 def test_usage_errors_exit_2(episode_path: Path) -> None:

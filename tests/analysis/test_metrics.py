@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sklearn.metrics import (
     adjusted_rand_score,
     f1_score,
@@ -30,7 +32,9 @@ from analysis.metrics import (
     tune_thresholds,
     wilson_interval,
 )
+from analysis.metrics.grouping import object_counts
 from analysis.metrics.segmentation import UNASSIGNED
+from analysis.plots import outcome_bars
 
 # ----------------------------------------------------------------------------- ARI
 
@@ -239,12 +243,28 @@ def test_first_event_and_smoothness() -> None:
     events = [(), ("sphere_left_cup:sphere_01",), ("sphere_in_target:sphere_01",)]
     assert first_event_time(times, events, "sphere_in_target:") == pytest.approx(0.2)
     assert first_event_time(times, events, "object_at_goal:") is None
-    line = np.outer(np.arange(5), np.ones(7)) * 0.1  # constant speed: no jerk
+    line = np.outer(np.arange(5), np.ones(7)) * 0.1  # constant speed: no acceleration
     s = action_smoothness(line, 0.1)
-    assert s["action_speed_rms"] == pytest.approx(1.0) and s["action_jerk_rms"] == pytest.approx(
-        0.0
-    )
-    assert math.isnan(action_smoothness(line[:2], 0.1)["action_jerk_rms"])
+    assert s["action_speed_rms"] == pytest.approx(1.0)
+    assert s["action_accel_rms"] == pytest.approx(0.0)
+    assert s["action_jerk_rms"] == pytest.approx(0.0)
+    assert math.isnan(action_smoothness(line[:2], 0.1)["action_accel_rms"])
+    assert math.isnan(action_smoothness(line[:3], 0.1)["action_jerk_rms"])
+
+
+def test_jerk_is_the_third_derivative_and_accel_the_second() -> None:
+    dt = 0.1
+    t = np.arange(12)[:, None] * dt
+    cubic = np.repeat(t**3, 7, axis=1)  # q = t^3: second derivative 6t, third 6 everywhere
+    s = action_smoothness(cubic, dt)
+    assert s["action_jerk_rms"] == pytest.approx(6.0)
+    second = np.diff(cubic, n=2, axis=0) / dt**2
+    assert s["action_accel_rms"] == pytest.approx(float(np.sqrt(np.mean(second**2))))
+
+
+def test_object_counts_count_pour_like_its_config() -> None:
+    assert object_counts(["cup", "cup", *["sphere"] * 12]) == {"n_objects": 2, "n_spheres": 12}
+    assert object_counts(["cube", "can", "bottle"]) == {"n_objects": 3, "n_spheres": 0}
 
 
 def test_wilson_interval_known_values() -> None:
@@ -252,6 +272,27 @@ def test_wilson_interval_known_values() -> None:
     assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
     assert all(math.isnan(x) for x in wilson_interval(0, 0))
+
+
+@settings(max_examples=2000, deadline=None)
+@given(n=st.integers(1, 10_000), data=st.data())
+def test_wilson_bounds_hold_for_every_count(n: int, data: st.DataObject) -> None:
+    k = data.draw(st.integers(0, n))
+    lo, hi = wilson_interval(k, n)
+    assert 0.0 <= lo <= k / n <= hi <= 1.0
+
+
+def test_wilson_bounds_hold_for_every_all_success_and_all_failure_count() -> None:
+    for n in range(1, 10_001):
+        assert wilson_interval(n, n)[1] == 1.0 and wilson_interval(0, n)[0] == 0.0, n
+    assert wilson_interval(10, 10)[1] == 1.0  # was 0.9999999999999999: a negative error bar
+
+
+@settings(max_examples=12, deadline=None)
+@given(n=st.sampled_from([10, 13, 25, 27]) | st.integers(1, 10_000), success=st.booleans())
+def test_outcome_bars_render_all_success_and_all_failure_runs(n: int, success: bool) -> None:
+    summary = policy_summary([success] * n, [100.0 if success else 0.0] * n)
+    assert outcome_bars([{"path": f"runs/n{n}", "policy_summary": summary}])
 
 
 def test_seed_table_is_mean_and_sample_std_across_seeds() -> None:

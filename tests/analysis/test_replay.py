@@ -12,6 +12,7 @@ from rolldeck_test_helpers import make_foreign_mcap, make_newer_schema_episode
 from analysis import mcap_index
 from analysis.errors import LookupFailedError, NotARunError, PathNotFoundError
 from analysis.replay import open_episode, open_run
+from recorder import schema
 from recorder.errors import CorruptEpisodeError, NotAnEpisodeError, SchemaVersionError
 from recorder.mcap_sink import EpisodeWriter
 from recorder.records import AffordancePrediction, Latent, SlotSet
@@ -173,7 +174,7 @@ def test_bad_inputs_raise_specific_errors(
         open_episode(tmp_path)
     with pytest.raises(NotAnEpisodeError, match="not a rolldeck episode"):
         open_episode(make_foreign_mcap(tmp_path / "foreign.mcap"))
-    with pytest.raises(SchemaVersionError, match="schema version 2"):
+    with pytest.raises(SchemaVersionError, match=f"schema version {max(schema.KNOWN_SCHEMA_VERSIONS) + 1}"):
         open_episode(make_newer_schema_episode(tmp_path / "newer.mcap", monkeypatch))
     flipped = bytearray(data)
     flipped[len(data) // 3] ^= 0xFF  # inside a chunk

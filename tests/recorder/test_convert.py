@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from recorder import convert, schema
 from recorder.errors import NotAnEpisodeError, SchemaVersionError
 from recorder.proto import rolldeck_pb2 as pb
-from recorder.records import AffordancePrediction, BodyPoses, EpisodeSummary, Latent, SlotSet, Step
+from recorder.records import (
+    AffordancePrediction,
+    BodyPoses,
+    EpisodeSummary,
+    Latent,
+    ModelSource,
+    SlotSet,
+    Step,
+)
 from recorder.synthetic import make_info, make_records, make_scene
 
 
@@ -152,6 +162,30 @@ def test_latent_round_trip(recon) -> None:
     assert (back.reconstruction is None) == (recon is None)
 
 
+SOURCE = ModelSource("conv_vae", "ab" * 32, 64, 48, "rgb")
+
+
+def test_perception_sources_round_trip_and_absent_stays_none() -> None:
+    rng = np.random.default_rng(1)
+    masks = rng.random((4, 6, 6)).astype(np.float32)
+    slots = SlotSet("close", rng.random((4, 8)).astype(np.float32), masks, source=SOURCE)
+    back = convert.slots_from_proto(_reparse(convert.slots_to_proto(slots)))
+    assert back.source == SOURCE
+    aff = AffordancePrediction("close", np.arange(4, dtype=np.int32), np.zeros((4, 5), np.float32),
+                               source=dataclasses.replace(SOURCE, model="affordance"))  # fmt: skip
+    assert convert.affordances_from_proto(_reparse(convert.affordances_to_proto(aff))).source == aff.source
+    mask_source = ModelSource("mlp_vae", "cd" * 32, 32, 32, "object_mask")
+    lat = Latent("mlp_vae", np.zeros(7, np.float32), np.zeros(7, np.float32), camera="top",
+                 source=mask_source)  # fmt: skip
+    back_lat = convert.latent_from_proto(_reparse(convert.latent_to_proto(lat)))
+    assert (back_lat.camera, back_lat.source) == ("top", mask_source)
+    bare = Latent("mlp_vae", np.zeros(7, np.float32), np.zeros(7, np.float32))
+    back_bare = convert.latent_from_proto(_reparse(convert.latent_to_proto(bare)))
+    assert (back_bare.camera, back_bare.source) == ("", None)
+    with pytest.raises(ValueError, match="input"):
+        ModelSource("x", "", 1, 1, "depth")
+
+
 @pytest.mark.parametrize("dtype", ["float32", "float64", "uint8", "uint16", "int32", "int64"])
 def test_tensor_round_trip(dtype: str) -> None:
     arr = np.arange(24, dtype=dtype).reshape(2, 3, 4)
@@ -179,7 +213,7 @@ def test_info_summary_scene_round_trip() -> None:
 
 def test_unknown_schema_versions_are_refused() -> None:
     meta = convert.info_to_metadata(make_info())
-    for bad in ("2", "0", "x", ""):
+    for bad in ("3", "0", "x", ""):
         with pytest.raises(SchemaVersionError, match="schema"):
             convert.info_from_metadata({**meta, "schema_version": bad})
     with pytest.raises(NotAnEpisodeError, match="malformed"):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.metadata
+import json
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from recorder import schema
 from recorder.errors import RunDirError, WriterStateError
 from recorder.mcap_sink import EpisodeWriter, partial_path
-from recorder.records import Latent, SlotSet
+from recorder.records import AFFORDANCES, Latent, SlotSet
 from recorder.sink import Sink
 from recorder.synthetic import make_info, make_records, make_scene, summary_for, write_episode
 
@@ -34,7 +36,11 @@ def test_finish_renames_and_writes_everything(tmp_path: Path) -> None:
             schema.EPISODE_METADATA,
             schema.SCENE_METADATA,
             schema.SUMMARY_METADATA,
+            schema.PROVENANCE_METADATA,
+            schema.CONVENTIONS_METADATA,
         }
+        assert meta[schema.PROVENANCE_METADATA]["mujoco"] == importlib.metadata.version("mujoco")
+        assert json.loads(meta[schema.CONVENTIONS_METADATA]["affordance_labels"]) == list(AFFORDANCES)
         assert meta[schema.EPISODE_METADATA]["schema_version"] == str(schema.SCHEMA_VERSION)
         assert sorted(a.name for a in reader.iter_attachments()) == ["assets/cup.stl", "scene.xml"]
         topics: dict[str, int] = {}

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -9,7 +12,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from pipelines.sim.config import TaskConfig, default_config
-from pipelines.sim.env import PandaTaskEnv, register_envs
+from pipelines.sim.env import PandaTaskEnv
+from pipelines.sim.registration import register_envs
 from pipelines.sim.task import task_names
 from recorder.records import FIRST_OBJECT_ID, ROBOT_ID, TABLE_ID
 
@@ -29,6 +33,23 @@ def test_check_env_passes(task: str) -> None:
     env = _env(task, episode_seconds=1.0)
     check_env(env, skip_render_check=True)
     env.close()
+
+
+def test_gymnasium_ids_register_on_import_in_a_fresh_interpreter() -> None:
+    code = (
+        "import gymnasium, pipelines.sim\n"
+        "import pipelines.sim.registration as r; r.register_envs()  # idempotent\n"
+        "env = gymnasium.make('rolldeck/Pour-v0', resolution=32, cameras=('front',),"
+        " episode_seconds=1.0)\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "ids = sorted(gymnasium.registry.keys() & {'rolldeck/Pour-v0', 'rolldeck/Push-v0'})\n"
+        "print(ids, obs['images']['front']['rgb'].shape)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "['rolldeck/Pour-v0', 'rolldeck/Push-v0'] (32, 32, 3)"
 
 
 def test_gymnasium_ids() -> None:
