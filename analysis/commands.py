@@ -50,6 +50,8 @@ def episode_facts(ep: Episode) -> dict[str, Any]:
         "policy": ep.info.policy,
         "episode_index": ep.info.episode_index,
         "encoder": ep.info.encoder,
+        "schema_version": ep.schema_version,
+        "provenance": ep.provenance,
         "cameras": [c.name for c in ep.info.cameras],
         "steps": ep.num_steps,
         "duration_s": ep.duration_ns / 1e9,
@@ -86,6 +88,10 @@ def _print_episode(facts: dict[str, Any]) -> None:
         f"{facts['size_bytes'] / 1e6:.2f} MB"
     )
     print(f"  outcome: {_outcome(facts)}")
+    prov = facts["provenance"]
+    made = "versions not recorded (written before schema 2)" if prov is None else "recorded with " + ", ".join(
+        f"{k} {prov[k]}" for k in ("rolldeck", "python", "mujoco", "numpy", "torch") if k in prov)
+    print(f"  schema {facts['schema_version']}, {made}")
     width = max((len(t) for t in facts["topics"]), default=0)
     for topic, t in facts["topics"].items():
         print(f"    {topic:<{width}}  {t['count']:>7}  {t['schema']}")

@@ -56,8 +56,10 @@ A value passes when |now - golden| <= abs + rel * |golden|."""
 
 CROSS_VERSION_FLOOR: dict[str, float] = {"abs": 1e-6, "rel": 1e-4}
 """When the golden file was computed under other versions, every tolerance that is not
-exact (counts, flags, seeds stay exact) is widened to at least this. Measured (2026-12):
-MEASUREMENT_PENDING."""
+exact (counts, flags, seeds stay exact) is widened to at least this. Measured (2026-12-16):
+every fixture's figures recomputed under numpy 2.3.5 and 2.2.6 instead of 2.4.6 moved by
+at most 1.4e-16 relative (one BCE's last bit); replay runs no simulator, so mujoco does not
+enter. The floor leaves a wide margin for scipy/scikit-learn releases, not yet measured."""
 
 
 def _note_versions(golden: dict[str, Any], where: str) -> bool:

@@ -71,3 +71,28 @@ def test_tolerances() -> None:
     assert within(None, None, {"abs": 0, "rel": 0}) and not within(None, 0.0, {"abs": 1, "rel": 0})
     assert not within(True, 1, {"abs": 1, "rel": 0})
     assert within(100.0, 100.00001, {"abs": 0, "rel": 1e-6})
+
+
+def test_golden_files_computed_under_other_versions_get_a_notice_and_wider_floats(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "r"
+    run.mkdir()
+    for name in ("episode_0000.mcap", "run.json", GOLDEN_NAME):
+        (run / name).write_bytes((RECORDINGS / "push_1obj" / name).read_bytes())
+    golden = json.loads((run / GOLDEN_NAME).read_text())
+    assert golden["provenance"]["numpy"]  # --update records what computed the figures
+    assert main(["regress", str(run)]) == 0
+    assert "note" not in capsys.readouterr().out  # same versions: no notice
+    golden["provenance"]["numpy"] = "1.26.4"
+    figures = golden["episodes"]["episode_0000.mcap"]
+    figures["episode/reward"] *= 1 + 5e-5  # inside 1e-4 relative, outside the same-version 1e-6
+    (run / GOLDEN_NAME).write_text(json.dumps(golden))
+    assert main(["regress", str(run)]) == 0
+    out = capsys.readouterr().out
+    notes = [line for line in out.splitlines() if line.startswith("note")]
+    assert len(notes) == 1 and "numpy 1.26.4 -> " in notes[0] and "cross-version" in notes[0]
+    figures["episode/length"] += 1  # counts stay exact across versions
+    (run / GOLDEN_NAME).write_text(json.dumps(golden))
+    assert main(["regress", str(run)]) == 1
+    assert tolerance_for("episode/length", cross_version=True) == {"abs": 0.0, "rel": 0.0}
