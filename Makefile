@@ -54,6 +54,7 @@ bench: $(STAMP)
 	$(PY) bench/models_bench.py
 	$(PY) bench/report_bench.py
 	$(PY) bench/viewer_bench.py
+	$(PY) bench/imaging_bench.py
 
 clean-venv:
 	rm -rf $(VENV)

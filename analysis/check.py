@@ -8,15 +8,12 @@ from __future__ import annotations
 
 import os
 import zlib
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from mcap.records import Channel, DataEnd, Footer, Message
-from mcap.stream_reader import StreamReader
 
 from analysis.errors import AnalysisError
-from analysis.mcap_index import DECODE_ERRORS, MAGIC
+from analysis.mcap_index import DECODE_ERRORS, MAGIC, McapIndex, scan_records
 from analysis.replay import Episode, open_episode, open_run
 from recorder import schema
 from recorder.errors import RecorderError
@@ -33,37 +30,18 @@ def check_structure(path: Path) -> list[str]:
     Returns:
         Problems found (empty if none).
     """
-    problems: list[str] = []
-    counts: Counter[int] = Counter()
-    channels: dict[int, str] = {}
-    last_time: dict[int, int] = {}
-    saw_data_end = saw_footer = False
     try:
-        with open(path, "rb") as f:
-            for record in StreamReader(f, validate_crcs=True).records:
-                if isinstance(record, Channel):
-                    channels[record.id] = record.topic
-                elif isinstance(record, Message):
-                    counts[record.channel_id] += 1
-                    if record.log_time < last_time.get(record.channel_id, -1):
-                        problems.append(
-                            f"log times go backwards on {channels.get(record.channel_id)}"
-                        )
-                    last_time[record.channel_id] = record.log_time
-                elif isinstance(record, DataEnd):
-                    saw_data_end = True
-                    if record.data_section_crc == 0:
-                        problems.append("data section has no CRC")
-                elif isinstance(record, Footer):
-                    saw_footer = True
+        scan = scan_records(path)
     except DECODE_ERRORS as err:
         return [f"damaged or truncated MCAP: {type(err).__name__}: {err}".rstrip(": ")]
-    if not (saw_data_end and saw_footer):
+    problems = [f"log times go backwards on {topic}" for topic in scan.backwards]
+    if scan.data_section_crc == 0:
+        problems.append("data section has no CRC")
+    if scan.data_section_crc is None or not scan.has_footer:
         return ["MCAP has no data end or footer (truncated)"]
+    counts, channels = scan.message_counts, scan.channels
     problems += _check_summary_crc(path)
     try:
-        from analysis.mcap_index import McapIndex
-
         with McapIndex.open(path) as index:
             summary = index.summary
             if summary is None or summary.statistics is None:
@@ -141,7 +119,7 @@ def check_consistency(ep: Episode) -> list[str]:
             continue
         if count != n:
             problems.append(f"{topic}: {count} messages for {n} steps")
-        elif not np.array_equal(ep._mcap.channel_index(topic).times, times):
+        elif not np.array_equal(ep.message_times(topic), times):
             problems.append(f"{topic}: message times differ from the step times")
     if ep.summary is not None and ep.summary.length != n:
         problems.append(f"summary says {ep.summary.length} steps, file has {n}")

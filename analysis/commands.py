@@ -29,9 +29,9 @@ def register(subparsers: Any) -> None:
     check = subparsers.add_parser("check", help="validate an episode or every episode of a run")
     check.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
     check.set_defaults(handler=run_check)
-    from analysis import dashboard_cli
+    from analysis import report_commands
 
-    dashboard_cli.register(subparsers)  # report, compare, regress, ls
+    report_commands.register(subparsers)  # report, compare, regress, ls
 
 
 def _require(path: Path) -> None:

@@ -19,7 +19,8 @@ import numpy as np
 
 from analysis.aggregate import group_key
 from analysis.errors import AnalysisError, PathNotFoundError
-from analysis.report import compute, esc, json_safe
+from analysis.formatting import esc, json_safe
+from analysis.report import compute
 
 Figure = tuple[float, float | None, str]
 """(value, spread, how the spread was obtained: "seeds", "episodes" or "none")."""

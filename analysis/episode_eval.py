@@ -74,11 +74,31 @@ def evaluate_episode(path: str | Path, options: EvalOptions | None = None) -> di
         return {"path": str(path), "status": "damaged", "error": str(err)}
 
 
+def segmentation_section(
+    ep: Episode, options: EvalOptions | None = None
+) -> dict[str, Any] | None:
+    """The `segmentation` section of `evaluate_episode`, for an episode already open.
+
+    The viewer's charts and episode table read this, so they show the report's figures.
+
+    Returns:
+        None without slot masks; else the means of `SEG_KEYS` (e.g. `object_fg_ari`, the
+        report's headline) and their `series`: per scored frame, `t` (simulation time,
+        seconds) and every key of `SEG_KEYS` and `COUNT_KEYS`.
+    """
+    if not _has_slots(ep):
+        return None
+    return _segmentation(ep, options or EvalOptions())[0]
+
+
+def _has_slots(ep: Episode) -> bool:
+    topics = ep.topics()
+    return topics.get(schema.SLOTS_TOPIC, None) is not None and topics[schema.SLOTS_TOPIC].count > 0
+
+
 def _evaluate(ep: Episode, options: EvalOptions) -> dict[str, Any]:
     topics = ep.topics()
-    has_slots = (
-        topics.get(schema.SLOTS_TOPIC, None) is not None and topics[schema.SLOTS_TOPIC].count > 0
-    )
+    has_slots = _has_slots(ep)
     has_aff = schema.AFFORDANCES_TOPIC in topics and topics[schema.AFFORDANCES_TOPIC].count > 0
     latents = ep.latent_names()
     result: dict[str, Any] = {

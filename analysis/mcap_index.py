@@ -5,6 +5,10 @@ and, on first use, the per-chunk message indexes (a few bytes per message, never
 message data). A message is then one chunk decompression away (the last few chunks are
 cached). A file without a summary (an episode killed mid-write) is *recovered* instead:
 its complete chunks are read once, in memory, and the truncated tail is ignored.
+
+It is analysis's one MCAP reader: episodes (`analysis.replay`), training runs
+(`analysis.training_runs`) and the full record scan of `rolldeck check` (`scan_records`)
+all read through it.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Chunk, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
@@ -34,14 +38,8 @@ _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_MESSAGE_INDEX = 0x03, 0x04, 0x05, 0x07
 _U64 = struct.Struct("<Q")
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log_time, publish_time
 DECODE_ERRORS: tuple[type[BaseException], ...] = (
-    McapError,
-    struct.error,
-    ValueError,
-    EOFError,
-    KeyError,
-    IndexError,
-    zstandard.ZstdError,
-)
+    McapError, struct.error, ValueError, EOFError, KeyError, IndexError, zstandard.ZstdError
+)  # fmt: skip
 """What a damaged MCAP makes the mcap library (and this module) raise."""
 _CACHE_CHUNKS = 4
 
@@ -91,8 +89,7 @@ class McapIndex:
         self.schemas: dict[int, str] = {}
         self.channels: dict[str, tuple[int, str]] = {}
         self.message_counts: dict[str, int] = {}
-        self.start_time = 0
-        self.end_time = 0
+        self.start_time = self.end_time = 0
         self._attachments: dict[str, int] = {}  # name -> record offset (indexed)
         self._mem_attachments: dict[str, bytes] = {}
         self._mem_chunks: list[bytes] = []
@@ -251,11 +248,7 @@ class McapIndex:
             topic = self._by_id.get(cid)
             if topic is None:
                 raise CorruptEpisodeError(f"{self.path}: messages on unknown channel {cid}")
-            out[topic].times, out[topic].chunks, out[topic].offsets = (
-                arr[:, 0],
-                arr[:, 1],
-                arr[:, 2],
-            )
+            out[topic].times, out[topic].chunks, out[topic].offsets = arr[:, 0], arr[:, 1], arr[:, 2]
             if self.recovered:
                 self.message_counts[topic] = len(arr)
             if len(arr):
@@ -358,3 +351,49 @@ def _decompress(chunk: Chunk, path: Path, *, validate_crc: bool) -> bytes:
     if validate_crc and chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
         raise CorruptEpisodeError(f"{path}: chunk CRC mismatch (damaged data)")
     return data
+
+
+@dataclass
+class RecordScan:
+    """What reading every record of a file once found.
+
+    Attributes:
+        channels: Channel id -> topic.
+        message_counts: Channel id -> number of messages.
+        backwards: In file order, the topic of every message logged earlier than the
+            previous one of its channel (None if its channel was not seen yet).
+        data_section_crc: The data end's data-section CRC (0: not written; None: no data end).
+        has_footer: True if the file has a footer record.
+    """
+
+    channels: dict[int, str] = field(default_factory=dict)
+    message_counts: dict[int, int] = field(default_factory=dict)
+    backwards: list[str | None] = field(default_factory=list)
+    data_section_crc: int | None = None
+    has_footer: bool = False
+
+
+def scan_records(path: Path) -> RecordScan:
+    """Reads every record of an MCAP file once, validating chunk and data-section CRCs.
+
+    Raises:
+        OSError: The file cannot be read.
+        One of `DECODE_ERRORS`: A record is damaged or the file is truncated.
+    """
+    scan = RecordScan()
+    last_time: dict[int, int] = {}
+    with open(path, "rb") as f:
+        for record in StreamReader(f, validate_crcs=True).records:
+            if isinstance(record, Channel):
+                scan.channels[record.id] = record.topic
+            elif isinstance(record, Message):
+                cid = record.channel_id
+                scan.message_counts[cid] = scan.message_counts.get(cid, 0) + 1
+                if record.log_time < last_time.get(cid, -1):
+                    scan.backwards.append(scan.channels.get(cid))
+                last_time[cid] = record.log_time
+            elif isinstance(record, DataEnd):
+                scan.data_section_crc = record.data_section_crc
+            elif isinstance(record, Footer):
+                scan.has_footer = True
+    return scan

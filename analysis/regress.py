@@ -25,7 +25,7 @@ from analysis.aggregate import episode_entry, flat_metrics
 from analysis.batch import evaluate_runs, find_runs
 from analysis.episode_eval import EvalOptions
 from analysis.errors import AnalysisError
-from analysis.report import json_safe
+from analysis.formatting import json_safe
 from recorder.provenance import differences as provenance_differences
 from recorder.provenance import provenance
 

@@ -7,9 +7,7 @@ images (base64) and needs no network.
 from __future__ import annotations
 
 import argparse
-import html
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -18,6 +16,7 @@ from analysis.aggregate import build_metrics
 from analysis.batch import RunResults, evaluate_runs, find_runs
 from analysis.episode_eval import EvalOptions
 from analysis.errors import AnalysisError
+from analysis.formatting import json_safe
 from analysis.metrics.grouping import GROUPED_KINDS
 from recorder import schema
 
@@ -28,17 +27,6 @@ class MissingPerceptionError(AnalysisError):
 
 class NothingToReportError(AnalysisError):
     """No finished, readable episode in the runs given."""
-
-
-def json_safe(obj: Any) -> Any:
-    """NaN and infinities become null (strict JSON); tuples become lists."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    return obj
 
 
 def compute(args: argparse.Namespace, paths: list[Path]) -> tuple[list[RunResults], dict[str, Any]]:
@@ -169,12 +157,3 @@ def run_report(args: argparse.Namespace) -> int:
     print(f"metrics: {out / 'metrics.json'}")
     print(f"report:  {out / 'report.html'}")
     return 0
-
-
-def esc(x: Any) -> str:
-    """HTML-escaped text of a value (floats to 4 significant digits, None as '-')."""
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "-"
-    if isinstance(x, float):
-        return html.escape(f"{x:.4g}")
-    return html.escape(str(x))

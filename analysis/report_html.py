@@ -10,7 +10,7 @@ import numpy as np
 
 from analysis import plots
 from analysis.batch import RunResults
-from analysis.report import esc
+from analysis.formatting import esc
 from analysis.thumbnails import thumbnail, worst_frames
 from recorder.records import AFFORDANCES
 

@@ -10,17 +10,10 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from analysis.metrics.segmentation import UNASSIGNED, hard_assignment, resize_nearest
+from analysis import imaging
 from analysis.replay import open_episode
 from recorder.records import AFFORDANCES
 
-_PALETTE = np.array(
-    [
-        [230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48],
-        [145, 30, 180], [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212],
-    ],
-    np.float64,
-)  # fmt: skip
 THUMB_SIZE = 144
 
 
@@ -30,7 +23,7 @@ def view_command(run_dir: str, episode_index: int, time_s: float) -> str:
 
 
 def overlay(rgb: np.ndarray, masks: np.ndarray | None, *, alpha: float = 0.45) -> np.ndarray:
-    """RGB with every slot's argmax region tinted in its own colour.
+    """RGB with every slot's argmax region tinted in its slot colour (`analysis.imaging`).
 
     Args:
         rgb: (H, W, 3) uint8.
@@ -38,20 +31,14 @@ def overlay(rgb: np.ndarray, masks: np.ndarray | None, *, alpha: float = 0.45) -
     """
     if masks is None:
         return rgb
-    labels = resize_nearest(hard_assignment(masks), rgb.shape[:2])
-    colours = _PALETTE[np.where(labels == UNASSIGNED, 0, labels) % len(_PALETTE)]
-    out = rgb.astype(np.float64)
-    tint = labels != UNASSIGNED
-    out[tint] = (1 - alpha) * out[tint] + alpha * colours[tint]
-    return out.clip(0, 255).astype(np.uint8)
+    return imaging.tint(rgb, imaging.hard_assignment(masks), alpha=alpha)
 
 
 def _png_b64(img: np.ndarray) -> str:
     h, w = img.shape[:2]
-    scale = max(1, THUMB_SIZE // max(h, w))
-    pil = Image.fromarray(img).resize((w * scale, h * scale), Image.Resampling.NEAREST)
+    big = imaging.upscale(img, max(1, THUMB_SIZE // max(h, w)))
     buf = io.BytesIO()
-    pil.save(buf, format="PNG")
+    Image.fromarray(big).save(buf, format="PNG")
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
 

@@ -7,10 +7,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-
 from analysis.errors import AnalysisError
+from analysis.mcap_index import DECODE_ERRORS, McapIndex
+from recorder.errors import RecorderError
 from recorder.training_run import EPOCH_TOPIC, TRAINING_METADATA
 
 
@@ -24,13 +23,14 @@ def read_training_run(path: str | os.PathLike[str]) -> tuple[dict[str, Any], lis
     if not path.is_file():
         raise AnalysisError(f"{path}: no such training run file")
     try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        with McapIndex.open(path) as index:
+            meta = index.metadata
             if TRAINING_METADATA not in meta:
                 raise AnalysisError(f"{path}: not a rolldeck training run")
             facts = {k: json.loads(v) for k, v in meta[TRAINING_METADATA].items()}
-            rows = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[EPOCH_TOPIC])]
-    except (McapError, ValueError, OSError) as err:
-        raise AnalysisError(f"{path}: unreadable training run ({err})") from err
+            epochs = index.iter_messages(index.channel_index(EPOCH_TOPIC))
+            rows = [json.loads(data) for _, data in epochs]
+    except (RecorderError, *DECODE_ERRORS, OSError) as err:
+        reason = str(err).removeprefix(f"{path}: ")
+        raise AnalysisError(f"{path}: unreadable training run ({reason})") from err
     return facts, rows

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import statistics
 import tempfile
 import time
@@ -22,6 +21,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from analysis.studies.manifest import read_experiment
 from pipelines import rollout  # first: selects the EGL renderer before mujoco loads
 from pipelines.bc_controller import BCController
 from pipelines.sim.config import default_config
@@ -36,7 +36,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)  # as in the experiment's workers
-    cfg = json.loads((args.exp / "experiment.json").read_text())["config"]
+    cfg = read_experiment(args.exp).config
     encoders = [e for e in cfg["encoders"] + cfg["ablations"] if (args.exp / "agents" / e / "seed0.pt").is_file()]
     base = default_config("pour", cameras=(cfg["camera"],), resolution=cfg["resolution"], mesh="collision",
                           episode_seconds=cfg["episode_seconds"], depth=False)

@@ -1,7 +1,7 @@
 """Recorder benchmark: writer vs plain `mcap` writer, seek time, replay vs raw iteration.
 
 Run: `.venv/bin/python bench/recorder_bench.py [--repeats 5]`. Prints medians side by side.
-Episodes are synthetic (`recorder.synthetic`): 128 px JPEG RGB + uint16 label mask (no
+Episodes are synthetic (`tests.fakes.episodes`): 128 px JPEG RGB + uint16 label mask (no
 depth), a 7-d latent per step and the joint state.
 """
 
@@ -27,7 +27,7 @@ from analysis.replay import open_episode  # noqa: E402
 from recorder import convert  # noqa: E402
 from recorder.mcap_sink import EpisodeWriter  # noqa: E402
 from recorder.records import Latent  # noqa: E402
-from recorder.synthetic import make_info, make_records, make_scene, summary_for  # noqa: E402
+from tests.fakes.episodes import make_info, make_records, make_scene, summary_for  # noqa: E402
 
 SIZE = 128
 

@@ -4,7 +4,7 @@ Run: `.venv/bin/python bench/report_bench.py [--episodes 100] [--workers 2] [--r
 
 Makes (once, cached in --data) short pour episodes with `rolldeck record` (48 px, top
 camera, 3 s), then rewrites each with synthetic perception outputs (slot masks from the
-true segmentation plus noise, affordances, a VAE latent; `analysis.synthetic_perception`)
+true segmentation plus noise, affordances, a VAE latent; `tests.fakes.perception`)
 so that the evaluation does the report's real per-episode work: segmentation, affordance
 and latent metrics. Times `analysis.batch.evaluate_runs` end to end, worker start-up
 included, and prints the medians and their ratio. `--no-perception` times plain episodes
@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from analysis.batch import evaluate_runs  # noqa: E402
 from analysis.episode_eval import EvalOptions  # noqa: E402
-from analysis.synthetic_perception import copy_with_perception  # noqa: E402
+from tests.fakes.perception import copy_with_perception  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from pipelines.sim.panda import ARM_JOINTS
 from recorder.mcap_sink import EpisodeWriter
 from recorder.records import BodyPoses, CameraFrame, EpisodeInfo, EpisodeSummary, SceneBundle, Step
 from recorder.sink import Sink
+
+if TYPE_CHECKING:
+    from recorder.scene_meshes import MeshPart
 
 SinkFactory = Callable[[EpisodeInfo, SceneBundle, "pathlib.Path | None"], Sink]
 """Builds a sink for one episode from its facts, scene and MCAP path (if recorded)."""
@@ -85,19 +88,30 @@ def record_step(sinks: Sequence[Sink], step: Step, poses: BodyPoses, frames: Seq
             sink.write_latent(step.sim_time_ns, out.latent)
 
 
+def _scene_meshes(scene: SceneBundle) -> tuple[MeshPart, ...]:
+    """The recorded scene's meshes for a Rerun sink: its MJCF compiled as a reader would."""
+    import mujoco
+
+    from recorder.scene_meshes import scene_meshes
+
+    model = mujoco.MjModel.from_xml_string(scene.mjcf_xml, dict(scene.assets))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return scene_meshes(model, data, scene.body_names).parts
+
+
 def rerun_sink_factory(mode: str, target: str | None) -> SinkFactory:
     """A factory of Rerun sinks streaming each episode live (spawn/connect) or saving it
     as `<episode>.rrd` beside its MCAP file (save)."""
 
     def make(info: EpisodeInfo, scene: SceneBundle, mcap_path: pathlib.Path | None) -> Sink:
         from recorder.rerun_sink import RerunSink
-        from viewer.meshes import extract_meshes
 
         path = None
         if mode == "save":
             path = pathlib.Path(target) if target else (mcap_path or pathlib.Path("episode.mcap")).with_suffix(".rrd")
         return RerunSink(info, scene, mode=mode, path=path, url=target if mode == "connect" else None,  # type: ignore[arg-type]
-                         meshes=extract_meshes(scene).parts)
+                         meshes=_scene_meshes(scene))
 
     return make
 

@@ -89,7 +89,7 @@ def _train_slots(args: argparse.Namespace) -> int:
 
 
 def _train_affordance(args: argparse.Namespace) -> int:
-    from pipelines.training.others import slot_pairs, train_affordance
+    from pipelines.training.affordance import slot_pairs, train_affordance
 
     slot_model, _ = load_checkpoint(args.slots, expect="slots")
     frames = load_frames(args.runs, args.camera, every=args.every)
@@ -112,7 +112,7 @@ def _train_affordance(args: argparse.Namespace) -> int:
 
 
 def _train_vae(args: argparse.Namespace) -> int:
-    from pipelines.training.others import train_vae
+    from pipelines.training.vae import train_vae
 
     _, train, val = _frames(args)
     train_vae(train, val, kind=args.kind, resolution=args.resolution, n_objects=args.objects,

@@ -22,3 +22,4 @@ from recorder.records import Step as Step
 from recorder.run import RunWriter as RunWriter
 from recorder.schema import SCHEMA_VERSION as SCHEMA_VERSION
 from recorder.sink import Sink as Sink
+from recorder.topics import TopicKind as TopicKind

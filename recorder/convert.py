@@ -1,38 +1,44 @@
 """The one place that converts records to their wire form (protobuf, MCAP metadata) and back.
 
-Every recorded type has a `*_to_*` and a `*_from_*` function here, and a round-trip test
-in `tests/recorder/test_convert.py`. Writers and readers call nothing else to encode.
+Every recorded type has a `*_to_*` and a `*_from_*` function, and a round-trip test in
+`tests/recorder/test_convert.py`. Steps, poses and perception messages are converted
+here; images and calibrations in `recorder.convert_images`, metadata in
+`recorder.metadata`, and this module re-exports their names, so writers and readers call
+`recorder.convert` (or `recorder.decode.decode` for a message's bytes) and nothing else.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import io
-import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import simplejpeg
-from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-from PIL import Image
 
 from recorder import schema
-from recorder.errors import CorruptEpisodeError, NotAnEpisodeError, SchemaVersionError
+from recorder.convert_images import calibration_from_proto as calibration_from_proto
+from recorder.convert_images import calibration_to_proto as calibration_to_proto
+from recorder.convert_images import depth_to_proto as depth_to_proto
+from recorder.convert_images import raw_image_from_proto as raw_image_from_proto
+from recorder.convert_images import rgb_from_proto as rgb_from_proto
+from recorder.convert_images import rgb_to_proto as rgb_to_proto
+from recorder.convert_images import segmentation_to_proto as segmentation_to_proto
+from recorder.errors import CorruptEpisodeError
+from recorder.metadata import body_names_from_metadata as body_names_from_metadata
+from recorder.metadata import check_schema_version as check_schema_version
+from recorder.metadata import info_from_metadata as info_from_metadata
+from recorder.metadata import info_to_metadata as info_to_metadata
+from recorder.metadata import scene_from_mcap as scene_from_mcap
+from recorder.metadata import scene_to_mcap as scene_to_mcap
+from recorder.metadata import summary_from_metadata as summary_from_metadata
+from recorder.metadata import summary_to_metadata as summary_to_metadata
 from recorder.proto import rolldeck_pb2 as pb
 from recorder.records import (
     AffordancePrediction,
     BodyPoses,
     CameraInfo,
-    EpisodeInfo,
-    EpisodeSummary,
     Latent,
     ModelSource,
-    ObjectInfo,
-    SceneBundle,
     SlotSet,
     Step,
 )
@@ -144,12 +150,14 @@ class PoseEncoder:
         return self._msg.SerializeToString()
 
 
-def poses_from_proto(msg: FrameTransforms, num_bodies: int) -> BodyPoses:
+def poses_from_proto(msg: FrameTransforms, num_bodies: int | None = None) -> BodyPoses:
     """Decodes the body poses of a FrameTransforms message.
 
     Args:
-        msg: The message; its first `num_bodies` transforms are the bodies.
-        num_bodies: Number of bodies (`len(SceneBundle.body_names)`).
+        msg: The message; its first `num_bodies` transforms are the bodies, then come the
+            cameras.
+        num_bodies: Number of bodies (`len(SceneBundle.body_names)`); None decodes every
+            transform (bodies, then cameras), as `recorder.decode.decode` does.
 
     Returns:
         (N, 3) positions and (N, 4) wxyz orientations, float64.
@@ -158,107 +166,6 @@ def poses_from_proto(msg: FrameTransforms, num_bodies: int) -> BodyPoses:
     pos = np.array([(t.translation.x, t.translation.y, t.translation.z) for t in tfs], np.float64)
     rot = np.array([(t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z) for t in tfs])
     return BodyPoses(position=pos.reshape(-1, 3), wxyz=rot.reshape(-1, 4).astype(np.float64))
-
-
-# ----------------------------------------------------------------------------- images
-
-
-def _stamp(msg: Any, frame_id: str, sim_time_ns: int) -> None:
-    msg.timestamp.seconds, msg.timestamp.nanos = divmod(sim_time_ns, _NS)
-    msg.frame_id = frame_id
-
-
-def rgb_to_proto(
-    camera: str,
-    rgb: np.ndarray,
-    sim_time_ns: int,
-    *,
-    image_format: str = "png",
-    jpeg_quality: int = 90,
-) -> CompressedImage:
-    """Encodes an (H, W, 3) uint8 image as a `foxglove.CompressedImage` (png or jpeg)."""
-    rgb = np.ascontiguousarray(rgb, np.uint8)
-    if image_format == "jpeg":
-        data = simplejpeg.encode_jpeg(rgb, quality=jpeg_quality, colorspace="RGB")
-    elif image_format == "png":
-        buf = io.BytesIO()
-        Image.fromarray(rgb, "RGB").save(buf, "PNG", compress_level=1)
-        data = buf.getvalue()
-    else:
-        raise ValueError(
-            f"image_format must be one of {schema.IMAGE_FORMATS}, got {image_format!r}"
-        )
-    msg = CompressedImage(data=data, format=image_format)
-    _stamp(msg, camera, sim_time_ns)
-    return msg
-
-
-def rgb_from_proto(msg: CompressedImage) -> np.ndarray:
-    """Decodes a CompressedImage (jpeg, png or any format Pillow reads) to (H, W, 3) uint8."""
-    if msg.format == "jpeg" and simplejpeg.is_jpeg(msg.data):
-        return simplejpeg.decode_jpeg(msg.data, colorspace="RGB")
-    with Image.open(io.BytesIO(msg.data)) as image:
-        return np.asarray(image.convert("RGB"))
-
-
-def depth_to_proto(camera: str, depth: np.ndarray, sim_time_ns: int) -> bytes:
-    """Encodes (H, W) depth in metres as a serialized `32FC1` RawImage."""
-    return _raw(camera, np.asarray(depth, "<f4"), schema.DEPTH_ENCODING, sim_time_ns)
-
-
-def segmentation_to_proto(camera: str, seg: np.ndarray, sim_time_ns: int) -> bytes:
-    """Encodes (H, W) uint16 instance ids as a serialized `mono16` RawImage."""
-    return _raw(camera, np.asarray(seg, "<u2"), schema.SEGMENTATION_ENCODING, sim_time_ns)
-
-
-_RAW_DATA_TAG = bytes([(RawImage.DATA_FIELD_NUMBER << 3) | 2])  # length-delimited `data`
-
-
-def _raw(camera: str, arr: np.ndarray, encoding: str, sim_time_ns: int) -> bytes:
-    """Serializes a RawImage without copying the pixels through a message object.
-
-    The header fields are serialized by protobuf; the `data` field is appended as raw
-    wire bytes (fields may come in any order on the wire, and parsers merge them).
-    """
-    height, width = arr.shape
-    header = RawImage(width=width, height=height, encoding=encoding, step=width * arr.itemsize)
-    _stamp(header, camera, sim_time_ns)
-    pixels = np.ascontiguousarray(arr).tobytes()
-    return b"".join((header.SerializeToString(), _RAW_DATA_TAG, _varint(len(pixels)), pixels))
-
-
-def _varint(n: int) -> bytes:
-    out = bytearray()
-    while n >= 0x80:
-        out.append((n & 0x7F) | 0x80)
-        n >>= 7
-    out.append(n)
-    return bytes(out)
-
-
-def raw_image_from_proto(msg: RawImage) -> np.ndarray:
-    """Decodes a `32FC1` (float32) or `mono16` (uint16) RawImage to (H, W)."""
-    dtypes = {schema.DEPTH_ENCODING: "<f4", schema.SEGMENTATION_ENCODING: "<u2"}
-    if msg.encoding not in dtypes:
-        raise CorruptEpisodeError(f"unexpected RawImage encoding {msg.encoding!r}")
-    return np.frombuffer(msg.data, dtypes[msg.encoding]).reshape(msg.height, msg.width)
-
-
-def calibration_to_proto(cam: CameraInfo, sim_time_ns: int) -> CameraCalibration:
-    """Encodes a camera's intrinsics (pinhole, no distortion) as a CameraCalibration."""
-    k = [cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0]
-    p = [cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
-    msg = CameraCalibration(
-        width=cam.width,
-        height=cam.height,
-        distortion_model="plumb_bob",
-        D=[0.0] * 5,
-        K=k,
-        R=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
-        P=p,
-    )
-    _stamp(msg, cam.name, sim_time_ns)
-    return msg
 
 
 # ----------------------------------------------------------------------------- perception
@@ -381,173 +288,3 @@ def latent_from_proto(msg: pb.Latent) -> Latent:
         camera=msg.camera,
         source=source_from_proto(msg),
     )
-
-
-# ----------------------------------------------------------------------------- metadata
-
-
-def info_to_metadata(info: EpisodeInfo) -> dict[str, str]:
-    """Encodes EpisodeInfo as the `rolldeck.episode` metadata map (strings; tables as JSON)."""
-    return {
-        "schema_version": str(schema.SCHEMA_VERSION),
-        "task": info.task,
-        "seed": str(info.seed),
-        "policy": info.policy,
-        "episode_index": str(info.episode_index),
-        "control_hz": repr(float(info.control_hz)),
-        "encoder": info.encoder or "",
-        "config": json.dumps(info.config, sort_keys=True),
-        "objects": json.dumps([dataclasses.asdict(o) for o in info.objects]),
-        "cameras": json.dumps([dataclasses.asdict(c) for c in info.cameras]),
-        "joint_names": json.dumps(list(info.joint_names)),
-    }
-
-
-def check_schema_version(meta: Mapping[str, str], where: str) -> int:
-    """Returns the schema version of `rolldeck.episode` metadata, refusing unknown ones.
-
-    Raises:
-        SchemaVersionError: The version is missing, malformed or not known.
-    """
-    raw = meta.get("schema_version", "")
-    if not raw.isdigit():
-        raise SchemaVersionError(f"{where}: schema_version {raw!r} is not a version number")
-    version = int(raw)
-    if version not in schema.KNOWN_SCHEMA_VERSIONS:
-        newest = max(schema.KNOWN_SCHEMA_VERSIONS)
-        hint = "; upgrade rolldeck to read it" if version > newest else ""
-        raise SchemaVersionError(
-            f"{where}: written with rolldeck schema version {version}, this rolldeck reads "
-            f"versions up to {newest}{hint}"
-        )
-    return version
-
-
-def info_from_metadata(meta: Mapping[str, str], where: str = "episode") -> EpisodeInfo:
-    """Decodes `rolldeck.episode` metadata.
-
-    Raises:
-        SchemaVersionError: Unknown schema version.
-        NotAnEpisodeError: A field is missing or malformed.
-    """
-    check_schema_version(meta, where)
-    try:
-        return EpisodeInfo(
-            task=meta["task"],
-            seed=int(meta["seed"]),
-            policy=meta["policy"],
-            episode_index=int(meta["episode_index"]),
-            control_hz=float(meta["control_hz"]),
-            config=json.loads(meta["config"]),
-            objects=tuple(_object(o) for o in json.loads(meta["objects"])),
-            cameras=tuple(_camera(c) for c in json.loads(meta["cameras"])),
-            joint_names=tuple(json.loads(meta["joint_names"])),
-            encoder=meta.get("encoder") or None,
-        )
-    except (KeyError, TypeError, ValueError) as err:
-        raise NotAnEpisodeError(
-            f"{where}: malformed {schema.EPISODE_METADATA} metadata ({err!r})"
-        ) from err
-
-
-def _object(d: dict[str, Any]) -> ObjectInfo:
-    return ObjectInfo(**{**d, "affordances": tuple(d["affordances"]), "rgba": tuple(d["rgba"])})
-
-
-def _camera(d: dict[str, Any]) -> CameraInfo:
-    return CameraInfo(**{**d, "position": tuple(d["position"]), "wxyz": tuple(d["wxyz"])})
-
-
-def summary_to_metadata(summary: EpisodeSummary) -> dict[str, str]:
-    """Encodes EpisodeSummary as the `rolldeck.episode_summary` metadata map."""
-    return {
-        "success": "true" if summary.success else "false",
-        "reward": repr(float(summary.reward)),
-        "length": str(summary.length),
-        "terminated": "true" if summary.terminated else "false",
-        "extra": json.dumps(summary.extra, sort_keys=True),
-    }
-
-
-def summary_from_metadata(meta: Mapping[str, str], where: str = "episode") -> EpisodeSummary:
-    """Decodes `rolldeck.episode_summary` metadata.
-
-    Raises:
-        CorruptEpisodeError: A field is missing or malformed.
-    """
-    try:
-        return EpisodeSummary(
-            success=meta["success"] == "true",
-            reward=float(meta["reward"]),
-            length=int(meta["length"]),
-            terminated=meta["terminated"] == "true",
-            extra={k: float(v) for k, v in json.loads(meta["extra"]).items()},
-        )
-    except (KeyError, TypeError, ValueError, AttributeError) as err:
-        raise CorruptEpisodeError(
-            f"{where}: malformed {schema.SUMMARY_METADATA} metadata ({err!r})"
-        ) from err
-
-
-def scene_to_mcap(scene: SceneBundle) -> tuple[dict[str, str], list[tuple[str, str, bytes]]]:
-    """Encodes a SceneBundle as `rolldeck.scene` metadata plus attachments.
-
-    Returns:
-        The metadata map and a list of (attachment name, media type, bytes).
-    """
-    attachments = [(schema.SCENE_ATTACHMENT, "application/xml", scene.mjcf_xml.encode())]
-    for name in sorted(scene.assets):
-        if "/" in name or "\\" in name:
-            raise ValueError(f"scene asset names must be bare file names, got {name!r}")
-        attachments.append((schema.ASSET_PREFIX + name, _media_type(name), scene.assets[name]))
-    meta = {
-        "body_names": json.dumps(list(scene.body_names)),
-        "assets": json.dumps(sorted(scene.assets)),
-    }
-    return meta, attachments
-
-
-def scene_from_mcap(
-    meta: Mapping[str, str], attachments: Mapping[str, bytes], where: str = "episode"
-) -> SceneBundle:
-    """Decodes `rolldeck.scene` metadata and the scene attachments (name -> bytes).
-
-    Raises:
-        CorruptEpisodeError: The metadata or an attachment is missing.
-    """
-    try:
-        names = json.loads(meta["assets"])
-        return SceneBundle(
-            mjcf_xml=attachments[schema.SCENE_ATTACHMENT].decode(),
-            assets={n: attachments[schema.ASSET_PREFIX + n] for n in names},
-            body_names=tuple(json.loads(meta["body_names"])),
-        )
-    except (KeyError, TypeError, ValueError) as err:
-        raise CorruptEpisodeError(
-            f"{where}: scene incomplete ({err!r} missing or malformed)"
-        ) from err
-
-
-def body_names_from_metadata(meta: Mapping[str, str], where: str = "episode") -> tuple[str, ...]:
-    """Returns the recorded body names from `rolldeck.scene` metadata alone.
-
-    Raises:
-        CorruptEpisodeError: The metadata is missing or malformed.
-    """
-    try:
-        return tuple(json.loads(meta["body_names"]))
-    except (KeyError, TypeError, ValueError) as err:
-        raise CorruptEpisodeError(
-            f"{where}: {schema.SCENE_METADATA} metadata lacks body_names"
-        ) from err
-
-
-def _media_type(name: str) -> str:
-    ext = name.rsplit(".", 1)[-1].lower()
-    return {
-        "stl": "model/stl",
-        "obj": "model/obj",
-        "png": "image/png",
-        "xml": "application/xml",
-        "msh": "application/octet-stream",
-    }.get(ext, "application/octet-stream")

@@ -35,3 +35,7 @@ class ManifestError(RecorderError):
 
 class WriterStateError(RecorderError):
     """A writer was used after it was finished or closed."""
+
+
+class UnknownTopicError(RecorderError):
+    """A topic that is not part of the episode format (`recorder.topics`) was to be decoded."""

@@ -7,7 +7,6 @@ so a killed or failed episode stays recognisably incomplete. Layout: `recorder/S
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import os
 import queue
@@ -17,21 +16,12 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
-from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-from google.protobuf import descriptor_pb2
-from google.protobuf.descriptor_pb2 import FileDescriptorSet
-from google.protobuf.message import DecodeError
-from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
-from mcap_protobuf.schema import register_schema
 
-from recorder import convert, schema
+from recorder import convert, schema, topics
 from recorder.conventions import conventions
-from recorder.errors import RecorderError, RunDirError, WriterStateError
-from recorder.proto import rolldeck_pb2 as pb
+from recorder.errors import RunDirError, WriterStateError
+from recorder.mcap_channels import ChannelTable
 from recorder.provenance import provenance
 from recorder.records import (
     AffordancePrediction,
@@ -116,10 +106,9 @@ class EpisodeWriter:
         self._writer: Writer | None = None
         self._finished = False
         self._closed = False
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        self._channels: ChannelTable | None = None
         self._cameras = {cam.name: cam for cam in info.cameras}
-        self._calibrations: dict[str, CameraCalibration] = {}
+        self._calibrations: dict[str, topics.Calibration] = {}
         self._poses = convert.PoseEncoder(scene.body_names, info.cameras)
         self._queue: queue.Queue[tuple[Callable[..., None], tuple[Any, ...]] | None] | None = None
         self._thread: threading.Thread | None = None
@@ -155,13 +144,9 @@ class EpisodeWriter:
             self._writer.add_attachment(
                 create_time=0, log_time=0, name=name, media_type=media_type, data=data
             )
-        self._channel(schema.STEP_TOPIC, pb.Step)
-        self._channel(schema.TF_TOPIC, FrameTransforms)
+        self._channels = ChannelTable(self._writer)
+        self._channels.register(topics.episode_topics([cam.name for cam in self.info.cameras]))
         for cam in self.info.cameras:
-            self._channel(schema.camera_topic(cam.name, schema.RGB), CompressedImage)
-            self._channel(schema.camera_topic(cam.name, schema.DEPTH), RawImage)
-            self._channel(schema.camera_topic(cam.name, schema.SEGMENTATION), RawImage)
-            self._channel(schema.camera_topic(cam.name, schema.CALIBRATION), CameraCalibration)
             self._calibrations[cam.name] = convert.calibration_to_proto(cam, 0)
 
     def __enter__(self) -> EpisodeWriter:
@@ -289,11 +274,11 @@ class EpisodeWriter:
     def _write_step(
         self, step: Step, poses: BodyPoses, frames: tuple[CameraFrame, ...] | list[CameraFrame]
     ) -> None:
-        writer = self._live()
+        writer, ch = self._live(), self._live_channels().channel
         t = int(step.sim_time_ns)
-        add, ch = writer.add_message, self._channels
-        add(ch[schema.STEP_TOPIC], t, convert.step_to_proto(step).SerializeToString(), t)
-        add(ch[schema.TF_TOPIC], t, self._poses.encode(poses, t), t)
+        add = writer.add_message
+        add(ch(schema.STEP_TOPIC), t, convert.step_to_proto(step).SerializeToString(), t)
+        add(ch(schema.TF_TOPIC), t, self._poses.encode(poses, t), t)
         for frame in frames:
             name = frame.camera
             if name not in self._cameras:
@@ -301,16 +286,16 @@ class EpisodeWriter:
             rgb = convert.rgb_to_proto(
                 name, frame.rgb, t, image_format=self._image_format, jpeg_quality=self._jpeg_quality
             )
-            add(ch[schema.camera_topic(name, schema.RGB)], t, rgb.SerializeToString(), t)
+            add(ch(schema.camera_topic(name, schema.RGB)), t, rgb.SerializeToString(), t)
             if frame.depth is not None:
                 data = convert.depth_to_proto(name, frame.depth, t)
-                add(ch[schema.camera_topic(name, schema.DEPTH)], t, data, t)
+                add(ch(schema.camera_topic(name, schema.DEPTH)), t, data, t)
             if frame.segmentation is not None:
                 data = convert.segmentation_to_proto(name, frame.segmentation, t)
-                add(ch[schema.camera_topic(name, schema.SEGMENTATION)], t, data, t)
+                add(ch(schema.camera_topic(name, schema.SEGMENTATION)), t, data, t)
             calib = self._calibrations[name]
             calib.timestamp.seconds, calib.timestamp.nanos = divmod(t, 1_000_000_000)
-            add(ch[schema.camera_topic(name, schema.CALIBRATION)], t, calib.SerializeToString(), t)
+            add(ch(schema.camera_topic(name, schema.CALIBRATION)), t, calib.SerializeToString(), t)
 
     def write_slots(self, sim_time_ns: int, record: SlotSet) -> None:
         """Writes a SlotSet on `/perception/slots`."""
@@ -345,29 +330,9 @@ class EpisodeWriter:
         self._submit(self._write_now, topic, sim_time_ns, msg)
 
     def _write_now(self, topic: str, sim_time_ns: int, msg: Any) -> None:
-        writer = self._live()
-        channel = self._channels.get(topic)
-        if channel is None:
-            channel = self._channel(topic, type(msg))
+        writer, channel = self._live(), self._live_channels().channel(topic)
         t = int(sim_time_ns)
         writer.add_message(channel, t, msg.SerializeToString(), t)
-
-    def _channel(self, topic: str, message_class: Any) -> int:
-        writer = self._live()
-        name = message_class.DESCRIPTOR.full_name
-        if name not in self._schemas:
-            if message_class.DESCRIPTOR.file.name == pb.DESCRIPTOR.name:
-                # rolldeck's own messages: the descriptor set with the .proto's comments
-                self._schemas[name] = writer.register_schema(
-                    name=name, encoding=SchemaEncoding.Protobuf, data=_rolldeck_descriptor_set()
-                )
-            else:
-                self._schemas[name] = register_schema(writer, message_class)
-        channel = writer.register_channel(
-            topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=self._schemas[name]
-        )
-        self._channels[topic] = channel
-        return channel
 
     def _live(self) -> Writer:
         if self._writer is None:
@@ -375,27 +340,10 @@ class EpisodeWriter:
             raise WriterStateError(f"{self.partial_path}: episode writer is already {state}")
         return self._writer
 
-
-@functools.lru_cache(maxsize=1)
-def _rolldeck_descriptor_set() -> bytes:
-    """`rolldeck.binpb`: rolldeck.proto's FileDescriptorSet with source info (field comments).
-
-    Raises:
-        RecorderError: The file is missing or does not describe the compiled messages.
-    """
-    path = Path(pb.__file__).with_name("rolldeck.binpb")
-    try:
-        data = path.read_bytes()
-        fds = FileDescriptorSet.FromString(data)
-    except (OSError, DecodeError) as err:
-        raise RecorderError(f"{path}: unreadable schema descriptor set ({err})") from err
-    files = {f.name: f for f in fds.file}
-    compiled = descriptor_pb2.FileDescriptorProto()
-    pb.DESCRIPTOR.CopyToProto(compiled)
-    ours = files.get(pb.DESCRIPTOR.name)
-    if ours is None or [m.name for m in ours.message_type] != [m.name for m in compiled.message_type]:
-        raise RecorderError(f"{path}: out of date with rolldeck_pb2; run recorder/proto/generate.py")
-    return data
+    def _live_channels(self) -> ChannelTable:
+        self._live()
+        assert self._channels is not None  # set with the writer by `begin`
+        return self._channels
 
 
 def _fsync_dir(path: Path) -> None:

@@ -13,7 +13,9 @@ batches). Entity layout:
 * an `AnnotationContext` at the root names every segmentation id and slot.
 
 The recorder knows no MJCF compiler, so meshes are given by the caller (`meshes=`, e.g.
-`viewer.meshes.extract_meshes(scene).parts`); without them bodies show as axes only.
+`recorder.scene_meshes.scene_meshes(model, data, scene.body_names).parts` of the compiled
+MJCF); without them bodies show as axes only. What is logged once (layout, class names,
+meshes, cameras) is `recorder.rerun_static`.
 """
 
 from __future__ import annotations
@@ -22,17 +24,12 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Literal, Protocol
+from typing import Literal
 
 import numpy as np
 
 from recorder.errors import WriterStateError
 from recorder.records import (
-    AFFORDANCES,
-    BACKGROUND_ID,
-    ROBOT_ID,
-    SLOT_COLOURS,
-    TABLE_ID,
     AffordancePrediction,
     BodyPoses,
     CameraFrame,
@@ -43,28 +40,10 @@ from recorder.records import (
     SlotSet,
     Step,
 )
+from recorder.rerun_static import SLOT_CLASS_BASE as SLOT_CLASS_BASE
+from recorder.rerun_static import MeshLike, blueprint, log_static, xyzw
 
 Mode = Literal["spawn", "connect", "save"]
-SLOT_CLASS_BASE = 1000
-"""Class id of slot k in the `slots` segmentation images is SLOT_CLASS_BASE + k."""
-_SLOT_COLOURS = SLOT_COLOURS
-
-
-class MeshLike(Protocol):
-    """A mesh attached to a recorded body (e.g. `viewer.meshes.MeshPart`)."""
-
-    @property
-    def body(self) -> str | None: ...  # None: static, vertices in the world frame
-    @property
-    def vertices(self) -> np.ndarray: ...  # (V, 3) in the body frame
-    @property
-    def faces(self) -> np.ndarray: ...  # (F, 3) vertex indices
-    @property
-    def rgba(self) -> tuple[float, float, float, float]: ...
-
-
-def _xyzw(wxyz: np.ndarray) -> np.ndarray:
-    return np.asarray(wxyz, np.float32)[..., [1, 2, 3, 0]]
 
 
 class RerunSink:
@@ -120,115 +99,21 @@ class RerunSink:
         self._finished = False
         rid = recording_id or f"{info.task}-seed{info.seed}-ep{info.episode_index}"
         self.rec = rr.RecordingStream("rolldeck", recording_id=rid)
-        blueprint = self.blueprint()
+        layout = blueprint(info)
         if mode == "save":
             assert self.path is not None
-            self.rec.save(self.path, default_blueprint=blueprint)
+            self.rec.save(self.path, default_blueprint=layout)
         elif mode == "spawn":
-            self.rec.spawn(default_blueprint=blueprint)
+            self.rec.spawn(default_blueprint=layout)
         else:
-            self.rec.connect_grpc(url, default_blueprint=blueprint)
+            self.rec.connect_grpc(url, default_blueprint=layout)
         self._steps: list[Step] = []
         self._poses: list[BodyPoses] = []
         self._frames: list[tuple[CameraFrame, ...]] = []
         self._perception: list[tuple[int, SlotSet | AffordancePrediction | Latent]] = []
         self._last_step = 0
         self._time_to_step: dict[int, int] = {}
-        self._log_static(meshes or ())
-
-    # ------------------------------------------------------------------ static facts
-
-    def blueprint(self) -> object:
-        """The default layout: 3D scene left; camera images, reward and perception right."""
-        import rerun.blueprint as rrb
-
-        cams = [c.name for c in self.info.cameras]
-        images = [
-            rrb.Spatial2DView(
-                origin=f"world/cameras/{c}",
-                name=c,
-                contents=[f"world/cameras/{c}/rgb", f"world/cameras/{c}/slots"],
-            )
-            for c in cams
-        ]
-        segs = [
-            rrb.Spatial2DView(origin=f"world/cameras/{c}/segmentation", name=f"{c} segmentation")
-            for c in cams
-        ]
-        return rrb.Blueprint(
-            rrb.Horizontal(
-                rrb.Spatial3DView(origin="world", name="scene"),
-                rrb.Vertical(
-                    rrb.Horizontal(*images),
-                    rrb.Horizontal(*segs),
-                    rrb.Tabs(
-                        rrb.TimeSeriesView(origin="reward", name="reward"),
-                        rrb.TimeSeriesView(origin="reward_terms", name="reward terms"),
-                        rrb.TimeSeriesView(origin="affordance_probs", name="affordances"),
-                        rrb.BarChartView(origin="affordances", name="affordance bars"),
-                        rrb.TimeSeriesView(origin="latents", name="latents"),
-                    ),
-                    row_shares=[2, 2, 2],
-                ),
-                column_shares=[3, 2],
-            ),
-            collapse_panels=True,
-        )
-
-    def _log_static(self, meshes: Sequence[MeshLike]) -> None:
-        rr, rec = self._rr, self.rec
-        rr.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True, recording=rec)
-        classes = [
-            (BACKGROUND_ID, "background", (30, 30, 34)),
-            (TABLE_ID, "table", (158, 133, 102)),
-            (ROBOT_ID, "robot", (200, 200, 205)),
-        ]
-        for o in self.info.objects:
-            rgb = tuple(int(c * 255) for c in o.rgba[:3])
-            classes.append((o.instance_id, f"{o.name} ({o.kind})", rgb))
-        for k in range(64):
-            classes.append(
-                (SLOT_CLASS_BASE + k, f"slot {k}", _SLOT_COLOURS[k % len(_SLOT_COLOURS)])
-            )
-        rr.log("/", rr.AnnotationContext(classes), static=True, recording=rec)
-        counts: dict[str, int] = {}
-        for part in meshes:
-            base = "world/static" if part.body is None else f"world/bodies/{part.body}"
-            n = counts.get(base, 0)
-            counts[base] = n + 1
-            rr.log(
-                f"{base}/mesh_{n}",
-                rr.Mesh3D(
-                    vertex_positions=np.asarray(part.vertices, np.float32),
-                    triangle_indices=np.asarray(part.faces, np.uint32),
-                    vertex_normals=_vertex_normals(part.vertices, part.faces),
-                    albedo_factor=list(part.rgba),
-                ),
-                static=True,
-                recording=rec,
-            )
-        for cam in self.info.cameras:
-            path = f"world/cameras/{cam.name}"
-            rr.log(
-                path,
-                rr.Transform3D(translation=cam.position, quaternion=_xyzw(np.array(cam.wxyz))),
-                static=True,
-                recording=rec,
-            )
-            K = [[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]]
-            rr.log(
-                path,
-                rr.Pinhole(
-                    image_from_camera=K,
-                    resolution=[cam.width, cam.height],
-                    camera_xyz=rr.ViewCoordinates.RDF,
-                    image_plane_distance=0.15,
-                ),
-                static=True,
-                recording=rec,
-            )
-        names = [f"{a}" for a in AFFORDANCES]
-        rr.log("affordance_probs", rr.SeriesLines(names=names), static=True, recording=rec)
+        log_static(self.rec, info, meshes or ())
 
     # ------------------------------------------------------------------ Sink
 
@@ -339,7 +224,7 @@ class RerunSink:
             values = np.array([s.reward_terms.get(name, np.nan) for s in steps])
             self._send(f"reward_terms/{name}", idx, rr.Scalars.columns(scalars=values))
         positions = np.stack([p.position for p in poses]).astype(np.float32)  # (n, B, 3)
-        quats = _xyzw(np.stack([p.wxyz for p in poses]))  # (n, B, 4)
+        quats = xyzw(np.stack([p.wxyz for p in poses]))  # (n, B, 4)
         for b, body in enumerate(self.scene.body_names):
             self._send(
                 f"world/bodies/{body}",
@@ -458,15 +343,3 @@ class RerunSink:
     def step_of(self, sim_time_ns: int) -> int:
         """Step index of a simulation time written by `write_step` (else the latest step)."""
         return self._time_to_step.get(sim_time_ns, self._last_step)
-
-
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64)
-    normals = np.zeros_like(v)
-    if len(f):
-        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-        for j in range(3):
-            np.add.at(normals, f[:, j], fn)
-    norm = np.linalg.norm(normals, axis=1, keepdims=True)
-    return (normals / np.where(norm > 0, norm, 1.0)).astype(np.float32)

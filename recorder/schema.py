@@ -1,7 +1,8 @@
 """Names fixed by the episode format: schema version, topics, metadata and attachments.
 
 See `recorder/SCHEMA.md` for what each carries. Readers and writers import these names;
-nothing else spells a topic.
+nothing else spells a topic. What each topic holds (protobuf class, record type, decoder)
+is registered once in `recorder.topics`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ SCHEMA_VERSION = 2
 2: perception messages carry their model source (checkpoint sha256, input size and kind)
 and latents their camera; files carry `rolldeck.provenance`, `rolldeck.conventions` and
 `rolldeck.perception` metadata and embed the schemas with their field comments.
-1: the first format (still read: see `analysis.replay` for how its gaps are filled)."""
+1: the first format (still read: see `analysis.episode` for how its gaps are filled)."""
 
 KNOWN_SCHEMA_VERSIONS: frozenset[int] = frozenset({1, 2})
 """Versions this code reads. A reader refuses every other version."""

@@ -7,9 +7,11 @@ are ever opened. A damaged file is listed (with the reason) instead of stopping 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from analysis.batch import find_runs
 from analysis.errors import AnalysisError
@@ -36,7 +38,9 @@ class EpisodeEntry:
         success: Outcome, None if the episode never finished.
         reward: Final reward, None if unknown.
         length: Number of recorded steps.
-        fg_ari: Mean foreground ARI of the slot masks, None when not computed.
+        object_fg_ari: The report's headline, the episode's mean object FG-ARI
+            (`analysis.episode_eval.segmentation_section`), None until the episode is
+            loaded or when it has no slot masks.
         error: Why the episode is damaged ("" otherwise).
     """
 
@@ -50,7 +54,7 @@ class EpisodeEntry:
     success: bool | None = None
     reward: float | None = None
     length: int = 0
-    fg_ari: float | None = None
+    object_fg_ari: float | None = None
     error: str = ""
 
     @property
@@ -99,7 +103,7 @@ def entry_from_episode(ep: Episode, key: str) -> EpisodeEntry:
         success=None if s is None else s.success,
         reward=None if s is None else s.reward,
         length=ep.num_steps,
-        fg_ari=None,  # filled in by `Catalog.set_fg_ari` once the episode is loaded
+        object_fg_ari=None,  # filled in by `Catalog.set_segmentation` once it is loaded
     )
 
 
@@ -138,10 +142,20 @@ class Catalog:
                 return e
         raise EpisodeSelectionError(f"no episode {key!r} among the given runs")
 
-    def set_fg_ari(self, key: str, value: float) -> None:
-        """Records an episode's mean FG-ARI (computed when it is loaded) for its row."""
+    def set_segmentation(self, key: str, section: Mapping[str, Any] | None) -> None:
+        """Takes an episode's row figures from the report's `segmentation` section.
+
+        Args:
+            key: The episode's key.
+            section: What `analysis.episode_eval.segmentation_section` returned for it
+                (None: no slot masks, the row shows none).
+        """
+        value = None if section is None else float(section["object_fg_ari"])
+        if value is not None and not math.isfinite(value):
+            value = None
         self.entries = tuple(
-            dataclasses.replace(e, fg_ari=value) if e.key == key else e for e in self.entries
+            dataclasses.replace(e, object_fg_ari=value) if e.key == key else e
+            for e in self.entries
         )
 
     def allows(self, path: str | os.PathLike[str]) -> bool:
@@ -215,10 +229,10 @@ def _fmt(value: object) -> str:
 
 def markdown_table(entries: Sequence[EpisodeEntry]) -> str:
     """Renders entries as a markdown table (the browser's list); damaged rows say why."""
-    with_ari = any(e.fg_ari is not None for e in entries)
+    with_ari = any(e.object_fg_ari is not None for e in entries)
     head = ["episode", "task", "seed", "policy / encoder", "success", "reward", "len"]
     if with_ari:
-        head.append("FG-ARI")
+        head.append("object FG-ARI")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for e in entries:
         if not e.loadable:
@@ -235,7 +249,7 @@ def markdown_table(entries: Sequence[EpisodeEntry]) -> str:
                 _fmt(e.length),
             ]
         if with_ari:
-            cells.append(_fmt(e.fg_ari))
+            cells.append(_fmt(e.object_fg_ari))
         lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
     if not entries:
         lines.append("| (no episode matches) |" + " |" * (len(head) - 1))

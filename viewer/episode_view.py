@@ -1,7 +1,8 @@
 """One episode in the viewer: its 3D scene nodes and image panels, posed at any step.
 
-The scene is rebuilt from the recording alone (`viewer.meshes`); `show(step)` is the
-whole per-step update (body poses, frustum images, panels), sent as one atomic batch.
+The scene is rebuilt from the recording alone (`viewer.meshes`, `recorder.scene_meshes`);
+`show(step)` is the whole per-step update (body poses, frustum images, panels), sent as one
+atomic batch.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import viser
 
 from analysis.replay import Episode
 from recorder.records import CameraFrame
+from recorder.scene_meshes import SceneMeshes
 from viewer import overlay
-from viewer.meshes import SceneMeshes, extract_meshes
+from viewer.meshes import extract_meshes
 
 ImageMode = Literal["rgb", "segmentation", "depth", "slots"]
 IMAGE_MODES: tuple[str, ...] = ("rgb", "segmentation", "depth", "slots")
@@ -53,8 +55,8 @@ class EpisodeView:
         self.root = root
         self.meshes = meshes if meshes is not None else extract_meshes(ep.scene)
         self.num_steps = ep.num_steps
-        self.has_slots = ep.topics().get("/perception/slots") is not None
-        self.has_affordances = ep.topics().get("/perception/affordances") is not None
+        self.has_slots = ep.has_slots
+        self.has_affordances = ep.has_affordances
         self.latent_names = ep.latent_names()
         self.step = -1
         self._lut = overlay.segmentation_lut(ep.info.objects)

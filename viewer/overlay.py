@@ -1,8 +1,8 @@
 """Pixels of the image panels: segmentation colours, slot-mask overlays and their labels.
 
-Pure numpy/Pillow functions, so they are unit-tested without a browser. Colours are
-stable: a segmentation id always gets its object's recorded colour, and slot `k` always
-gets `SLOT_PALETTE[k]`, in every frame and every episode.
+Pure functions (pixels from `analysis.imaging`, text with Pillow), so they are unit-tested
+without a browser. Colours are stable: a segmentation id always gets its object's recorded
+colour, and slot `k` always gets `SLOT_PALETTE[k]`, in every frame and every episode.
 """
 
 from __future__ import annotations
@@ -13,19 +13,19 @@ from collections.abc import Sequence
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from analysis import imaging
+from analysis.imaging import SLOT_PALETTE as SLOT_PALETTE
+from analysis.imaging import colorize_depth as colorize_depth
+from analysis.imaging import slot_centroids as slot_centroids
 from recorder.records import (
     AFFORDANCES,
     BACKGROUND_ID,
     ROBOT_ID,
-    SLOT_COLOURS,
     TABLE_ID,
     AffordancePrediction,
     ObjectInfo,
     SlotSet,
 )
-
-SLOT_PALETTE: np.ndarray = np.array(SLOT_COLOURS, np.uint8)
-"""(12, 3) RGB of slot k (mod 12): distinct, and the same in every frame."""
 
 _FIXED_IDS = {BACKGROUND_ID: (30, 30, 34), TABLE_ID: (158, 133, 102), ROBOT_ID: (200, 200, 205)}
 MIN_LABEL_AREA = 0.004
@@ -53,18 +53,6 @@ def colorize_segmentation(seg: np.ndarray, lut: np.ndarray) -> np.ndarray:
     return lut[np.minimum(seg, len(lut) - 1)]
 
 
-def colorize_depth(depth: np.ndarray) -> np.ndarray:
-    """Maps (H, W) float32 metres (0 = nothing hit) to a (H, W, 3) uint8 grey ramp."""
-    valid = depth > 0
-    out = np.zeros(depth.shape + (3,), np.uint8)
-    if valid.any():
-        lo, hi = float(depth[valid].min()), float(depth[valid].max())
-        norm = (hi - depth) / max(hi - lo, 1e-6)
-        grey = (40 + 215 * np.clip(norm, 0, 1)).astype(np.uint8)
-        out[valid] = grey[valid, None]
-    return out
-
-
 @dataclasses.dataclass(frozen=True)
 class SlotLabel:
     """Where one slot's label goes.
@@ -82,39 +70,6 @@ class SlotLabel:
     y: float
     area: float
     text: str
-
-
-def hard_assignment(masks: np.ndarray) -> np.ndarray:
-    """Returns the (H, W) int index of the strongest slot of (K, H, W) soft masks."""
-    return np.argmax(masks, axis=0)
-
-
-def slot_centroids(masks: np.ndarray) -> list[tuple[int, float, float, float]]:
-    """Returns (slot, x, y, area) for every slot whose hard mask is non-empty.
-
-    The centre of mass is weighted by the soft mask over the pixels the slot wins.
-    """
-    k_count, h, w = masks.shape
-    hard = hard_assignment(masks)
-    yy, xx = np.mgrid[0:h, 0:w]
-    out = []
-    for k in range(k_count):
-        region = hard == k
-        if not region.any():
-            continue
-        wts = masks[k] * region
-        total = float(wts.sum())
-        if total <= 0:
-            continue
-        out.append(
-            (
-                k,
-                float((wts * xx).sum() / total),
-                float((wts * yy).sum() / total),
-                float(region.mean()),
-            )
-        )
-    return out
 
 
 def affordance_text(probabilities: np.ndarray, *, threshold: float = 0.5) -> str:
@@ -182,16 +137,7 @@ def place_labels(
 
 def upscale(img: np.ndarray, *, min_width: int = 192) -> np.ndarray:
     """Enlarges an image by an integer factor (nearest) so it is at least `min_width` wide."""
-    factor = max(1, -(-min_width // img.shape[1]))
-    if factor == 1:
-        return img
-    return np.repeat(np.repeat(img, factor, axis=0), factor, axis=1)
-
-
-def _resize(img: np.ndarray, h: int, w: int) -> np.ndarray:
-    if img.shape[:2] == (h, w):
-        return img
-    return np.asarray(Image.fromarray(img).resize((w, h), Image.Resampling.NEAREST))
+    return imaging.upscale(img, imaging.upscale_factor(img.shape[1], min_width))
 
 
 def slot_overlay(
@@ -217,14 +163,9 @@ def slot_overlay(
     """
     h, w = rgb.shape[:2]
     if scale is None:
-        scale = max(1, -(-192 // w))
-    hard = hard_assignment(slots.masks)
-    colours = SLOT_PALETTE[hard % len(SLOT_PALETTE)]  # (h, w, 3)
-    colours = _resize(colours, h, w)
-    blended = (rgb.astype(np.float32) * (1 - alpha) + colours.astype(np.float32) * alpha).astype(
-        np.uint8
-    )
-    big = Image.fromarray(blended).resize((w * scale, h * scale), Image.Resampling.NEAREST)
+        scale = imaging.upscale_factor(w, 192)
+    blended = imaging.tint(rgb, imaging.hard_assignment(slots.masks), alpha=alpha)
+    big = Image.fromarray(imaging.upscale(blended, scale))
     draw = ImageDraw.Draw(big)
     font = ImageFont.load_default(size=max(10, 3 * scale))
     sy, sx = h * scale / slots.masks.shape[1], w * scale / slots.masks.shape[2]
@@ -249,6 +190,6 @@ def side_by_side(left: np.ndarray, right: np.ndarray) -> np.ndarray:
         right = np.clip(right * (255.0 if right.max() <= 1.0 else 1.0), 0, 255).astype(np.uint8)
     if right.ndim == 2:
         right = np.repeat(right[..., None], 3, axis=-1)
-    right = _resize(right[..., :3], left.shape[0], left.shape[1])
+    right = imaging.resize_image(np.ascontiguousarray(right[..., :3]), left.shape[:2])
     gap = np.full((left.shape[0], 2, 3), 255, np.uint8)
     return np.concatenate([left[..., :3], gap, right], axis=1)

@@ -1,111 +1,22 @@
-"""Time-series of an episode (reward, perception outputs) and uPlot charts that follow the cursor.
+"""uPlot charts that follow the timeline cursor, and the plot panel of the episode(s) shown.
 
-`EpisodeSeries` reads every per-step number once when an episode is loaded, so scrubbing
+The numbers come from `viewer.series.EpisodeSeries` (read once per episode), so scrubbing
 only moves each chart's cursor marker (one extra series, NaN except at the current step).
 """
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import viser
 import viser.uplot
 
-from analysis.replay import Episode
 from recorder.records import AFFORDANCES
 from viewer.overlay import SLOT_PALETTE
+from viewer.series import HEADLINE_LABEL, EpisodeSeries
 
 _HEX = ["#" + "".join(f"{int(c):02x}" for c in rgb) for rgb in SLOT_PALETTE]
-
-
-@dataclasses.dataclass
-class EpisodeSeries:
-    """Per-step numbers of one episode, aligned to its steps.
-
-    Attributes:
-        steps: (N,) step positions 0..N-1.
-        times_s: (N,) simulation time of every step, seconds.
-        reward: (N,) reward.
-        terms: Reward term name -> (N,) values (e.g. "spheres_in_target").
-        affordances: Slot id -> (N, 5) probabilities (NaN where not predicted).
-        latents: Latent name -> (N, L) posterior means (NaN where not recorded).
-        fg_ari: (N,) foreground ARI of the slot masks against the true segmentation
-            (robot and objects; `analysis.metrics`), or None without slots.
-    """
-
-    steps: np.ndarray
-    times_s: np.ndarray
-    reward: np.ndarray
-    terms: dict[str, np.ndarray]
-    affordances: dict[int, np.ndarray]
-    latents: dict[str, np.ndarray]
-    fg_ari: np.ndarray | None = None
-
-    @property
-    def mean_fg_ari(self) -> float | None:
-        """Mean FG-ARI over the frames where it is defined, or None."""
-        if self.fg_ari is None or not np.isfinite(self.fg_ari).any():
-            return None
-        return float(np.nanmean(self.fg_ari))
-
-    @classmethod
-    def from_episode(cls, ep: Episode) -> EpisodeSeries:
-        """Reads every step (and any perception output) of an episode once."""
-        times = ep.step_times()
-        n = len(times)
-        reward = np.zeros(n)
-        terms: dict[str, np.ndarray] = {}
-        for i, step in enumerate(ep.steps()):
-            if i >= n:
-                break
-            reward[i] = step.reward
-            for name, value in step.reward_terms.items():
-                terms.setdefault(name, np.full(n, np.nan))[i] = value
-        affordances: dict[int, np.ndarray] = {}
-        for t, pred in ep.iter_affordances():
-            i = _step_of(times, t)
-            for row, sid in enumerate(np.asarray(pred.slot_ids).tolist()):
-                affordances.setdefault(int(sid), np.full((n, len(AFFORDANCES)), np.nan))[i] = (
-                    pred.probabilities[row]
-                )
-        latents: dict[str, np.ndarray] = {}
-        for name in ep.latent_names():
-            for t, lat in ep.iter_latents(name):
-                arr = latents.setdefault(name, np.full((n, len(lat.mean)), np.nan))
-                arr[_step_of(times, t)] = lat.mean
-        return cls(
-            fg_ari=_fg_ari(ep, times),
-            steps=np.arange(n, dtype=np.float64),
-            times_s=times.astype(np.float64) / 1e9,
-            reward=reward,
-            terms=terms,
-            affordances=affordances,
-            latents=latents,
-        )
-
-
-def _fg_ari(ep: Episode, times: np.ndarray) -> np.ndarray | None:
-    """Per-step FG-ARI of the recorded slot masks (NaN where undefined), or None."""
-    from analysis.metrics.segmentation import ROBOT_INCLUSIVE_MIN_ID, segmentation_scores
-
-    out: np.ndarray | None = None
-    for t, slots in ep.iter_slots():
-        if out is None:
-            out = np.full(len(times), np.nan)
-        seg = ep.frame(slots.camera, time_ns=t).segmentation
-        if seg is None or not (seg >= ROBOT_INCLUSIVE_MIN_ID).any():
-            continue
-        out[_step_of(times, t)] = segmentation_scores(seg, slots.masks)["fg_ari"]
-    return out
-
-
-def _step_of(times: np.ndarray, t: int) -> int:
-    i = int(np.searchsorted(times, t))
-    if i == len(times) or (i > 0 and t - times[i - 1] <= times[i] - t):
-        i -= 1
-    return max(i, 0)
 
 
 class CursorPlot:
@@ -151,6 +62,16 @@ class CursorPlot:
             scales={"x": viser.uplot.Scale(time=False, auto=True)},
         )
 
+    @property
+    def title(self) -> str:
+        """The chart's title."""
+        return self.handle.title
+
+    @property
+    def labels(self) -> list[str]:
+        """The series' labels, in order (the marker sits on the first)."""
+        return list(self._labels)
+
     def _data(self, step: int) -> tuple[np.ndarray, ...]:
         marker = np.full(len(self._x), np.nan)
         if 0 <= step < len(self._x) and self._values:
@@ -162,6 +83,19 @@ class CursorPlot:
         if step != self._step:
             self._step = step
             self.handle.data = self._data(step)
+
+    def set_values(self, series: dict[str, np.ndarray], *, title: str | None = None) -> None:
+        """Replaces the values of the chart's series (same labels, in order) and resends.
+
+        Raises:
+            ValueError: The labels differ from the chart's.
+        """
+        if list(series) != self._labels:
+            raise ValueError(f"series labels must be {self._labels}, got {list(series)}")
+        self._values = [np.asarray(v, np.float64) for v in series.values()]
+        if title is not None:
+            self.handle.title = title
+        self.handle.data = self._data(self._step)
 
     def remove(self) -> None:
         """Removes the chart from the GUI."""
@@ -196,3 +130,75 @@ def latent_series(means: np.ndarray, *, max_dims: int = 12) -> dict[str, np.ndar
 def slot_choices(series: EpisodeSeries) -> Sequence[str]:
     """Dropdown options of the affordance chart, "slot 0", "slot 1", ..."""
     return [f"slot {k}" for k in sorted(series.affordances)]
+
+
+class PlotPanel:
+    """The charts of the shown episode: reward (with B's when comparing), the report's
+    segmentation figures per frame, affordances of a chosen slot, latent means.
+
+    Args:
+        gui: The server's GUI API (charts go into `folder`).
+        folder: The "Plots" folder.
+        current_step: Returns the step the timeline is at (for the slot dropdown).
+    """
+
+    def __init__(
+        self, gui: viser.GuiApi, folder: viser.GuiFolderHandle, current_step: Callable[[], int]
+    ) -> None:
+        self._gui = gui
+        self._folder = folder
+        self._current_step = current_step
+        self.plots: list[CursorPlot] = []
+        self._extras: list[viser.GuiDropdownHandle[str]] = []
+
+    @property
+    def titles(self) -> list[str]:
+        """Titles of the charts shown, top to bottom."""
+        return [p.title for p in self.plots]
+
+    def clear(self) -> None:
+        """Removes every chart and its controls."""
+        for plot in self.plots:
+            plot.remove()
+        for extra in self._extras:
+            extra.remove()
+        self.plots, self._extras = [], []
+
+    def rebuild(self, a: EpisodeSeries, b: EpisodeSeries | None, *, b_label: str = "B") -> None:
+        """Replaces the charts with those of episode A (and B's reward when comparing)."""
+        self.clear()
+        gui = self._gui
+        with self._folder:
+            self.plots.append(CursorPlot(gui, "reward", a.steps, reward_series(a, b, b_label=b_label)))
+            if a.segmentation is not None:
+                title = f"{HEADLINE_LABEL} per frame"
+                self.plots.append(CursorPlot(gui, title, a.steps, a.segmentation_series()))
+            if a.affordances:
+                self._add_affordances(a)
+            for name, means in sorted(a.latents.items()):
+                self.plots.append(
+                    CursorPlot(gui, f"latent {name} means", a.steps, latent_series(means))
+                )
+
+    def _add_affordances(self, a: EpisodeSeries) -> None:
+        choices = slot_choices(a)
+        pick = self._gui.add_dropdown("slot", choices, initial_value=choices[0])
+        self._extras.append(pick)
+        plot = CursorPlot(
+            self._gui,
+            f"affordances, {choices[0]}",
+            a.steps,
+            affordance_series(a.affordances[int(choices[0].split()[1])]),
+        )
+        self.plots.append(plot)
+
+        @pick.on_update
+        def _(_: viser.GuiEvent) -> None:
+            k = int(pick.value.split()[1])
+            plot.set_values(affordance_series(a.affordances[k]), title=f"affordances, {pick.value}")
+            plot.set_cursor(self._current_step())
+
+    def set_cursor(self, step: int) -> None:
+        """Moves every chart's marker to a step."""
+        for plot in self.plots:
+            plot.set_cursor(step)

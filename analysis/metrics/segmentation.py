@@ -31,44 +31,16 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-UNASSIGNED = -1
-"""Predicted label of a pixel that no slot claims."""
+from analysis.imaging import UNASSIGNED as UNASSIGNED
+from analysis.imaging import hard_assignment as hard_assignment
+from analysis.imaging import resize_labels as resize_nearest
+
 ROBOT_INCLUSIVE_MIN_ID = 2
 """`fg_ari` counts pixels with true id >= this (robot and objects)."""
 OBJECT_MIN_ID = 3
 """`object_fg_ari` and `miou` count pixels with true id >= this (objects only)."""
 SPLIT_FRACTION = 0.2
 """An object is *split* when at least two slots each hold this fraction of its pixels."""
-
-
-def hard_assignment(masks: np.ndarray) -> np.ndarray:
-    """Returns the argmax slot of every pixel of soft masks.
-
-    Args:
-        masks: (K, H, W) soft masks (any non-negative weights; K may be 0).
-
-    Returns:
-        (H, W) int64 slot index per pixel; `UNASSIGNED` where no slot has weight > 0.
-    """
-    masks = np.asarray(masks)
-    if masks.ndim != 3:
-        raise ValueError(f"masks must be (K, H, W), got shape {masks.shape}")
-    if masks.shape[0] == 0:
-        return np.full(masks.shape[1:], UNASSIGNED, np.int64)
-    finite = np.where(np.isfinite(masks), masks, 0.0)
-    labels = np.argmax(finite, axis=0).astype(np.int64)
-    labels[np.max(finite, axis=0) <= 0] = UNASSIGNED
-    return labels
-
-
-def resize_nearest(labels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Resizes a label image to `shape` (H, W) by nearest-neighbour sampling."""
-    h, w = labels.shape
-    if (h, w) == tuple(shape):
-        return labels
-    rows = np.minimum((np.arange(shape[0]) + 0.5) * h / shape[0], h - 1).astype(np.int64)
-    cols = np.minimum((np.arange(shape[1]) + 0.5) * w / shape[1], w - 1).astype(np.int64)
-    return labels[rows[:, None], cols[None, :]]
 
 
 def _comb2(x: np.ndarray) -> float:

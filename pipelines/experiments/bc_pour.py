@@ -10,7 +10,7 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
    with its training run `.train.mcap`).
 4. evaluate: every agent on the same `eval_episodes` randomised scenes (seeds eval_seed + i),
    each episode recorded with the encoder's outputs (`eval/<encoder>/seed<k>/`).
-5. report: `analysis.bc_study` replays the evaluation runs and writes `report.html` and
+5. report: `analysis.studies.bc_pour` replays the evaluation runs and writes `report.html` and
    `results.json`: success rate and mean reward, mean +- std over agents, with 95% intervals.
 """
 
@@ -25,6 +25,7 @@ from typing import Any
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from analysis.batch import worker_context
+from analysis.studies.manifest import BC_POUR, BCPourLayout
 from pipelines.encoders import DEFAULTS
 from pipelines.experiments.common import ExperimentDir, add_common_flags, console, load_config
 from pipelines.jobs import EpisodeJob, missing_indices, record_run, run_jobs
@@ -105,18 +106,18 @@ QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 
 
 def register(subparsers: Any) -> None:
     """Adds `experiment bc-pour`."""
-    parser = subparsers.add_parser("bc-pour", help="study A: BC policies on slot and baseline encoders (pour)")
+    parser = subparsers.add_parser(BC_POUR, help="study A: BC policies on slot and baseline encoders (pour)")
     add_common_flags(parser)
     parser.add_argument("--backbone", default=None, help="local ViT weights file: adds the backbone encoder")
     parser.set_defaults(handler=run)
 
 
 def _agent_path(root: pathlib.Path, encoder: str, seed: int) -> pathlib.Path:
-    return root / "agents" / encoder / f"seed{seed}.pt"
+    return root / BCPourLayout.agent_path(encoder, seed)
 
 
 def _eval_dir(root: pathlib.Path, encoder: str, seed: int) -> pathlib.Path:
-    return root / "eval" / encoder / f"seed{seed}"
+    return root / BCPourLayout.eval_run(encoder, seed)
 
 
 def _trained(path: pathlib.Path, epochs: int) -> bool:
@@ -180,7 +181,7 @@ def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], work
             agent = _agent_path(exp.path, encoder, seed)
             key = f"{encoder}/seed{seed}"
             writers[key] = RunWriter(run_dir, {
-                "experiment": "bc-pour", "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
+                "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
                 "policy": f"bc:{agent}", "task_config": cfg.task_config().as_dict(),
                 "episodes": cfg.eval_episodes, "seed": cfg.eval_seed}, overwrite=True)
             jobs += [EpisodeJob(key, i, cfg.eval_seed + i, f"bc:{agent}")
@@ -195,12 +196,12 @@ def run(args: argparse.Namespace) -> int:
     cfg: BCPourConfig = load_config(BCPourConfig, preset, args.config, {"backbone": args.backbone})
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    exp = ExperimentDir(args.out, "bc-pour", {**dataclasses.asdict(cfg), "preset": "quick" if args.quick else "full"})
+    exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": "quick" if args.quick else "full"})
     demos_dir, pairs = exp.path / "demos", exp.path / "demos" / "pairs.npz"
     with exp.stage("demos"):
         options = {"encoders": ["slots", "vae"], "encoder_camera": cfg.camera, "checkpoints": {}}
         record_run(demos_dir, cfg.task_config(), episodes=cfg.demos, seed=cfg.demo_seed, workers=args.workers,
-                   ray_address=args.ray, options=options, run_config={"experiment": "bc-pour", "role": "demos"},
+                   ray_address=args.ray, options=options, run_config={"experiment": BC_POUR, "role": "demos"},
                    description="record demos")
     with exp.stage("features"):
         if not pairs.is_file():
@@ -214,15 +215,12 @@ def run(args: argparse.Namespace) -> int:
                       + ", ".join(f"{n} {d}" for n, d in sizes.items()))
     with exp.stage("train"):
         _train_agents(exp, cfg, pairs, demos, args.workers)
-    exp.set("layout", {"demos": "demos", "order": list(cfg.all_encoders), "encoders": {
-        n: {"size": sizes[n], "ablation": n not in cfg.encoders and n != "backbone",
-            "runs": {str(s): str(_eval_dir(exp.path, n, s).relative_to(exp.path)) for s in range(cfg.agents)},
-            "agents": {str(s): str(_agent_path(exp.path, n, s).relative_to(exp.path)) for s in range(cfg.agents)}}
-        for n in cfg.all_encoders}})
+    ablations = [n for n in cfg.all_encoders if n not in cfg.encoders and n != "backbone"]
+    exp.set_layout(BCPourLayout.build(cfg.all_encoders, sizes=sizes, ablations=ablations, agents=cfg.agents))
     with exp.stage("evaluate"):
         _evaluate(exp, cfg, sizes, args.workers, args.ray)
     with exp.stage("report"):
-        from analysis.bc_study import print_table, write_report
+        from analysis.studies.bc_pour import print_table, write_report
         from pipelines.experiments.bc_figures import slot_merge_figure
 
         if "slots" in cfg.all_encoders:

@@ -1,8 +1,8 @@
 """What both experiments share: the experiment folder, its manifest and timed stages.
 
-An experiment folder holds `experiment.json` (the experiment, its config, the code
-version and how long each stage took) beside the runs, checkpoints and the report it
-made. Stages are resumable: rerunning the same command on the same folder skips what
+An experiment folder holds `experiment.json` (`analysis.studies.manifest`: the
+experiment, its config, the code version, how long each stage took and the folder's
+layout) beside the runs, checkpoints and the report it made. Stages are resumable: rerunning the same command on the same folder skips what
 is finished (recorded episodes, trained checkpoints) and redoes nothing else; a
 different config in an existing folder is refused.
 """
@@ -21,10 +21,16 @@ from typing import Any
 
 from rich.console import Console
 
+from analysis.studies.manifest import (
+    EXPERIMENT_MANIFEST,
+    ExperimentManifest,
+    Layout,
+    StageTime,
+    read_experiment,
+)
 from recorder.provenance import provenance
 from recorder.run import code_version
 
-MANIFEST = "experiment.json"
 console = Console(stderr=True)
 
 
@@ -70,17 +76,16 @@ class ExperimentDir:
 
     def __init__(self, path: pathlib.Path, experiment: str, config: dict[str, Any]) -> None:
         self.path = pathlib.Path(path)
-        self.manifest_path = self.path / MANIFEST
+        self.manifest_path = self.path / EXPERIMENT_MANIFEST
         config = json.loads(json.dumps(config))
         if self.path.exists() and not self.path.is_dir():
             raise ExperimentDirError(f"{self.path}: exists and is not a folder")
         if self.manifest_path.is_file():
             old = read_experiment(self.path)
-            if old.get("experiment") != experiment:
-                raise ExperimentDirError(f"{self.path}: holds experiment {old.get('experiment')!r}, not {experiment!r}")
-            if old.get("config") != config:
-                changed = sorted(k for k in set(config) | set(old.get("config", {}))
-                                 if config.get(k) != old.get("config", {}).get(k))
+            if old.experiment != experiment:
+                raise ExperimentDirError(f"{self.path}: holds experiment {old.experiment!r}, not {experiment!r}")
+            if old.config != config:
+                changed = sorted(k for k in set(config) | set(old.config) if config.get(k) != old.config.get(k))
                 raise ExperimentDirError(f"{self.path}: holds this experiment with another config "
                                          f"(differs in {', '.join(changed)}); choose a new --out")
             self.manifest = old
@@ -88,10 +93,9 @@ class ExperimentDir:
             if self.path.exists() and any(self.path.iterdir()):
                 raise ExperimentDirError(f"{self.path}: not empty and not an experiment folder; choose a new --out")
             self.path.mkdir(parents=True, exist_ok=True)
-            self.manifest = {"experiment": experiment, "config": config, "created_unix": time.time(),
-                             "stages": {}}
-        self.manifest["code_version"] = code_version()
-        self.manifest["provenance"] = provenance()
+            self.manifest = ExperimentManifest(experiment, config, time.time())
+        self.manifest.code_version = code_version()
+        self.manifest.provenance = provenance()
         self._write()
 
     @contextlib.contextmanager
@@ -100,35 +104,20 @@ class ExperimentDir:
         console.rule(f"[bold]{name}")
         start = time.perf_counter()
         yield
-        entry = self.manifest["stages"].setdefault(name, {"seconds": 0.0, "runs": 0})
-        entry["seconds"] = round(entry["seconds"] + time.perf_counter() - start, 3)
-        entry["runs"] += 1
+        entry = self.manifest.stages.setdefault(name, StageTime())
+        entry.seconds = round(entry.seconds + time.perf_counter() - start, 3)
+        entry.runs += 1
         self._write()
 
-    def set(self, key: str, value: Any) -> None:
-        """Stores a fact in the manifest (e.g. the layout of its runs)."""
-        self.manifest[key] = json.loads(json.dumps(value))
+    def set_layout(self, layout: Layout) -> None:
+        """Stores the folder's layout (where its runs, checkpoints and files are) in the manifest."""
+        self.manifest.layout = layout
         self._write()
 
     def _write(self) -> None:
-        tmp = self.manifest_path.with_name(f".{MANIFEST}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(self.manifest, indent=2, sort_keys=True) + "\n")
+        tmp = self.manifest_path.with_name(f".{EXPERIMENT_MANIFEST}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(self.manifest.to_json(), indent=2, sort_keys=True) + "\n")
         os.replace(tmp, self.manifest_path)
-
-
-def read_experiment(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The `experiment.json` of an experiment folder.
-
-    Raises:
-        ValueError: No such folder or manifest, or an unreadable one.
-    """
-    manifest = pathlib.Path(path) / MANIFEST
-    if not manifest.is_file():
-        raise ValueError(f"{path}: not an experiment folder (no {MANIFEST})")
-    try:
-        return json.loads(manifest.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{manifest}: unreadable ({err})") from None
 
 
 def add_common_flags(parser: argparse.ArgumentParser) -> None:

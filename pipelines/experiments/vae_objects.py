@@ -6,8 +6,8 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
    segmentation, whose object pixels are the foreground masks): `runs/push_<n>obj/`.
 2. goals: for every push episode, a one-step episode of its goal arrangement in
    `runs/push_<n>obj_goal/` (same index and seed, so the same `goal_xy`): reset, objects
-   moved to their goals (`PushTask.set_goal_state`), the arm swung out of the camera's view
-   (at its home pose it would hide goals near the table centre), one frame rendered.
+   moved to their goals, the arm swung out of the camera's view, one frame rendered
+   (`pipelines.experiments.goal_episodes`).
 3. frames: the same number of training and of validation frames for every object count
    (whole episodes held out; the study did not control this), drawn from every `every`-th
    step and listed by (episode file, step) in `datasets/frames_<n>obj.json`.
@@ -16,7 +16,7 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
 5. annotate: copies of the push and goal runs with both models' latents (mean, log-variance,
    reconstruction) on `/perception/latent/{mlp,conv}_vae_<n>obj`: `runs/push_<n>obj_latents/`
    and `runs/push_<n>obj_goal_latents/`.
-6. report: `analysis.vae_study` replays those runs and training runs and writes
+6. report: `analysis.studies.vae_objects` replays those runs and training runs and writes
    `report.html` and `results.json`.
 """
 
@@ -31,32 +31,27 @@ from collections import defaultdict
 from collections.abc import Callable
 from typing import Any
 
-import mujoco
 import numpy as np
 import torch
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from analysis.batch import worker_context
 from analysis.replay import open_episode, open_run
+from analysis.studies.manifest import VAE_OBJECTS, VAEModel, VAEObjectsLayout
 from pipelines.datasets import FrameSet
 from pipelines.experiments.common import ExperimentDir, add_common_flags, console, load_config
+from pipelines.experiments.goal_episodes import record_goals
 from pipelines.jobs import record_run
 from pipelines.models.registry import file_hash, load_checkpoint, read_checkpoint
-from pipelines.sim.cameras import CameraRig
 from pipelines.sim.config import TaskConfig, default_config
-from pipelines.sim.env import PandaTaskEnv
-from pipelines.sim.panda import ARM_JOINTS
-from pipelines.sim.scene import segmentation_lut
 from pipelines.training.common import LoopConfig
-from pipelines.training.others import foreground_masks, train_vae
 from pipelines.training.slots import to_tensors
+from pipelines.training.vae import foreground_masks, train_vae
 from recorder.mcap_sink import EpisodeWriter
-from recorder.records import CameraFrame, EpisodeInfo, EpisodeSummary, Latent, ModelSource, Step
-from recorder.run import MANIFEST_NAME, RunWriter, episode_file_name, read_manifest
+from recorder.records import CameraFrame, Latent, ModelSource
+from recorder.run import MANIFEST_NAME, RunWriter, read_manifest
 
 CAMERA = "top"
-ARM_AWAY = np.array([2.8, -0.5, 0.0, -2.5, 0.0, 2.0, 0.785])
-"""Arm joints of the goal image: swung behind the base, outside the top camera's view."""
 MODELS = ("mlp", "conv")
 
 
@@ -132,6 +127,11 @@ class VAEObjectsConfig:
         return LoopConfig(epochs=self.epochs if kind == "mlp" else self.conv_epochs, batch_size=self.batch_size,
                           lr=self.lr, warmup=self.warmup, seed=self.train_seed)
 
+    def layout(self) -> VAEObjectsLayout:
+        """Where everything of each object count lives, relative to the experiment folder."""
+        return VAEObjectsLayout.build(self.object_counts, camera=CAMERA, resolution=self.resolution,
+                                      epochs={k: self.loop(k).epochs for k in self.kinds})
+
 
 QUICK: dict[str, Any] = {"episodes": 4, "resolution": 48, "epochs": 20, "conv_epochs": 8, "batch_size": 32,
                          "warmup": 20}
@@ -140,62 +140,9 @@ QUICK: dict[str, Any] = {"episodes": 4, "resolution": 48, "epochs": 20, "conv_ep
 
 def register(subparsers: Any) -> None:
     """Adds `experiment vae-objects`."""
-    parser = subparsers.add_parser("vae-objects", help="study B: VAEs on push scenes with 1, 2, 3 objects")
+    parser = subparsers.add_parser(VAE_OBJECTS, help="study B: VAEs on push scenes with 1, 2, 3 objects")
     add_common_flags(parser)
     parser.set_defaults(handler=run)
-
-
-def layout(cfg: VAEObjectsConfig) -> dict[str, Any]:
-    """Where everything of each object count lives, relative to the experiment folder."""
-    out: dict[str, Any] = {"camera": CAMERA, "resolution": cfg.resolution, "counts": {}}
-    for n in cfg.object_counts:
-        run = f"runs/push_{n}obj"
-        out["counts"][str(n)] = {
-            "push": run, "goal": f"{run}_goal", "latents": f"{run}_latents", "goal_latents": f"{run}_goal_latents",
-            "frames": f"datasets/frames_{n}obj.json",
-            "models": {k: {"name": f"{k}_vae_{n}obj", "checkpoint": f"models/{k}_vae_{n}obj.pt",
-                           "training_run": f"models/{k}_vae_{n}obj.train.mcap", "latent_dim": 7 * n,
-                           "epochs": cfg.loop(k).epochs} for k in cfg.kinds}}
-    return out
-
-
-# -- goal arrangements ---------------------------------------------------------------------
-
-
-def record_goals(out: pathlib.Path, config: TaskConfig, *, episodes: int, seed: int) -> None:
-    """One-step episodes 0..episodes-1 (seed + i) of the goal arrangement (skips finished ones)."""
-    writer = RunWriter(out, {"task_config": config.as_dict(), "policy": "goal-state", "episodes": episodes,
-                             "seed": seed, "experiment": "vae-objects", "role": "goal"}, overwrite=True)
-    missing = [i for i in range(episodes) if not (out / episode_file_name(i)).is_file()]
-    if not missing:
-        return
-    env = PandaTaskEnv(config)
-    rig = CameraRig(env.model, env.config, segmentation_lut(env.model, env.scene_xml.objects))
-    try:
-        for i in missing:
-            _, info = env.reset(seed=seed + i)
-            env.task.set_goal_state(env.physics)  # type: ignore[attr-defined]
-            env.physics.set_joint_pos(ARM_AWAY)
-            mujoco.mj_forward(env.model, env.data)
-            evaluation = env.task.evaluate(env.physics)
-            physics = env.physics
-            episode = EpisodeInfo(
-                task=config.task, seed=seed + i, policy="goal-state", episode_index=i, control_hz=config.control_hz,
-                config={**config.as_dict(), "task_facts": info["task"],
-                        "goal_view": "objects at goal_xy (yaw 0), arm swung out of the camera's view"},
-                objects=env.object_infos(), cameras=env.camera_infos(), joint_names=ARM_JOINTS)
-            step = Step(index=0, sim_time_ns=0, joint_pos=physics.joint_pos(), joint_vel=physics.joint_vel(),
-                        gripper=physics.gripper_opening(), action=np.zeros(8), action_chunk=None,
-                        reward=float(evaluation.reward), reward_terms=dict(evaluation.terms))
-            summary = EpisodeSummary(success=evaluation.success, reward=float(evaluation.reward), length=1,
-                                     terminated=True)
-            with EpisodeWriter(writer.episode_path(i), episode, env.scene_bundle(), image_format="png") as w:
-                w.write_step(step, env.body_poses(), rig.render_all(env.data))
-                w.finish(summary)
-            writer.add_episode(i, summary, seed + i)
-    finally:
-        rig.close()
-        env.close()
 
 
 # -- the frames each model sees --------------------------------------------------------------
@@ -210,26 +157,26 @@ def _candidates(run_dir: pathlib.Path, every: int) -> list[list[tuple[str, int]]
     return out
 
 
-def draw_frames(root: pathlib.Path, cfg: VAEObjectsConfig, lay: dict[str, Any]) -> None:
+def draw_frames(root: pathlib.Path, cfg: VAEObjectsConfig, lay: VAEObjectsLayout) -> None:
     """Writes each count's frames file: the same number of train and of validation frames
     for every count (the fewest any count has), drawn uniformly at random, whole episodes
     held out (the same episode indices for every count)."""
     counts = cfg.object_counts
-    if all((root / lay["counts"][str(n)]["frames"]).is_file() for n in counts):
+    if all((root / lay.counts[n].frames).is_file() for n in counts):
         return
     rng = np.random.default_rng(cfg.train_seed)
     n_val = min(max(1, round(cfg.val_fraction * cfg.episodes)), cfg.episodes - 1)
     val_eps = sorted(int(e) for e in rng.permutation(cfg.episodes)[:n_val])
     pools = {}
     for n in counts:
-        per_episode = _candidates(root / lay["counts"][str(n)]["push"], cfg.every)
+        per_episode = _candidates(root / lay.counts[n].push, cfg.every)
         if len(per_episode) != cfg.episodes:
-            raise ValueError(f"{lay['counts'][str(n)]['push']}: {len(per_episode)} episodes, expected {cfg.episodes}")
+            raise ValueError(f"{lay.counts[n].push}: {len(per_episode)} episodes, expected {cfg.episodes}")
         pools[n] = {split: [f for e, frames in enumerate(per_episode) if (e in val_eps) == (split == "val")
                             for f in frames] for split in ("train", "val")}
     size = {s: min(len(p[s]) for p in pools.values()) for s in ("train", "val")}
     for n in counts:
-        doc: dict[str, Any] = {"run": lay["counts"][str(n)]["push"], "camera": CAMERA, "every": cfg.every,
+        doc: dict[str, Any] = {"run": lay.counts[n].push, "camera": CAMERA, "every": cfg.every,
                                "val_episodes": val_eps, "available": {}, "frames": {}}
         for split in ("train", "val"):
             pool = pools[n][split]
@@ -237,7 +184,7 @@ def draw_frames(root: pathlib.Path, cfg: VAEObjectsConfig, lay: dict[str, Any]) 
                 len(pool), size[split], replace=False))
             doc["available"][split] = len(pool)
             doc["frames"][split] = [list(pool[k]) for k in pick]
-        path = root / lay["counts"][str(n)]["frames"]
+        path = root / lay.counts[n].frames
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(doc) + "\n")
 
@@ -269,7 +216,7 @@ def load_split(root: pathlib.Path, frames_file: pathlib.Path, split: str) -> Fra
     return _frameset(frames, episode, steps, sources)
 
 
-def _train_one(task: tuple[str, dict[str, Any], int, str, dict[str, Any], bool]) -> str:
+def _train_one(task: tuple[str, dict[str, Any], int, str, VAEModel, bool]) -> str:
     """Trains (or resumes) one VAE; on a worker process with one thread and no output of its own
     (two PyTorch processes of one thread keep 2 cores busy, and degrade gracefully when other
     jobs share them: one process of 2 threads was 3-7x slower per batch under contention)."""
@@ -277,14 +224,14 @@ def _train_one(task: tuple[str, dict[str, Any], int, str, dict[str, Any], bool])
     root, cfg = pathlib.Path(root_s), VAEObjectsConfig(**cfg_dict)
     if worker:
         torch.set_num_threads(1)
-    out = root / model["checkpoint"]
+    out = root / model.checkpoint
     done = int(read_checkpoint(out).get("epoch", 0)) if out.is_file() else 0
-    frames_file = root / layout(cfg)["counts"][str(n)]["frames"]
+    frames_file = root / cfg.layout().counts[n].frames
     train, val = load_split(root, frames_file, "train"), load_split(root, frames_file, "val")
-    train_vae(train, val, kind=kind, resolution=cfg.resolution, n_objects=n, latent_dim=model["latent_dim"],
+    train_vae(train, val, kind=kind, resolution=cfg.resolution, n_objects=n, latent_dim=model.latent_dim,
               loop=cfg.loop(kind), out=out, resume=out if done else None,
               quiet=worker)  # on a worker the parent shows one bar over all models
-    return str(model["name"])
+    return model.name
 
 
 def _pool_map(fn: Callable[[Any], str], tasks: list[Any], workers: int, label: str) -> None:
@@ -301,20 +248,24 @@ def _pool_map(fn: Callable[[Any], str], tasks: list[Any], workers: int, label: s
             progress.update(bar, advance=1, last=f"done {future.result()}")
 
 
-def train_models(root: pathlib.Path, cfg: VAEObjectsConfig, lay: dict[str, Any], workers: int) -> None:
-    """Trains every missing or unfinished VAE (an unfinished one resumes), the slowest first."""
+def train_models(root: pathlib.Path, cfg: VAEObjectsConfig, lay: VAEObjectsLayout,
+                 workers: int) -> VAEObjectsLayout:
+    """Trains every missing or unfinished VAE (an unfinished one resumes), the slowest first;
+    returns the layout with the trained models' parameter counts."""
     tasks = []
     for kind in reversed(cfg.kinds):  # conv VAEs take ~3x the MLP's time
         for n in cfg.object_counts:
-            model = lay["counts"][str(n)]["models"][kind]
-            out = root / model["checkpoint"]
-            if not (out.is_file() and int(read_checkpoint(out).get("epoch", 0)) >= model["epochs"]):
+            model = lay.counts[n].models[kind]
+            out = root / model.checkpoint
+            if not (out.is_file() and int(read_checkpoint(out).get("epoch", 0)) >= model.epochs):
                 tasks.append((str(root), dataclasses.asdict(cfg), n, kind, model, workers > 1))
     _pool_map(_train_one, tasks, workers, "train")
-    for n in cfg.object_counts:
-        for model in lay["counts"][str(n)]["models"].values():
-            net, _ = load_checkpoint(root / model["checkpoint"])
-            model["params"] = int(sum(p.numel() for p in net.parameters()))
+    params: dict[tuple[int, str], int] = {}
+    for n, count in lay.counts.items():
+        for kind, model in count.models.items():
+            net, _ = load_checkpoint(root / model.checkpoint)
+            params[n, kind] = int(sum(p.numel() for p in net.parameters()))
+    return lay.with_params(params)
 
 
 # -- latents into copies of the runs --------------------------------------------------------
@@ -347,7 +298,7 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str,
         if old and old != hashes:
             raise ValueError(f"{out}: annotated by other checkpoints; delete the folder to annotate again")
     src = open_run(source)
-    writer = RunWriter(out, {"annotated_from": str(source), "experiment": "vae-objects",
+    writer = RunWriter(out, {"annotated_from": str(source), "experiment": VAE_OBJECTS,
                              "latents": sorted(hashes), "source_config": (src.manifest or {}).get("config")},
                        overwrite=True)
     writer.set_checkpoints(hashes)
@@ -390,33 +341,33 @@ def run(args: argparse.Namespace) -> int:
     cfg: VAEObjectsConfig = load_config(VAEObjectsConfig, preset, args.config, {})
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    exp = ExperimentDir(args.out, "vae-objects", {**dataclasses.asdict(cfg), "preset": "quick" if args.quick else "full"})
-    root, lay = exp.path, layout(cfg)
+    exp = ExperimentDir(args.out, VAE_OBJECTS, {**dataclasses.asdict(cfg), "preset": "quick" if args.quick else "full"})
+    root, lay = exp.path, cfg.layout()
     with exp.stage("record"):
         for n in cfg.object_counts:
-            record_run(root / lay["counts"][str(n)]["push"], cfg.task_config(n), episodes=cfg.episodes,
+            record_run(root / lay.counts[n].push, cfg.task_config(n), episodes=cfg.episodes,
                        seed=cfg.seed, workers=args.workers, ray_address=args.ray, options={"image_format": "png"},
-                       run_config={"experiment": "vae-objects", "role": "push", "n_objects": n},
+                       run_config={"experiment": VAE_OBJECTS, "role": "push", "n_objects": n},
                        description=f"record push {n} object(s)")
     with exp.stage("goals"):
         for n in cfg.object_counts:
-            record_goals(root / lay["counts"][str(n)]["goal"], cfg.task_config(n), episodes=cfg.episodes,
+            record_goals(root / lay.counts[n].goal, cfg.task_config(n), episodes=cfg.episodes,
                          seed=cfg.seed)
     with exp.stage("frames"):
         draw_frames(root, cfg, lay)
     with exp.stage("train"):
-        train_models(root, cfg, lay, args.workers)
-    exp.set("layout", lay)
+        lay = train_models(root, cfg, lay, args.workers)
+    exp.set_layout(lay)
     with exp.stage("annotate"):
         tasks = []
         for n in sorted(cfg.object_counts, reverse=True):  # the longest episodes first
-            entry = lay["counts"][str(n)]
-            checkpoints = {k: (m["name"], str(root / m["checkpoint"])) for k, m in entry["models"].items()}
-            tasks += [(str(root / entry[src]), str(root / entry[dst]), checkpoints, cfg.resolution, args.workers > 1)
-                      for src, dst in (("push", "latents"), ("goal", "goal_latents"))]
+            entry = lay.counts[n]
+            checkpoints = {k: (m.name, str(root / m.checkpoint)) for k, m in entry.models.items()}
+            tasks += [(str(root / src), str(root / dst), checkpoints, cfg.resolution, args.workers > 1)
+                      for src, dst in ((entry.push, entry.latents), (entry.goal, entry.goal_latents))]
         _pool_map(_annotate_one, tasks, args.workers, "annotate")
     with exp.stage("report"):
-        from analysis.vae_study import print_table, write_report
+        from analysis.studies.vae_objects import print_table, write_report
 
         results = write_report(root)
     print_table(results)

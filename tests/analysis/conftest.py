@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from recorder.synthetic import write_episode
+from tests.fakes.episodes import write_episode
 
 
 @pytest.fixture(scope="session")

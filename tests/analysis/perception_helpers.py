@@ -5,7 +5,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from analysis.synthetic_perception import copy_with_perception
+from tests.fakes.perception import copy_with_perception
 
 REPO = Path(__file__).resolve().parents[2]
 RECORDINGS = REPO / "recordings"

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from recorder import schema
-from recorder.synthetic import write_episode
+from tests.fakes.episodes import write_episode
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -40,7 +40,7 @@ def test_info_and_check_on_a_sound_episode(episode_path: Path) -> None:
 
 def test_check_reports_inconsistent_episode(tmp_path: Path) -> None:
     from recorder.mcap_sink import EpisodeWriter
-    from recorder.synthetic import make_info, make_records, make_scene, summary_for
+    from tests.fakes.episodes import make_info, make_records, make_scene, summary_for
 
     info, scene = make_info(), make_scene()
     with EpisodeWriter(tmp_path / "gap.mcap", info, scene) as writer:
@@ -101,7 +101,7 @@ _CHILD = textwrap.dedent("""
     import sys
     from recorder.mcap_sink import EpisodeWriter
     from recorder.run import RunWriter
-    from recorder.synthetic import make_info, make_records, make_scene, summary_for
+    from tests.fakes.episodes import make_info, make_records, make_scene, summary_for
 
     run = RunWriter(sys.argv[1], {"task": "pour", "episodes": 3})
     scene = make_scene()

@@ -9,8 +9,8 @@ import pytest
 from perception_helpers import RECORDINGS, make_perception_run
 
 from analysis.regress import GOLDEN_NAME, tolerance_for, within
-from analysis.synthetic_perception import copy_with_perception
 from pipelines.cli import main
+from tests.fakes.perception import copy_with_perception
 
 
 def test_committed_fixtures_match_their_golden_files(capsys: pytest.CaptureFixture[str]) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import os
 from pathlib import Path
 
@@ -10,14 +11,14 @@ import pytest
 from rolldeck_test_helpers import make_foreign_mcap, make_newer_schema_episode
 
 from analysis import mcap_index
-from analysis.errors import LookupFailedError, NotARunError, PathNotFoundError
+from analysis.errors import AnalysisError, LookupFailedError, NotARunError, PathNotFoundError
 from analysis.replay import open_episode, open_run
 from recorder import schema
 from recorder.errors import CorruptEpisodeError, NotAnEpisodeError, SchemaVersionError
 from recorder.mcap_sink import EpisodeWriter
 from recorder.records import AffordancePrediction, Latent, SlotSet
 from recorder.run import RunWriter
-from recorder.synthetic import make_info, make_records, make_scene, summary_for, write_episode
+from tests.fakes.episodes import make_info, make_records, make_scene, summary_for, write_episode
 
 
 def test_facts_come_from_the_summary(episode_path: Path) -> None:
@@ -202,3 +203,51 @@ def test_open_run_separates_incomplete(tmp_path: Path) -> None:
         open_run(tmp_path / "empty")
     with pytest.raises(PathNotFoundError):
         open_run(tmp_path / "nope")
+
+
+def test_undecodable_message_names_file_and_topic(
+    episode_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with open_episode(episode_path) as ep:
+        assert not ep.has_slots and not ep.has_affordances
+        np.testing.assert_array_equal(ep.message_times(schema.TF_TOPIC), ep.step_times())
+        monkeypatch.setattr(ep._mcap, "message", lambda idx, k: (0, b"\x0a\xff"))
+        with pytest.raises(CorruptEpisodeError) as err:
+            ep.step(0)
+    assert str(err.value) == f"{episode_path} /rolldeck/step: undecodable rolldeck.Step message"
+
+
+ROOT = Path(__file__).resolve().parents[2]
+_WIRE = ("mcap", "google.protobuf", "foxglove_schemas_protobuf", "recorder.proto")
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    return names | {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+
+
+def test_replay_parses_no_bytes_and_one_module_reads_mcap() -> None:
+    """Replay indexes and looks up; the recorder decodes; only `mcap_index` reads MCAP."""
+    for module in ("replay.py", "episode.py"):
+        assert not {m for m in _imports(ROOT / "analysis" / module) if m.startswith(_WIRE)}
+    readers = {p.name for p in (ROOT / "analysis").rglob("*.py")
+               if any(m == "mcap" or m.startswith("mcap.") for m in _imports(p))}  # fmt: skip
+    assert readers == {"mcap_index.py"}
+
+
+def test_training_runs_read_through_the_index(tmp_path: Path) -> None:
+    from analysis.training_runs import read_training_run  # noqa: PLC0415
+    from recorder.training_run import TrainingRunWriter  # noqa: PLC0415
+
+    with TrainingRunWriter(tmp_path / "a.train.mcap", {"model": "slots", "seed": 3}) as writer:
+        for epoch in range(3):
+            writer.log(epoch, {"train/loss": 1.0 / (epoch + 1), "val/loss": float("nan")})
+        path = writer.finish()
+    facts, rows = read_training_run(path)
+    assert facts == {"model": "slots", "seed": 3}
+    assert [r["epoch"] for r in rows] == [0.0, 1.0, 2.0] and rows[1]["train/loss"] == 0.5
+    assert rows[0]["val/loss"] is None
+    (tmp_path / "cut.mcap").write_bytes(path.read_bytes()[:100])
+    with pytest.raises(AnalysisError, match=r"cut.mcap: unreadable training run \(truncated"):
+        read_training_run(tmp_path / "cut.mcap")

@@ -13,8 +13,8 @@ from rolldeck_test_helpers import run_cli
 
 from analysis.batch import evaluate_paths, evaluate_runs
 from analysis.episode_eval import EvalOptions, evaluate_episode
-from analysis.synthetic_perception import copy_with_perception
 from pipelines.cli import main
+from tests.fakes.perception import copy_with_perception
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from recorder.records import (
     SlotSet,
     Step,
 )
-from recorder.synthetic import make_info, make_records, make_scene
+from tests.fakes.episodes import make_info, make_records, make_scene
 
 
 def _reparse(msg):

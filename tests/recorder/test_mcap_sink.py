@@ -16,7 +16,7 @@ from recorder.errors import RunDirError, WriterStateError
 from recorder.mcap_sink import EpisodeWriter, partial_path
 from recorder.records import AFFORDANCES, Latent, SlotSet
 from recorder.sink import Sink
-from recorder.synthetic import make_info, make_records, make_scene, summary_for, write_episode
+from tests.fakes.episodes import make_info, make_records, make_scene, summary_for, write_episode
 
 N = 12
 

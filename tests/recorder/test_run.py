@@ -9,7 +9,7 @@ import pytest
 
 from recorder.errors import ManifestError, RunDirError
 from recorder.run import MANIFEST_NAME, RunWriter, code_version, read_manifest
-from recorder.synthetic import summary_for, write_episode
+from tests.fakes.episodes import summary_for, write_episode
 
 
 def _run_with_episodes(run_dir: Path, n: int) -> RunWriter:

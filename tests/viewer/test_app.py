@@ -39,12 +39,20 @@ def test_scene_follows_the_recorded_poses(app: ViewerApp) -> None:
 
 def test_perception_panels_and_plots_when_present(app: ViewerApp) -> None:
     assert app.a is not None and app.a.has_slots and app.a.latent_names == ["mlp_vae"]
-    assert "slots" in app.mode.options
-    titles = [p.handle.title for p in app._plots]
-    assert titles == ["reward", "FG-ARI per frame", "affordances, slot 0", "latent mlp_vae means"]
-    assert app.series_a is not None and app.series_a.mean_fg_ari is not None
-    assert 0.5 < app.series_a.mean_fg_ari <= 1.0  # the synthetic masks follow the true ids
-    assert "FG-ARI" in app.table.content
+    assert "slots" in app.controls.mode.options
+    titles = app.plots.titles
+    assert titles == [
+        "reward",
+        "object FG-ARI per frame",
+        "affordances, slot 0",
+        "latent mlp_vae means",
+    ]
+    assert app.plots.plots[1].labels == ["object_fg_ari", "fg_ari"]  # the report's keys
+    assert app.series_a is not None
+    headline = app.series_a.figure()
+    assert headline is not None and 0.5 < headline <= 1.0  # the synthetic masks follow the ids
+    assert "object FG-ARI" in app.controls.table.content
+    assert f"{headline:.3g}" in app.controls.table.content
     app.set_mode("slots")
     app.set_step(20)
     assert app.a._panels["front"].image.shape[0] == 4 * 48  # the labelled overlay
@@ -54,8 +62,8 @@ def test_perception_panels_and_plots_when_present(app: ViewerApp) -> None:
 def test_panels_hidden_without_perception(app: ViewerApp) -> None:
     app.load("pour/episode_0001")
     assert app.a is not None and not app.a.has_slots
-    assert "slots" not in app.mode.options
-    assert [p.handle.title for p in app._plots] == ["reward"]
+    assert "slots" not in app.controls.mode.options
+    assert app.plots.titles == ["reward"]
     assert app.a._recon == {}
 
 
@@ -65,8 +73,8 @@ def test_compare_places_b_beside_and_syncs(app: ViewerApp) -> None:
     app.set_step(50)
     assert app.b.step == 50
     assert app.b._root.position[1] > 1.0
-    assert "reward (pour/episode_0001)" in app._plots[0]._labels
-    assert app.compare_pick.value == "pour/episode_0001"
+    assert "reward (pour/episode_0001)" in app.plots.plots[0].labels
+    assert app.controls.compare_pick.value == "pour/episode_0001"
     app.compare(None)
     assert app.b is None
 

@@ -14,7 +14,7 @@ from recorder.errors import WriterStateError
 from recorder.records import EpisodeSummary
 from recorder.rerun_sink import RerunSink
 from recorder.sink import Sink
-from recorder.synthetic import make_info, make_records, make_scene
+from tests.fakes.episodes import make_info, make_records, make_scene
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import POUR, PUSH3
 
 from analysis.replay import open_episode
 from recorder.records import SceneBundle
+from recorder.scene_meshes import triangle_count
 from viewer.errors import SceneBuildError
-from viewer.meshes import extract_meshes, triangle_count
+from viewer.meshes import extract_meshes
 
 _MJCF = """<mujoco>
   <worldbody>
@@ -63,3 +66,34 @@ def test_uncompilable_scene_is_one_clear_error() -> None:
     )
     with pytest.raises(SceneBuildError, match="does not compile"):
         extract_meshes(scene)
+
+
+def test_geom_type_values_are_mujocos() -> None:
+    import mujoco
+
+    from recorder import scene_meshes as sm
+
+    g = mujoco.mjtGeom
+    assert (sm.GEOM_PLANE, sm.GEOM_SPHERE, sm.GEOM_CAPSULE, sm.GEOM_ELLIPSOID) == (
+        g.mjGEOM_PLANE, g.mjGEOM_SPHERE, g.mjGEOM_CAPSULE, g.mjGEOM_ELLIPSOID,
+    )
+    assert (sm.GEOM_CYLINDER, sm.GEOM_BOX, sm.GEOM_MESH) == (
+        g.mjGEOM_CYLINDER, g.mjGEOM_BOX, g.mjGEOM_MESH,
+    )
+
+
+def test_the_rollout_draws_the_viewers_meshes_without_importing_it() -> None:
+    import ast
+
+    from pipelines import rollout
+
+    tree = ast.parse(Path(rollout.__file__).read_text())
+    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    modules |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert not {m for m in modules if m.split(".")[0] == "viewer"}
+    with open_episode(POUR / "episode_0000.mcap") as ep:
+        ours = rollout._scene_meshes(ep.scene)
+        theirs = extract_meshes(ep.scene).parts
+    assert [p.name for p in ours] == [p.name for p in theirs]
+    for a, b in zip(ours, theirs, strict=True):
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)

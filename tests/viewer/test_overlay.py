@@ -37,7 +37,7 @@ def test_slot_colours_are_stable_across_frames() -> None:
     # slot 1's colour is the same wherever its mask moves
     assert tuple(a[3, 3]) == tuple(b[10, 10])
     assert tuple(a[3, 3]) != tuple(a[14, 14])
-    expected = (overlay.SLOT_PALETTE[1] * 0.55).astype(np.uint8)
+    expected = (overlay.SLOT_PALETTE[1] * 0.55).round().astype(np.uint8)
     assert np.abs(a[3, 3].astype(int) - expected).max() <= 1
 
 

@@ -19,6 +19,7 @@ import torch
 from analysis.links import parse_episode_path
 from analysis.metrics.stats import mean_std
 from analysis.replay import open_episode, open_run
+from analysis.studies.manifest import read_experiment
 from pipelines.bc_controller import BCController
 from pipelines.encoders import PerceptionOutput
 from pipelines.experiments.bc_pour import QUICK, BCPourConfig
@@ -113,8 +114,7 @@ def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
     proc = _rolldeck("experiment", "bc-pour", "--quick", "--out", str(experiment), "--workers", "1")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert {p: p.stat().st_mtime_ns for p in files} == before
-    stages = json.loads((experiment / "experiment.json").read_text())["stages"]
-    assert stages["evaluate"]["runs"] == 2
+    assert read_experiment(experiment).stages["evaluate"].runs == 2
 
 
 def test_record_runs_a_trained_policy(experiment: Path, tmp_path: Path) -> None:
@@ -166,7 +166,7 @@ def test_rollouts_run_on_ray(tmp_path: Path) -> None:
 def test_report_cell_click_reaches_the_episode_in_the_viewer(experiment: Path) -> None:
     """From the report opened from disk: a table cell leads to its runs, an episode link
     there opens that episode in a running viewer."""
-    from analysis.bc_study import write_report
+    from analysis.studies.bc_pour import write_report
     from viewer import browser
     from viewer.app import ViewerApp
 

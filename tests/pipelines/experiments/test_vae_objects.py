@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from analysis.replay import open_episode, open_run
+from analysis.studies.manifest import read_experiment
 from analysis.training_runs import read_training_run
 from pipelines import cli
 from recorder.records import ROBOT_ID
@@ -106,8 +107,7 @@ def test_report_has_the_plots_and_links_to_runs_that_exist(experiment: Path) -> 
     assert len(views) == 6
     for run, index in views:
         assert any(p.name == f"episode_{int(index):04d}.mcap" for p in open_run(run).episode_paths)
-    stages = json.loads((experiment / "experiment.json").read_text())["stages"]
-    assert {"record", "goals", "frames", "train", "annotate", "report"} <= set(stages)
+    assert {"record", "goals", "frames", "train", "annotate", "report"} <= set(read_experiment(experiment).stages)
 
 
 def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
@@ -117,7 +117,7 @@ def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
                      "--out", str(experiment), "--workers", "1")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert {p: p.stat().st_mtime_ns for p in files} == before
-    assert json.loads((experiment / "experiment.json").read_text())["stages"]["record"]["runs"] == 2
+    assert read_experiment(experiment).stages["record"].runs == 2
 
 
 @pytest.mark.parametrize("config, message", [

@@ -1,6 +1,7 @@
-"""Study B's figures and tables from a vae-objects experiment folder (`rolldeck experiment vae-objects`).
+"""Study B's tables and report from a vae-objects experiment folder (`rolldeck experiment vae-objects`).
 
-Every number comes from the files the folder's `experiment.json` layout lists, read back:
+Every number comes from the files the folder's manifest (`experiment.json`, its
+`VAEObjectsLayout`) lists, read back:
 frame counts from the frames files and the push runs (replay), losses from the models'
 training-run files, latents and true object-to-goal distances from the annotated runs
 (replay: `/perception/latent/<model>` and each step's `distance:<object>` reward terms).
@@ -15,58 +16,44 @@ import os
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from scipy.stats import spearmanr
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from rich.console import Console  # noqa: E402
-from rich.table import Table  # noqa: E402
-from scipy.stats import spearmanr  # noqa: E402
+from analysis.errors import AnalysisError
+from analysis.formatting import esc, json_safe
+from analysis.replay import Episode, open_episode, open_run
+from analysis.studies import vae_objects_plots as plots
+from analysis.studies.manifest import (
+    VAE_OBJECTS,
+    VAEModel,
+    VAEObjectCount,
+    VAEObjectsLayout,
+    read_layout,
+)
+from analysis.training_runs import read_training_run
+from recorder.records import FIRST_OBJECT_ID
 
-from analysis.errors import AnalysisError  # noqa: E402
-from analysis.plots import to_base64  # noqa: E402
-from analysis.replay import Episode, open_episode, open_run  # noqa: E402
-from analysis.report import esc, json_safe  # noqa: E402
-from analysis.training_runs import read_training_run  # noqa: E402
-from recorder.records import FIRST_OBJECT_ID  # noqa: E402
-
-MANIFEST = "experiment.json"
 STUDY_VAL_LOSS = {1: 9765.5, 2: 3366.6, 3: 5625.6}
 """Study B's final validation losses (BCE x 76,800 + KL) for 1, 2, 3 objects."""
 STUDY_PIXELS = 240 * 320
 _KEYS = ("train/loss", "val/loss", "val/bce", "val/kl", "val/active_dims")
 
 
-def read_layout(root: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(experiment manifest, its layout) of a vae-objects folder.
-
-    Raises:
-        AnalysisError: Not a vae-objects folder, or one whose models are not trained yet.
-    """
-    path = root / MANIFEST
-    if not path.is_file():
-        raise AnalysisError(f"{root}: not an experiment folder (no {MANIFEST})")
-    manifest = json.loads(path.read_text())
-    if manifest.get("experiment") != "vae-objects" or "layout" not in manifest:
-        raise AnalysisError(f"{root}: not a vae-objects experiment with trained models "
-                            f"(experiment {manifest.get('experiment')!r})")
-    return manifest, manifest["layout"]
-
-
 def _objects(seg: np.ndarray | None) -> int:
     return 0 if seg is None else int((seg >= FIRST_OBJECT_ID).sum())
 
 
-def _ordered(models: dict[str, Any]) -> dict[str, Any]:
+def _ordered(models: dict[str, VAEModel]) -> dict[str, VAEModel]:
     """The models of an object count, MLP (the study's) first."""
     return dict(sorted(models.items(), key=lambda kv: (kv[0] != "mlp", kv[0])))
 
 
-def frame_counts(root: Path, entry: dict[str, Any]) -> dict[str, Any]:
+def frame_counts(root: Path, entry: VAEObjectCount) -> dict[str, Any]:
     """Episodes and frames behind one object count (frames file checked against the run)."""
-    doc = json.loads((root / entry["frames"]).read_text())
-    run = open_run(root / entry["push"])
+    doc = json.loads((root / entry.frames).read_text())
+    run = open_run(root / entry.push)
     lengths, outcomes = {}, []
     for path in run.episode_paths:
         with open_episode(path) as ep:
@@ -76,7 +63,7 @@ def frame_counts(root: Path, entry: dict[str, Any]) -> dict[str, Any]:
     for split in ("train", "val"):
         for name, step in doc["frames"][split]:
             if not 0 <= step < lengths.get(name, 0):
-                raise AnalysisError(f"{entry['frames']}: frame {name} step {step} is not in {entry['push']}")
+                raise AnalysisError(f"{entry.frames}: frame {name} step {step} is not in {entry.push}")
     return {"episodes": len(lengths), "val_episodes": doc["val_episodes"],
             "steps_per_episode": sorted(set(lengths.values())), "every": doc["every"],
             "available": doc["available"], "used": {s: len(doc["frames"][s]) for s in ("train", "val")},
@@ -84,13 +71,13 @@ def frame_counts(root: Path, entry: dict[str, Any]) -> dict[str, Any]:
             "expert_mean_reward": float(np.mean([o[1] for o in outcomes])) if outcomes else None}
 
 
-def training(root: Path, model: dict[str, Any], resolution: int) -> dict[str, Any]:
+def training(root: Path, model: VAEModel, resolution: int) -> dict[str, Any]:
     """Final metrics and the per-epoch curve of one model, from its training-run file."""
-    facts, rows = read_training_run(root / model["training_run"])
+    facts, rows = read_training_run(root / model.training_run)
     final = {k: rows[-1].get(k) for k in _KEYS} if rows else {}
     val = final.get("val/loss")
     return {"epochs": len(rows), "final": final, "train_frames": facts.get("train_frames"),
-            "val_frames": facts.get("val_frames"), "params": model.get("params"),
+            "val_frames": facts.get("val_frames"), "params": model.params,
             "val_loss_per_pixel": None if val is None else val / resolution**2,
             "curve": {k: [r.get(k) for r in rows] for k in ("train/loss", "val/loss")}}
 
@@ -109,10 +96,10 @@ def _true_distance(ep: Episode) -> np.ndarray:
                      for s in ep.steps()])
 
 
-def episode_curves(root: Path, entry: dict[str, Any]) -> list[dict[str, Any]]:
+def episode_curves(root: Path, entry: VAEObjectCount) -> list[dict[str, Any]]:
     """Per annotated push episode: times, latent distance to goal per model, true distance,
     and visible object pixels of the goal, first and last frames."""
-    latents, goals = root / entry["latents"], root / entry["goal_latents"]
+    latents, goals = root / entry.latents, root / entry.goal_latents
     out = []
     for path in open_run(latents).episode_paths:
         with open_episode(path) as ep, open_episode(goals / path.name) as goal:
@@ -122,10 +109,10 @@ def episode_curves(root: Path, entry: dict[str, Any]) -> list[dict[str, Any]]:
                                      "pixels": {"goal": _objects(goal.frame(cam, step=0).segmentation),
                                                 "first": _objects(ep.frame(cam, step=0).segmentation),
                                                 "last": _objects(ep.frame(cam, step=ep.num_steps - 1).segmentation)}}
-            for model in _ordered(entry["models"]).values():
-                g = _goal_mean(goals, path.name, model["name"])
-                means = np.stack([lat.mean for _, lat in ep.iter_latents(model["name"])]).astype(np.float64)
-                curve["latent"][model["name"]] = np.linalg.norm(means - g, axis=1)
+            for model in _ordered(entry.models).values():
+                g = _goal_mean(goals, path.name, model.name)
+                means = np.stack([lat.mean for _, lat in ep.iter_latents(model.name)]).astype(np.float64)
+                curve["latent"][model.name] = np.linalg.norm(means - g, axis=1)
         out.append(curve)
     return out
 
@@ -149,136 +136,29 @@ def distance_summary(curves: list[dict[str, Any]], name: str) -> dict[str, Any]:
 
 def compute(root: Path) -> tuple[dict[str, Any], dict[int, list[dict[str, Any]]]]:
     """(results document (what results.json holds), per count the episode curves)."""
-    manifest, lay = read_layout(root)
-    res, counts, curves_by_n = lay["resolution"], [], {}
-    for key, entry in sorted(lay["counts"].items(), key=lambda kv: int(kv[0])):
-        n = int(key)
+    manifest, lay = read_layout(root, VAEObjectsLayout)
+    res, counts, curves_by_n = lay.resolution, [], {}
+    for n, entry in sorted(lay.counts.items()):
         frames = frame_counts(root, entry)
         curves = episode_curves(root, entry)
         curves_by_n[n] = curves
         val = [c for c in curves if c["index"] in frames["val_episodes"]]
         train = [c for c in curves if c["index"] not in frames["val_episodes"]]
         models = {}
-        for kind, model in _ordered(entry["models"]).items():
-            models[kind] = {"name": model["name"], "latent_dim": model["latent_dim"],
-                            "checkpoint": model["checkpoint"], "training_run": model["training_run"],
+        for kind, model in _ordered(entry.models).items():
+            models[kind] = {"name": model.name, "latent_dim": model.latent_dim,
+                            "checkpoint": model.checkpoint, "training_run": model.training_run,
                             **training(root, model, res),
-                            "distance": {"val": distance_summary(val, model["name"]),
-                                         "train": distance_summary(train, model["name"])}}
+                            "distance": {"val": distance_summary(val, model.name),
+                                         "train": distance_summary(train, model.name)}}
         pixels = {k: float(np.mean([c["pixels"][k] for c in curves])) for k in ("goal", "first", "last")}
-        counts.append({"n_objects": n, "runs": {k: entry[k] for k in ("push", "goal", "latents", "goal_latents")},
-                       "frames_file": entry["frames"], "frames": frames, "models": models,
+        counts.append({"n_objects": n, "runs": entry.runs(), "frames_file": entry.frames, "frames": frames, "models": models,
                        "visible_object_pixels": pixels, "view_episode": (val or curves)[0]["index"],
                        "study_val_loss": STUDY_VAL_LOSS.get(n),
                        "study_val_loss_per_pixel": STUDY_VAL_LOSS[n] / STUDY_PIXELS if n in STUDY_VAL_LOSS else None})
-    return {"experiment": "vae-objects", "config": manifest.get("config"), "code_version": manifest.get("code_version"),
-            "stages": manifest.get("stages", {}), "resolution": res, "study_pixels": STUDY_PIXELS,
+    return {"experiment": VAE_OBJECTS, "config": manifest.config, "code_version": manifest.code_version,
+            "stages": manifest.stages_json(), "resolution": res, "study_pixels": STUDY_PIXELS,
             "counts": counts}, curves_by_n
-
-
-# -- figures ---------------------------------------------------------------------------------
-
-
-def loss_plot(doc: dict[str, Any]) -> str:
-    """Train (dashed) and validation (solid) loss per epoch, every object count, per model."""
-    kinds = list(dict.fromkeys(k for c in doc["counts"] for k in c["models"]))
-    fig, axes = plt.subplots(1, len(kinds), figsize=(6 * len(kinds), 3.6), squeeze=False)
-    for ax, kind in zip(axes[0], kinds, strict=True):
-        for i, c in enumerate(doc["counts"]):
-            curve = c["models"][kind]["curve"]
-            x = np.arange(1, len(curve["val/loss"]) + 1)
-            ax.plot(x, curve["train/loss"], "--", color=f"C{i}", label=f"{c['n_objects']} obj train")
-            ax.plot(x, curve["val/loss"], "-", color=f"C{i}", label=f"{c['n_objects']} obj val")
-        ax.set_yscale("log")
-        ax.set_xlabel("epoch")
-        ax.set_ylabel("loss (BCE summed over pixels + KL)")
-        ax.set_title(f"{kind} VAE", fontsize=10)
-        ax.legend(fontsize=7, ncol=2)
-    return to_base64(fig)
-
-
-def reconstructions(root: Path, count: dict[str, Any], columns: int = 5) -> str:
-    """Inputs beside reconstructions (both read from the annotated runs): evenly spaced steps
-    of one held-out episode, then its goal frame."""
-    file = f"episode_{count['view_episode']:04d}.mcap"
-    models = list(count["models"].values())
-    sources = [root / count["runs"]["latents"] / file] * columns + [root / count["runs"]["goal_latents"] / file]
-    rows = 2 * len(models)
-    fig, axes = plt.subplots(rows, columns + 1, figsize=(1.6 * (columns + 1), 1.7 * rows), squeeze=False)
-    for j, path in enumerate(sources):
-        with open_episode(path) as ep:
-            step = 0 if j == columns else int(round(j * (ep.num_steps - 1) / max(columns - 1, 1)))
-            frame = ep.frame(ep.info.cameras[0].name, step=step)
-            for m, model in enumerate(models):
-                latent = ep.latent(model["name"], step=step)
-                shown = (frame.segmentation >= FIRST_OBJECT_ID) if model["name"].startswith("mlp") else frame.rgb
-                recon = None if latent is None else latent.reconstruction
-                for r, (img, what) in enumerate(((shown, "input"), (recon, "reconstruction"))):
-                    ax = axes[2 * m + r, j]
-                    if img is not None:
-                        ax.imshow(img, cmap="gray", vmin=0, vmax=255 if what != "input" or img.ndim == 3 else 1)
-                    ax.set_xticks([])
-                    ax.set_yticks([])
-                    if j == 0:
-                        ax.set_ylabel(f"{model['name']}\n{what}", fontsize=7)
-            axes[0, j].set_title("goal" if j == columns else f"step {step}", fontsize=8)
-    fig.suptitle(f"{count['n_objects']} object(s), held-out episode {count['view_episode']}", fontsize=9)
-    return to_base64(fig)
-
-
-def goal_latents(root: Path, count: dict[str, Any]) -> str:
-    """The current (first and last step) and goal masks of one held-out episode and their
-    MLP latent means side by side."""
-    file = f"episode_{count['view_episode']:04d}.mcap"
-    name = next(m["name"] for m in count["models"].values() if m["name"].startswith("mlp"))
-    shown = {}
-    with open_episode(root / count["runs"]["latents"] / file) as ep:
-        cam = ep.info.cameras[0].name
-        for label, step in (("first step", 0), ("last step", ep.num_steps - 1)):
-            shown[label] = (ep.frame(cam, step=step).segmentation, ep.latent(name, step=step))
-    with open_episode(root / count["runs"]["goal_latents"] / file) as ep:
-        shown["goal"] = (ep.frame(ep.info.cameras[0].name, step=0).segmentation, ep.latent(name, step=0))
-    fig, axes = plt.subplots(1, 4, figsize=(12, 2.6), gridspec_kw={"width_ratios": [1, 1, 1, 3]})
-    width = 0.8 / len(shown)
-    for k, (label, (seg, latent)) in enumerate(shown.items()):
-        axes[k].imshow(seg >= FIRST_OBJECT_ID, cmap="gray")
-        axes[k].set_title(label, fontsize=8)
-        axes[k].set_xticks([])
-        axes[k].set_yticks([])
-        if latent is not None:
-            axes[3].bar(np.arange(len(latent.mean)) + (k - 1) * width, latent.mean, width, label=label)
-    axes[3].set_xlabel(f"{name} latent dimension")
-    axes[3].set_ylabel("posterior mean")
-    axes[3].legend(fontsize=7)
-    fig.suptitle(f"{count['n_objects']} object(s), held-out episode {count['view_episode']}: current vs goal",
-                 fontsize=9)
-    return to_base64(fig)
-
-
-def distance_plot(doc: dict[str, Any], curves_by_n: dict[int, list[dict[str, Any]]]) -> str:
-    """Per object count: latent distance to the goal over time, relative to its first step
-    (mean over held-out episodes, thin lines each episode's MLP curve), beside the true one."""
-    fig, axes = plt.subplots(1, len(doc["counts"]), figsize=(5 * len(doc["counts"]), 3.4), squeeze=False)
-    for ax, count in zip(axes[0], doc["counts"], strict=True):
-        val = set(count["frames"]["val_episodes"])
-        curves = [c for c in curves_by_n[count["n_objects"]] if c["index"] in val] or curves_by_n[count["n_objects"]]
-        steps = min(len(c["t"]) for c in curves)  # push episodes all run to their time limit
-        t = curves[0]["t"][:steps]
-        for i, model in enumerate(count["models"].values()):
-            rel = np.stack([c["latent"][model["name"]][:steps] / max(c["latent"][model["name"]][0], 1e-9)
-                            for c in curves])
-            if i == 0:
-                for r in rel:
-                    ax.plot(t, r, color="C0", alpha=0.15, lw=0.8)
-            ax.plot(t, rel.mean(0), color=f"C{i}", lw=2, label=f"{model['name']} latent")
-        true = np.stack([c["true"][:steps] / max(c["true"][0], 1e-9) for c in curves])
-        ax.plot(t, true.mean(0), "k--", lw=1.5, label="true object-goal distance")
-        ax.axhline(1.0, color="#999", lw=0.5)
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("distance / distance at step 0")
-        ax.set_title(f"{count['n_objects']} object(s), {len(curves)} held-out episode(s)", fontsize=9)
-        ax.legend(fontsize=7)
-    return to_base64(fig)
 
 
 # -- the page --------------------------------------------------------------------------------
@@ -377,8 +257,8 @@ def render_html(root: Path, doc: dict[str, Any], curves_by_n: dict[int, list[dic
                      for k, v in sorted(doc["stages"].items(), key=lambda kv: (kv[0] not in order,
                                         order.index(kv[0]) if kv[0] in order else 0, kv[0])))
     total = sum(v["seconds"] for v in doc["stages"].values())
-    recon = "".join(img(reconstructions(root, c), f"reconstructions {c['n_objects']}") for c in doc["counts"])
-    goals = "".join(img(goal_latents(root, c), f"current vs goal {c['n_objects']}") for c in doc["counts"])
+    recon = "".join(img(plots.reconstructions(root, c), f"reconstructions {c['n_objects']}") for c in doc["counts"])
+    goals = "".join(img(plots.goal_latents(root, c), f"current vs goal {c['n_objects']}") for c in doc["counts"])
     return (
         f"<!doctype html><html><head><meta charset='utf-8'><title>vae-objects: {esc(root.name)}</title>"
         f"<style>{_CSS}</style></head><body><h1>Study B: VAE state abstraction, 1–3 objects (push)</h1>"
@@ -400,9 +280,9 @@ def render_html(root: Path, doc: dict[str, Any], curves_by_n: dict[int, list[dic
         f"show every object; in push frames the arm hides objects it is above (the last frame has the hand "
         f"over the last-pushed object), which keeps the distance at the end above zero — see the visible "
         f"pixel table.</p>"
-        f"<h2>Training and validation loss</h2>{img(loss_plot(doc), 'loss per epoch')}"
+        f"<h2>Training and validation loss</h2>{img(plots.loss_plot(doc), 'loss per epoch')}"
         f"<h2>Latent distance to the goal over time</h2><p class='note'>Held-out episodes: {esc(verdict(doc))}</p>"
-        f"{img(distance_plot(doc, curves_by_n), 'latent distance')}"
+        f"{img(plots.distance_plot(doc, curves_by_n), 'latent distance')}"
         f"<h2>Reconstructions beside inputs</h2>{recon}<h2>Current vs goal latents</h2>{goals}"
         f"<h2>Stage timings</h2><table><tr><th>stage</th><th>seconds</th><th>runs</th></tr>{stages}"
         f"<tr><td>total</td><td>{total:,.1f}</td><td></td></tr></table><p class='note'>Wall-clock seconds of "

@@ -1,4 +1,4 @@
-"""Figures of the bc-pour report (study A), from the results `analysis.bc_study` computed."""
+"""Figures of the bc-pour report (study A), from the results `analysis.studies.bc_pour` computed."""
 
 from __future__ import annotations
 

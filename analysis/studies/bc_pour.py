@@ -1,8 +1,8 @@
 """Study A's policy table from an experiment folder (`rolldeck experiment bc-pour`).
 
-Every number comes from replaying the evaluation runs the folder's `experiment.json`
-lists (episode summaries: success = at least one sphere in the target cup, reward = % of
-the 12 spheres in it) and from the agents' training-run files. The table has the study's
+Every number comes from replaying the evaluation runs the folder's manifest
+(`experiment.json`, its `BCPourLayout`) lists (episode summaries: success = at least one
+sphere in the target cup, reward = % of the 12 spheres in it) and from the agents' training-run files. The table has the study's
 form: per encoder its representation size, success rate and mean reward as mean +- std
 over the agents (seeds), a Wilson 95% interval of the pooled success rate and a t 95%
 interval of the mean reward over agents. Each cell links to the runs behind it.
@@ -19,30 +19,14 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from analysis import bc_plots
 from analysis.errors import AnalysisError
+from analysis.formatting import esc, json_safe
 from analysis.links import DEFAULT_VIEWER, episode_link
 from analysis.metrics.stats import policy_summary, seed_table, t_interval
 from analysis.replay import open_episode, open_run
-from analysis.report import esc, json_safe
+from analysis.studies import bc_pour_plots
+from analysis.studies.manifest import BC_POUR, BCPourLayout, read_layout
 from analysis.training_runs import read_training_run
-
-MANIFEST = "experiment.json"
-
-
-def read_layout(root: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(experiment manifest, its layout) of a bc-pour folder.
-
-    Raises:
-        AnalysisError: Not a bc-pour experiment folder, or one without trained agents yet.
-    """
-    path = root / MANIFEST
-    if not path.is_file():
-        raise AnalysisError(f"{root}: not an experiment folder (no {MANIFEST})")
-    manifest = json.loads(path.read_text())
-    if manifest.get("experiment") != "bc-pour" or "layout" not in manifest:
-        raise AnalysisError(f"{root}: not a bc-pour experiment with agents (experiment {manifest.get('experiment')!r})")
-    return manifest, manifest["layout"]
 
 
 def run_episodes(run_dir: Path) -> list[dict[str, Any]]:
@@ -71,19 +55,19 @@ def _final(rows: list[dict[str, Any]], key: str) -> float | None:
 
 def compute(root: Path) -> dict[str, Any]:
     """The results document (what results.json holds)."""
-    manifest, layout = read_layout(root)
-    demos = run_episodes(root / layout["demos"])
+    manifest, layout = read_layout(root, BCPourLayout)
+    demos = run_episodes(root / layout.demos)
     encoders = []
-    for name in layout.get("order") or sorted(layout["encoders"]):
-        entry = layout["encoders"][name]
+    for name in layout.order:
+        entry = layout.encoders[name]
         per_seed = []
-        for seed, rel in sorted(entry["runs"].items(), key=lambda kv: int(kv[0])):
+        for seed, rel in sorted(entry.runs.items()):
             episodes = run_episodes(root / rel)
             if not episodes:
                 continue
             summary = policy_summary([e["success"] for e in episodes], [e["reward"] for e in episodes])
-            curve = _curve(root / entry["agents"][seed])
-            per_seed.append({"seed": int(seed), "run": rel, "agent": entry["agents"][seed],
+            curve = _curve(root / entry.agents[seed])
+            per_seed.append({"seed": seed, "run": rel, "agent": entry.agents[seed],
                              "val_loss": _final(curve, "val/loss"), "val_joint_rmse": _final(curve, "val/joint_rmse"),
                              "curve": curve,
                              "summary": summary, "episodes": episodes})
@@ -92,13 +76,13 @@ def compute(root: Path) -> dict[str, Any]:
         table = seed_table([s["summary"] for s in per_seed])
         table["reward_ci95"] = list(t_interval([s["summary"]["mean_reward"] for s in per_seed]))
         table["episodes"] = sum(s["summary"]["episodes"] for s in per_seed)
-        encoders.append({"name": name, "size": entry["size"], "ablation": entry["ablation"],
+        encoders.append({"name": name, "size": entry.size, "ablation": entry.ablation,
                          "table": table, "seeds": per_seed})
     if not encoders:
         raise AnalysisError(f"{root}: no evaluated episodes yet")
     demo_summary = policy_summary([e["success"] for e in demos], [e["reward"] for e in demos]) if demos else None
-    return {"experiment": "bc-pour", "config": manifest.get("config"), "stages": manifest.get("stages", {}),
-            "code_version": manifest.get("code_version"), "demos": {"run": layout["demos"], "summary": demo_summary},
+    return {"experiment": BC_POUR, "config": manifest.config, "stages": manifest.stages_json(),
+            "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
             "encoders": encoders}
 
 
@@ -182,8 +166,8 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
     stages = doc.get("stages", {})
     timing = ", ".join(f"{k} {v['seconds'] / 60:.1f} min" for k, v in stages.items())
     cfg = doc.get("config") or {}
-    figs = [bc_plots.outcome_bars(main, "main table"), bc_plots.ablation_plots(encoders),
-            bc_plots.reward_histograms(encoders), bc_plots.per_scene(encoders), bc_plots.bc_curves(encoders)]
+    figs = [bc_pour_plots.outcome_bars(main, "main table"), bc_pour_plots.ablation_plots(encoders),
+            bc_pour_plots.reward_histograms(encoders), bc_pour_plots.per_scene(encoders), bc_pour_plots.bc_curves(encoders)]
     figs += [base64.b64encode(p.read_bytes()).decode("ascii") for p in sorted((root / "figures").glob("*.png"))]
     imgs = "".join(f'<img class="plot" src="data:image/png;base64,{f}">' for f in figs if f)
     css = ("body{font-family:system-ui,sans-serif;margin:24px;color:#222;max-width:1400px}"

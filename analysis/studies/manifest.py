@@ -1,0 +1,335 @@
+"""The experiment manifest: `experiment.json` of an experiment folder, typed, defined once.
+
+`pipelines.experiments` writes it (the experiment, its config, the code version and
+provenance, the seconds of each stage, and once the models are trained the layout of the
+folder); the study reports of `analysis.studies` read it back. Each experiment's layout
+is a dataclass naming, relative to the folder, every run, checkpoint and file the report
+reads, so the folder's conventions (`agents/<encoder>/seed<k>.pt`, `runs/push_<n>obj`)
+are spelled here and nowhere else.
+
+On disk the manifest is the JSON object it always was (sorted keys, seeds and object
+counts as string keys), so folders written before this module still resume.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+from analysis.errors import AnalysisError
+
+EXPERIMENT_MANIFEST = "experiment.json"
+"""File name of the manifest inside an experiment folder."""
+BC_POUR = "bc-pour"
+"""Study A's policy-table experiment."""
+VAE_OBJECTS = "vae-objects"
+"""Study B's object-count experiment."""
+
+
+class ExperimentManifestError(AnalysisError):
+    """No manifest, an unreadable one, or not the experiment (or stage) asked for."""
+
+
+def _int_keys(doc: Mapping[str, Any]) -> dict[int, Any]:
+    return {int(k): v for k, v in sorted(doc.items(), key=lambda kv: int(kv[0]))}
+
+
+# -- bc-pour ----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class BCPourEncoder:
+    """One representation of the bc-pour table.
+
+    Attributes:
+        size: Length of the representation vector the policy sees.
+        ablation: True for rows of the ablation plots only (not the main table).
+        runs: Agent seed -> its evaluation run folder.
+        agents: Agent seed -> its policy checkpoint.
+    """
+
+    size: int
+    ablation: bool
+    runs: dict[int, str]
+    agents: dict[int, str]
+
+
+@dataclasses.dataclass(frozen=True)
+class BCPourLayout:
+    """Where a bc-pour folder keeps its demos, agents and evaluation runs.
+
+    Attributes:
+        demos: The expert demonstration run.
+        order: Encoders in table order.
+        encoders: Encoder name -> its agents and runs.
+    """
+
+    EXPERIMENT: ClassVar[str] = BC_POUR
+    READY: ClassVar[str] = "agents"
+
+    demos: str
+    order: tuple[str, ...]
+    encoders: dict[str, BCPourEncoder]
+
+    @staticmethod
+    def agent_path(encoder: str, seed: int) -> str:
+        """The policy checkpoint of one agent."""
+        return f"agents/{encoder}/seed{seed}.pt"
+
+    @staticmethod
+    def eval_run(encoder: str, seed: int) -> str:
+        """The evaluation run folder of one agent."""
+        return f"eval/{encoder}/seed{seed}"
+
+    @classmethod
+    def build(cls, encoders: Iterable[str], *, sizes: Mapping[str, int], ablations: Iterable[str],
+              agents: int) -> BCPourLayout:
+        """The layout of `agents` seeds per encoder (in table order); `ablations` are plot-only."""
+        names, extra = tuple(encoders), set(ablations)
+        return cls(demos="demos", order=names, encoders={
+            n: BCPourEncoder(size=int(sizes[n]), ablation=n in extra,
+                             runs={s: cls.eval_run(n, s) for s in range(agents)},
+                             agents={s: cls.agent_path(n, s) for s in range(agents)})
+            for n in names})
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object stored under the manifest's `layout`."""
+        return {"demos": self.demos, "order": list(self.order), "encoders": {
+            n: {"size": e.size, "ablation": e.ablation, "runs": {str(s): p for s, p in e.runs.items()},
+                "agents": {str(s): p for s, p in e.agents.items()}}
+            for n, e in self.encoders.items()}}
+
+    @classmethod
+    def from_json(cls, doc: Mapping[str, Any]) -> BCPourLayout:
+        """Parses `to_json`'s object (KeyError/TypeError/ValueError if malformed)."""
+        encoders = {n: BCPourEncoder(size=int(e["size"]), ablation=bool(e["ablation"]),
+                                     runs=_int_keys(e["runs"]), agents=_int_keys(e["agents"]))
+                    for n, e in doc["encoders"].items()}
+        return cls(demos=str(doc["demos"]), order=tuple(doc.get("order") or sorted(encoders)),
+                   encoders=encoders)
+
+
+# -- vae-objects ------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class VAEModel:
+    """One trained VAE of one object count.
+
+    Attributes:
+        name: Model name, also its latent topic's suffix (`mlp_vae_2obj`).
+        checkpoint: Its checkpoint file.
+        training_run: Its training-run file (`.train.mcap`, the per-epoch curves).
+        latent_dim: Latent size (7 per object).
+        epochs: Epochs it trains for.
+        params: Trainable parameters, once trained.
+    """
+
+    name: str
+    checkpoint: str
+    training_run: str
+    latent_dim: int
+    epochs: int
+    params: int | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class VAEObjectCount:
+    """The runs, frames and models of one object count.
+
+    Attributes:
+        push: Expert push episodes.
+        goal: One-step episodes of each push episode's goal arrangement.
+        latents: Copies of `push` with every model's latent per step.
+        goal_latents: Copies of `goal` with every model's latent.
+        frames: The frames file (train and validation frames by episode file and step).
+        models: Model kind ("mlp", "conv") -> the model.
+    """
+
+    push: str
+    goal: str
+    latents: str
+    goal_latents: str
+    frames: str
+    models: dict[str, VAEModel]
+
+    def runs(self) -> dict[str, str]:
+        """The four run folders by role (push, goal, latents, goal_latents)."""
+        return {"push": self.push, "goal": self.goal, "latents": self.latents, "goal_latents": self.goal_latents}
+
+
+@dataclasses.dataclass(frozen=True)
+class VAEObjectsLayout:
+    """Where a vae-objects folder keeps its runs, frames files and models.
+
+    Attributes:
+        camera: The camera every model sees.
+        resolution: Its image side (= mask side).
+        counts: Object count -> its runs and models, in increasing count.
+    """
+
+    EXPERIMENT: ClassVar[str] = VAE_OBJECTS
+    READY: ClassVar[str] = "trained models"
+
+    camera: str
+    resolution: int
+    counts: dict[int, VAEObjectCount]
+
+    @classmethod
+    def build(cls, object_counts: Iterable[int], *, camera: str, resolution: int,
+              epochs: Mapping[str, int]) -> VAEObjectsLayout:
+        """The layout of every object count with one model per kind of `epochs` (kind -> epochs)."""
+        counts = {}
+        for n in object_counts:
+            run = f"runs/push_{n}obj"
+            counts[n] = VAEObjectCount(
+                push=run, goal=f"{run}_goal", latents=f"{run}_latents", goal_latents=f"{run}_goal_latents",
+                frames=f"datasets/frames_{n}obj.json",
+                models={k: VAEModel(name=f"{k}_vae_{n}obj", checkpoint=f"models/{k}_vae_{n}obj.pt",
+                                    training_run=f"models/{k}_vae_{n}obj.train.mcap", latent_dim=7 * n, epochs=e)
+                        for k, e in epochs.items()})
+        return cls(camera=camera, resolution=resolution, counts=counts)
+
+    def with_params(self, params: Mapping[tuple[int, str], int]) -> VAEObjectsLayout:
+        """A copy with the parameter counts of the trained models ((count, kind) -> params)."""
+        return dataclasses.replace(self, counts={n: dataclasses.replace(c, models={
+            k: dataclasses.replace(m, params=params.get((n, k), m.params)) for k, m in c.models.items()})
+            for n, c in self.counts.items()})
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object stored under the manifest's `layout`."""
+        def model(m: VAEModel) -> dict[str, Any]:
+            doc = dataclasses.asdict(m)
+            if m.params is None:
+                del doc["params"]
+            return doc
+
+        return {"camera": self.camera, "resolution": self.resolution, "counts": {
+            str(n): {**c.runs(), "frames": c.frames, "models": {k: model(m) for k, m in c.models.items()}}
+            for n, c in self.counts.items()}}
+
+    @classmethod
+    def from_json(cls, doc: Mapping[str, Any]) -> VAEObjectsLayout:
+        """Parses `to_json`'s object (KeyError/TypeError/ValueError if malformed)."""
+        counts = {n: VAEObjectCount(
+            push=c["push"], goal=c["goal"], latents=c["latents"], goal_latents=c["goal_latents"],
+            frames=c["frames"], models={k: VAEModel(
+                name=m["name"], checkpoint=m["checkpoint"], training_run=m["training_run"],
+                latent_dim=int(m["latent_dim"]), epochs=int(m["epochs"]),
+                params=None if m.get("params") is None else int(m["params"])) for k, m in c["models"].items()})
+            for n, c in _int_keys(doc["counts"]).items()}
+        return cls(camera=str(doc["camera"]), resolution=int(doc["resolution"]), counts=counts)
+
+
+Layout = BCPourLayout | VAEObjectsLayout
+LAYOUTS: dict[str, type[BCPourLayout] | type[VAEObjectsLayout]] = {BC_POUR: BCPourLayout,
+                                                                   VAE_OBJECTS: VAEObjectsLayout}
+"""Experiment name -> its layout type."""
+
+
+# -- the manifest -----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class StageTime:
+    """Wall-clock seconds of every run of one stage, summed, and how many runs there were."""
+
+    seconds: float = 0.0
+    runs: int = 0
+
+
+@dataclasses.dataclass
+class ExperimentManifest:
+    """What `experiment.json` holds.
+
+    Attributes:
+        experiment: The experiment's name (`BC_POUR`, `VAE_OBJECTS`).
+        config: Its config as JSON (compared when a folder is resumed).
+        created_unix: When the folder was made (seconds since the epoch).
+        stages: Stage name -> its timing, in the order stored.
+        code_version: Code version of the last run on the folder.
+        provenance: Versions of the last run's dependencies.
+        layout: The folder's layout, once the models are trained (None before).
+    """
+
+    experiment: str
+    config: dict[str, Any]
+    created_unix: float
+    stages: dict[str, StageTime] = dataclasses.field(default_factory=dict)
+    code_version: str | None = None
+    provenance: dict[str, Any] | None = None
+    layout: Layout | None = None
+
+    def __post_init__(self) -> None:
+        if self.experiment not in LAYOUTS:
+            raise ValueError(f"unknown experiment {self.experiment!r} (known: {', '.join(sorted(LAYOUTS))})")
+        if self.layout is not None and self.layout.EXPERIMENT != self.experiment:
+            raise ValueError(f"a {self.layout.EXPERIMENT} layout in a {self.experiment} manifest")
+
+    def stages_json(self) -> dict[str, dict[str, Any]]:
+        """The stage timings as stored: name -> {"runs", "seconds"}."""
+        return {k: {"runs": v.runs, "seconds": v.seconds} for k, v in self.stages.items()}
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object written to `experiment.json` (`layout` only once there is one)."""
+        doc: dict[str, Any] = {"experiment": self.experiment, "config": self.config,
+                               "created_unix": self.created_unix, "stages": self.stages_json(),
+                               "code_version": self.code_version, "provenance": self.provenance}
+        if self.layout is not None:
+            doc["layout"] = self.layout.to_json()
+        return doc
+
+    @classmethod
+    def from_json(cls, doc: Mapping[str, Any]) -> ExperimentManifest:
+        """Parses `to_json`'s object.
+
+        Raises:
+            ValueError: A missing or malformed field, or an unknown experiment.
+        """
+        try:
+            experiment = str(doc["experiment"])
+            layout_type = LAYOUTS.get(experiment)
+            raw = doc.get("layout")
+            return cls(experiment=experiment, config=dict(doc["config"]), created_unix=float(doc["created_unix"]),
+                       stages={k: StageTime(float(v["seconds"]), int(v["runs"]))
+                               for k, v in (doc.get("stages") or {}).items()},
+                       code_version=doc.get("code_version"), provenance=doc.get("provenance"),
+                       layout=None if raw is None or layout_type is None else layout_type.from_json(raw))
+        except KeyError as err:
+            raise ValueError(f"no field {err}") from None
+        except (TypeError, AttributeError) as err:
+            raise ValueError(f"malformed ({err})") from None
+
+
+L = TypeVar("L", BCPourLayout, VAEObjectsLayout)
+
+
+def read_experiment(root: Path) -> ExperimentManifest:
+    """The manifest of the experiment folder `root`.
+
+    Raises:
+        ExperimentManifestError: No folder or manifest, or an unreadable or malformed one.
+    """
+    path = Path(root) / EXPERIMENT_MANIFEST
+    if not path.is_file():
+        raise ExperimentManifestError(f"{root}: not an experiment folder (no {EXPERIMENT_MANIFEST})")
+    try:
+        return ExperimentManifest.from_json(json.loads(path.read_text()))
+    except (OSError, ValueError) as err:  # json.JSONDecodeError is a ValueError
+        raise ExperimentManifestError(f"{path}: unreadable ({err})") from None
+
+
+def read_layout(root: Path, layout_type: type[L]) -> tuple[ExperimentManifest, L]:
+    """(manifest, its layout) of an experiment folder of `layout_type`'s experiment.
+
+    Raises:
+        ExperimentManifestError: Not such a folder, or one whose models are not trained yet.
+    """
+    manifest = read_experiment(root)
+    if manifest.experiment != layout_type.EXPERIMENT or not isinstance(manifest.layout, layout_type):
+        raise ExperimentManifestError(f"{root}: not a {layout_type.EXPERIMENT} experiment with "
+                                      f"{layout_type.READY} (experiment {manifest.experiment!r})")
+    return manifest, manifest.layout

@@ -1,0 +1,94 @@
+"""The typed experiment manifest (`analysis.studies.manifest`) reads and writes the JSON that
+experiment folders have always held, and `ExperimentDir` resumes such a folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from analysis.studies.manifest import (
+    BC_POUR,
+    EXPERIMENT_MANIFEST,
+    VAE_OBJECTS,
+    BCPourLayout,
+    ExperimentManifest,
+    ExperimentManifestError,
+    VAEObjectsLayout,
+    read_experiment,
+    read_layout,
+)
+from pipelines.experiments.common import ExperimentDir, ExperimentDirError
+
+# The layouts as the experiments wrote them before the manifest was typed (dict literals).
+BC_LAYOUT = {"demos": "demos", "order": ["slots", "slots6"], "encoders": {
+    "slots": {"size": 912, "ablation": False, "runs": {"0": "eval/slots/seed0", "1": "eval/slots/seed1"},
+              "agents": {"0": "agents/slots/seed0.pt", "1": "agents/slots/seed1.pt"}},
+    "slots6": {"size": 1368, "ablation": True, "runs": {"0": "eval/slots6/seed0", "1": "eval/slots6/seed1"},
+               "agents": {"0": "agents/slots6/seed0.pt", "1": "agents/slots6/seed1.pt"}}}}
+VAE_LAYOUT = {"camera": "top", "resolution": 16, "counts": {
+    str(n): {"push": f"runs/push_{n}obj", "goal": f"runs/push_{n}obj_goal", "latents": f"runs/push_{n}obj_latents",
+             "goal_latents": f"runs/push_{n}obj_goal_latents", "frames": f"datasets/frames_{n}obj.json",
+             "models": {k: {"name": f"{k}_vae_{n}obj", "checkpoint": f"models/{k}_vae_{n}obj.pt",
+                            "training_run": f"models/{k}_vae_{n}obj.train.mcap", "latent_dim": 7 * n,
+                            "epochs": e, "params": 1000 * n + e} for k, e in (("mlp", 2), ("conv", 1))}}
+    for n in (1, 2)}}
+
+
+def _old_manifest(experiment: str, layout: dict | None) -> dict:
+    doc = {"experiment": experiment, "config": {"agents": 2, "encoders": ["slots"], "preset": "quick"},
+           "created_unix": 1.5, "stages": {"demos": {"runs": 1, "seconds": 3.25}},
+           "code_version": "abc123", "provenance": {"python": "3.11"}}
+    if layout is not None:
+        doc["layout"] = layout
+    return doc
+
+
+def test_built_layouts_are_the_json_the_experiments_wrote() -> None:
+    bc = BCPourLayout.build(["slots", "slots6"], sizes={"slots": 912, "slots6": 1368}, ablations=["slots6"],
+                            agents=2)
+    assert bc.to_json() == BC_LAYOUT
+    vae = VAEObjectsLayout.build([1, 2], camera="top", resolution=16, epochs={"mlp": 2, "conv": 1})
+    vae = vae.with_params({(n, k): 1000 * n + e for n in (1, 2) for k, e in (("mlp", 2), ("conv", 1))})
+    assert vae.to_json() == VAE_LAYOUT
+
+
+@pytest.mark.parametrize("experiment, layout", [(BC_POUR, BC_LAYOUT), (VAE_OBJECTS, VAE_LAYOUT),
+                                                (BC_POUR, None)])
+def test_manifest_round_trips(experiment: str, layout: dict | None) -> None:
+    doc = _old_manifest(experiment, layout)
+    manifest = ExperimentManifest.from_json(doc)
+    assert manifest.to_json() == doc
+    assert manifest.stages["demos"].runs == 1 and manifest.stages["demos"].seconds == 3.25
+
+
+def test_read_layout_types_and_refuses(tmp_path: Path) -> None:
+    (tmp_path / EXPERIMENT_MANIFEST).write_text(json.dumps(_old_manifest(VAE_OBJECTS, VAE_LAYOUT)))
+    _, layout = read_layout(tmp_path, VAEObjectsLayout)
+    assert layout.counts[2].models["conv"].latent_dim == 14 and layout.counts[1].runs()["goal"] == "runs/push_1obj_goal"
+    with pytest.raises(ExperimentManifestError, match="not a bc-pour experiment with agents"):
+        read_layout(tmp_path, BCPourLayout)
+    (tmp_path / EXPERIMENT_MANIFEST).write_text(json.dumps(_old_manifest(BC_POUR, None)))
+    with pytest.raises(ExperimentManifestError, match="not a bc-pour experiment with agents"):
+        read_layout(tmp_path, BCPourLayout)
+    (tmp_path / EXPERIMENT_MANIFEST).write_text('{"experiment": "bc-pour"}')
+    with pytest.raises(ExperimentManifestError, match="unreadable"):
+        read_experiment(tmp_path)
+    with pytest.raises(ExperimentManifestError, match="not an experiment folder"):
+        read_experiment(tmp_path / "missing")
+
+
+def test_experiment_dir_resumes_an_old_folder(tmp_path: Path) -> None:
+    old = _old_manifest(BC_POUR, BC_LAYOUT)
+    (tmp_path / EXPERIMENT_MANIFEST).write_text(json.dumps(old, indent=2, sort_keys=True))
+    exp = ExperimentDir(tmp_path, BC_POUR, old["config"])
+    with exp.stage("demos"):
+        pass
+    doc = json.loads((tmp_path / EXPERIMENT_MANIFEST).read_text())
+    assert doc["layout"] == BC_LAYOUT and doc["created_unix"] == 1.5 and doc["stages"]["demos"]["runs"] == 2
+    assert set(doc) == set(old)
+    with pytest.raises(ExperimentDirError, match="another config"):
+        ExperimentDir(tmp_path, BC_POUR, {**old["config"], "agents": 3})
+    with pytest.raises(ExperimentDirError, match="holds experiment 'bc-pour'"):
+        ExperimentDir(tmp_path, VAE_OBJECTS, old["config"])

@@ -1,0 +1,85 @@
+"""viser's private internals the viewer needs (a client's websocket request path) still exist.
+
+If a viser upgrade moves them, these tests fail with the adapter's message naming what
+moved, instead of report links silently no longer opening episodes.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import msgspec.msgpack
+import viser
+import websockets.sync.client
+
+from viewer import viser_adapter
+
+_CAMERA = {
+    "type": "ViewerCameraMessage",
+    "wxyz": [1.0, 0.0, 0.0, 0.0],
+    "position": [1.0, 1.0, 1.0],
+    "fov": 1.0,
+    "near": 0.01,
+    "far": 100.0,
+    "image_height": 480,
+    "image_width": 640,
+    "look_at": [0.0, 0.0, 0.0],
+    "up_direction": [0.0, 0.0, 1.0],
+}
+"""The first message a browser sends (viser's `ViewerCameraMessage`, msgpack-encoded)."""
+
+
+def test_internals_are_where_the_adapter_reads_them() -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        viser_adapter.check_internals(server)
+    except viser_adapter.ViserInternalsChanged as err:
+        raise AssertionError(f"viser internals changed: {err}") from err
+    finally:
+        server.stop()
+
+
+def test_a_clients_request_path_is_read() -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    seen: list[str | None] = []
+    done = threading.Event()
+
+    @server.on_client_connect
+    def _(client: viser.ClientHandle) -> None:
+        try:
+            seen.append(viser_adapter.request_path(server, client))
+        except viser_adapter.ViserInternalsChanged as err:
+            seen.append(f"ERROR {err}")
+        done.set()
+
+    path = "/episode/%2Ftmp%2Frun/3/7"
+    try:
+        url = f"ws://127.0.0.1:{server.get_port()}{path}"
+        with websockets.sync.client.connect(
+            url, subprotocols=[websockets.Subprotocol(f"viser-v{viser.__version__}")]
+        ) as ws:
+            ws.send(msgspec.msgpack.encode(_CAMERA))  # viser counts a client once it has a camera
+            assert done.wait(20), (
+                f"viser {viser.__version__} never reported a websocket client (with a camera "
+                "message) as connected; its wire protocol changed"
+            )
+            time.sleep(0.1)
+    finally:
+        server.stop()
+    assert seen == [path], (
+        f"viser {viser.__version__}: the adapter read {seen!r} for a client connected at "
+        f"{path!r}; viser's internals changed (update viewer/viser_adapter.py)"
+    )
+
+
+def test_a_moved_internal_is_named() -> None:
+    class Moved:
+        pass
+
+    try:
+        viser_adapter.check_internals(Moved())  # type: ignore[arg-type]
+    except viser_adapter.ViserInternalsChanged as err:
+        assert "_websock_server" in str(err) and viser.__version__ in str(err)
+    else:
+        raise AssertionError("a server without `_websock_server` passed the check")

@@ -1,0 +1,98 @@
+"""The viewer's GUI controls (timeline, episode browser, image mode) and their wiring.
+
+`ViewerControls` builds every handle once; `connect` routes their events to the app's
+actions (`ViewerActions`), so the controls know nothing of panes, plots or episodes.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import viser
+
+from viewer.catalog import SORT_KEYS
+from viewer.episode_view import IMAGE_MODES
+
+SPEEDS: tuple[str, ...] = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
+"""Playback speeds, multiples of the episode's control rate."""
+NONE = "(none)"
+"""The compare dropdown's "no second episode" option."""
+
+
+class ViewerActions(Protocol):
+    """What the controls ask the app to do."""
+
+    def set_step(self, step: int) -> None: ...
+    def step_by(self, delta: int) -> None: ...
+    def set_playing(self, playing: bool) -> None: ...
+    def refresh_table(self) -> None: ...
+    def pick(self, key: str) -> None: ...
+    def pick_compare(self, key: str | None) -> None: ...
+    def set_mode(self, mode: str) -> None: ...
+
+
+class ViewerControls:
+    """Every GUI handle of the viewer, in its folders.
+
+    Args:
+        gui: The server's GUI API.
+    """
+
+    def __init__(self, gui: viser.GuiApi) -> None:
+        gui.configure_theme(control_width="large", dark_mode=False)
+        with gui.add_folder("Timeline"):
+            self.slider = gui.add_slider("step", min=0, max=1, step=1, initial_value=0)
+            self.time_text = gui.add_text("time", initial_value="0.00 s", disabled=True)
+            self.play_buttons = gui.add_button_group(
+                "playback", ("◀ step", "play", "pause", "step ▶")
+            )
+            self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1x")
+        with gui.add_folder("Episodes"):
+            self.filter_text = gui.add_text("filter", initial_value="")
+            self.sort = gui.add_dropdown("sort by", SORT_KEYS, initial_value="episode")
+            self.descending = gui.add_checkbox("descending", initial_value=False)
+            self.episode_pick = gui.add_dropdown("episode", ("-",))
+            self.compare_pick = gui.add_dropdown("compare with", (NONE,))
+            self.table = gui.add_markdown("")
+        with gui.add_folder("Images"):
+            self.mode = gui.add_button_group("image", IMAGE_MODES)
+            self.status = gui.add_markdown("")
+        self.cameras_folder = gui.add_folder("Cameras")
+        self.plots_folder = gui.add_folder("Plots")
+
+    @property
+    def speed_factor(self) -> float:
+        """The chosen playback speed as a multiple of the control rate."""
+        return float(self.speed.value.rstrip("x"))
+
+    def connect(self, actions: ViewerActions) -> None:
+        """Routes every control's events to the app."""
+
+        @self.slider.on_update
+        def _(_: viser.GuiEvent) -> None:
+            actions.set_step(int(self.slider.value))
+
+        @self.play_buttons.on_click
+        def _(_: viser.GuiEvent) -> None:
+            value = self.play_buttons.value
+            if value in ("play", "pause"):
+                actions.set_playing(value == "play")
+            else:
+                actions.set_playing(False)
+                actions.step_by(1 if value.startswith("step") else -1)
+
+        for handle in (self.filter_text, self.sort, self.descending):
+            handle.on_update(lambda _: actions.refresh_table())
+
+        @self.episode_pick.on_update
+        def _(_: viser.GuiEvent) -> None:
+            actions.pick(self.episode_pick.value)
+
+        @self.compare_pick.on_update
+        def _(_: viser.GuiEvent) -> None:
+            value = self.compare_pick.value
+            actions.pick_compare(None if value == NONE else value)
+
+        @self.mode.on_click
+        def _(_: viser.GuiEvent) -> None:
+            actions.set_mode(self.mode.value)
