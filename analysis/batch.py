@@ -16,17 +16,15 @@ from pathlib import Path
 from typing import Any
 
 from analysis.episode_eval import EvalOptions, evaluate_episode
-from analysis.errors import AnalysisError, NotARunError, PathNotFoundError
+from analysis.errors import NotARunError, PathNotFoundError
+from analysis.ray_tasks import RayUnavailableError as RayUnavailableError
+from analysis.ray_tasks import ray_map
 from analysis.replay import open_run
 from recorder.run import MANIFEST_NAME
 
 TRAINING_SUFFIX = ".train.mcap"
 ProgressFn = Callable[[int, int], None]
 """Called as `progress(done, total)` after every finished episode."""
-
-
-class RayUnavailableError(AnalysisError):
-    """`--ray` was asked for but Ray is not installed or cannot connect."""
 
 
 @dataclass
@@ -119,37 +117,17 @@ def _evaluate_processes(
 def _evaluate_ray(
     paths: list[str], options: EvalOptions, address: str, progress: ProgressFn | None
 ) -> list[dict[str, Any]]:
-    try:
-        import ray
-    except ImportError as err:
-        raise RayUnavailableError(
-            "--ray needs Ray: pip install 'rolldeck[ray]' (or pip install 'ray[default]')"
-        ) from err
-    started_here = False
-    if not ray.is_initialized():
-        try:
-            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
-        except (ConnectionError, RuntimeError, ValueError) as err:
-            raise RayUnavailableError(f"cannot connect to Ray at {address!r}: {err}") from err
-        started_here = True
-    try:
-        remote = ray.remote(evaluate_episode)
-        refs = [remote.remote(p, options) for p in paths]
-        index = {ref: i for i, ref in enumerate(refs)}
-        results: list[dict[str, Any] | None] = [None] * len(paths)
-        waiting = list(refs)
-        done = 0
-        while waiting:
-            ready, waiting = ray.wait(waiting, num_returns=1)
-            for ref in ready:
-                results[index[ref]] = ray.get(ref)
-                done += 1
-                if progress:
-                    progress(done, len(paths))
-        return [r for r in results if r is not None]
-    finally:
-        if started_here:
-            ray.shutdown()
+    results: list[dict[str, Any] | None] = [None] * len(paths)
+    done = 0
+
+    def landed(k: int, result: dict[str, Any]) -> None:
+        nonlocal done
+        results[k], done = result, done + 1
+        if progress:
+            progress(done, len(paths))
+
+    ray_map(evaluate_episode, [(p, options) for p in paths], address, landed)
+    return [r for r in results if r is not None]
 
 
 def evaluate_paths(

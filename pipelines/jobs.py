@@ -135,31 +135,9 @@ def _ray_episode(config: dict[str, Any], options: dict[str, Any], args: tuple) -
 
 def _run_ray(config: TaskConfig, options: dict[str, Any], args: list[tuple], address: str,
              finished: Callable[[int, rollout.EpisodeResult], None]) -> None:
-    from analysis.batch import RayUnavailableError
+    from analysis.ray_tasks import ray_map
 
-    try:
-        import ray
-    except ImportError as err:
-        raise RayUnavailableError("--ray needs Ray: pip install 'rolldeck[ray]'") from err
-    started_here = False
-    if not ray.is_initialized():
-        try:
-            ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
-                     log_to_driver=False)
-        except (ConnectionError, RuntimeError, ValueError) as err:
-            raise RayUnavailableError(f"cannot connect to Ray at {address!r}: {err}") from err
-        started_here = True
-    try:
-        remote = ray.remote(_ray_episode)
-        refs = {remote.remote(config.as_dict(), options, a): k for k, a in enumerate(args)}
-        waiting = list(refs)
-        while waiting:
-            ready, waiting = ray.wait(waiting, num_returns=1)
-            for ref in ready:
-                finished(refs[ref], ray.get(ref))
-    finally:
-        if started_here:
-            ray.shutdown()
+    ray_map(_ray_episode, [(config.as_dict(), options, a) for a in args], address, finished)
 
 
 def missing_indices(run_dir: pathlib.Path, episodes: int) -> list[int]:
