@@ -9,7 +9,7 @@ and rebuilt only for files whose size or modification time changed.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -19,6 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from analysis.batch import find_runs
+from analysis.errors import AnalysisError
 from analysis.metrics.grouping import object_counts
 from analysis.replay import open_episode, open_run
 from analysis.where import select
@@ -135,15 +136,38 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def run_ls(args: argparse.Namespace) -> int:
-    """Handler of `rolldeck ls`: prints the matching episodes; 0 even when none match."""
-    rows = [r for d in find_runs(args.runs) for r in build_catalog(d, cache=not args.no_cache)]
+class UnknownColumnError(AnalysisError):
+    """`ls --columns` names a column the catalog does not have."""
+
+
+@dataclasses.dataclass(frozen=True)
+class LsOptions:
+    """`rolldeck ls`.
+
+    Attributes:
+        runs: Run folders (or folders holding runs).
+        where: Filter expression (`analysis.where`), e.g. "success and reward < 50".
+        columns: Columns to show (default `DEFAULT_COLUMNS`).
+        json: Print JSON rows.
+        cache: Read and write catalog.parquet.
+    """
+
+    runs: tuple[Path, ...]
+    where: str | None = None
+    columns: tuple[str, ...] | None = None
+    json: bool = False
+    cache: bool = True
+
+
+def run_ls(args: LsOptions) -> int:
+    """`rolldeck ls`: prints the matching episodes; 0 even when none match."""
+    rows = [r for d in find_runs(list(args.runs)) for r in build_catalog(d, cache=args.cache)]
     chosen = select(rows, args.where) if args.where else rows
-    cols = [c.strip() for c in args.columns.split(",")] if args.columns else list(DEFAULT_COLUMNS)
+    cols = list(args.columns) if args.columns else list(DEFAULT_COLUMNS)
     known = {k for r in rows for k in r}
     unknown = [c for c in cols if c not in known]
     if unknown:
-        raise ValueError(f"--columns: unknown column(s) {unknown}; columns are {sorted(known)}")
+        raise UnknownColumnError(f"--columns: unknown column(s) {unknown}; columns are {sorted(known)}")
     if args.json:
         print(json.dumps([{c: r.get(c) for c in cols} for r in chosen], indent=1))
         return 0

@@ -6,7 +6,7 @@ do not pay for them.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -18,20 +18,19 @@ if TYPE_CHECKING:
     from analysis.replay import Episode
 
 
-def register(subparsers: Any) -> None:
-    """Adds `info`, `check`, `report`, `compare`, `regress` and `ls` (each sets `handler(args) -> int`)."""
-    info = subparsers.add_parser(
-        "info", help="topics, counts, duration, size, outcome of an episode or run"
-    )
-    info.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
-    info.add_argument("--json", action="store_true", help="print JSON for machines")
-    info.set_defaults(handler=run_info)
-    check = subparsers.add_parser("check", help="validate an episode or every episode of a run")
-    check.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
-    check.set_defaults(handler=run_check)
-    from analysis import report_commands
+@dataclasses.dataclass(frozen=True)
+class InfoOptions:
+    """`rolldeck info PATH`: an episode .mcap file or a run folder; `json` prints JSON."""
 
-    report_commands.register(subparsers)  # report, compare, regress, ls
+    path: Path
+    json: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckOptions:
+    """`rolldeck check PATH`: an episode .mcap file or a run folder."""
+
+    path: Path
 
 
 def _require(path: Path) -> None:
@@ -97,7 +96,7 @@ def _print_episode(facts: dict[str, Any]) -> None:
         print(f"    {topic:<{width}}  {t['count']:>7}  {t['schema']}")
 
 
-def run_info(args: argparse.Namespace) -> int:
+def run_info(args: InfoOptions) -> int:
     """Prints an episode's or a run's facts; returns the exit code."""
     from analysis.replay import open_episode, open_run
 
@@ -141,7 +140,7 @@ def run_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_check(args: argparse.Namespace) -> int:
+def run_check(args: CheckOptions) -> int:
     """Validates an episode or a run; prints what is wrong; returns 0 (sound) or 1."""
     from analysis.check import check_episode, check_run
 

@@ -9,7 +9,7 @@ episodes (only for per-episode figures; others have no spread and are not judged
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -20,7 +20,7 @@ import numpy as np
 from analysis.aggregate import group_key
 from analysis.errors import AnalysisError, PathNotFoundError
 from analysis.formatting import esc, json_safe
-from analysis.report import compute
+from analysis.report import BatchOptions, compute
 
 Figure = tuple[float, float | None, str]
 """(value, spread, how the spread was obtained: "seeds", "episodes" or "none")."""
@@ -30,7 +30,24 @@ class BadMetricsFileError(AnalysisError):
     """A metrics.json given to compare is unreadable or not rolldeck's."""
 
 
-def load_side(path: Path, args: argparse.Namespace) -> dict[str, Any]:
+@dataclasses.dataclass(frozen=True)
+class CompareOptions:
+    """`rolldeck compare A B`.
+
+    Attributes:
+        a: Run folder, folder of seed runs, or metrics.json.
+        b: The same for the other side.
+        json: Print JSON instead of a table.
+        batch: How recorded sides are evaluated.
+    """
+
+    a: Path
+    b: Path
+    json: bool = False
+    batch: BatchOptions = BatchOptions()
+
+
+def load_side(path: Path, batch: BatchOptions) -> dict[str, Any]:
     """The metrics document of one side (loaded, or computed from recordings)."""
     if not path.exists():
         raise PathNotFoundError(f"{path}: no such file or folder")
@@ -43,7 +60,7 @@ def load_side(path: Path, args: argparse.Namespace) -> dict[str, Any]:
         if not isinstance(doc, dict) or doc.get("format") != "rolldeck.metrics":
             raise BadMetricsFileError(f"{file}: not a rolldeck metrics.json")
         return doc
-    return compute(args, [path])[1]
+    return compute(batch, [path])[1]
 
 
 def _num(x: Any) -> float:
@@ -120,9 +137,9 @@ def compare_docs(a: dict[str, Any], b: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
-def run_compare(args: argparse.Namespace) -> int:
-    """Handler of `rolldeck compare`; returns 0 (the comparison is information, not a test)."""
-    a, b = load_side(args.a, args), load_side(args.b, args)
+def run_compare(args: CompareOptions) -> int:
+    """`rolldeck compare`; returns 0 (the comparison is information, not a test)."""
+    a, b = load_side(args.a, args.batch), load_side(args.b, args.batch)
     rows = compare_docs(a, b)
     if args.json:
         print(json.dumps(json_safe({"a": str(args.a), "b": str(args.b), "rows": rows}), indent=1))

@@ -13,7 +13,6 @@ one-line notice names the differences and the figures are compared within
 
 from __future__ import annotations
 
-import argparse
 import fnmatch
 import json
 import math
@@ -184,8 +183,27 @@ def current_figures(
     return out
 
 
-def run_regress(args: argparse.Namespace) -> int:
-    """Handler of `rolldeck regress`: 0 if every fixture matches its golden file, else 1."""
+@dataclass(frozen=True)
+class RegressOptions:
+    """`rolldeck regress`.
+
+    Attributes:
+        paths: Fixture run folders or folders holding them.
+        update: Write the golden files from the current code instead of comparing.
+        workers: Worker processes (>= 1).
+    """
+
+    paths: tuple[Path, ...] = (Path("recordings"),)
+    update: bool = False
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+
+def run_regress(args: RegressOptions) -> int:
+    """`rolldeck regress`: 0 if every fixture matches its golden file, else 1."""
     run_dirs = find_runs(args.paths)
     computed = current_figures(run_dirs, workers=args.workers)
     failures = 0

@@ -6,7 +6,7 @@ images (base64) and needs no network.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -29,27 +29,80 @@ class NothingToReportError(AnalysisError):
     """No finished, readable episode in the runs given."""
 
 
-def compute(args: argparse.Namespace, paths: list[Path]) -> tuple[list[RunResults], dict[str, Any]]:
-    """Evaluates the runs of `paths` with the shared flags; returns (results, metrics doc).
+SEGMENTATION_MODES: tuple[str, ...] = ("auto", "require", "off")
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchOptions:
+    """How the episodes of runs are evaluated (shared by report and compare).
+
+    Attributes:
+        workers: Worker processes (>= 1).
+        ray: Evaluate on this Ray cluster address instead (e.g. "auto"); None: locally.
+        segmentation: Perception metrics when recorded ("auto"), demanded ("require"), or
+            skipped ("off").
+        tune_thresholds: Tune affordance thresholds on this first fraction of each run's
+            episodes, in (0, 1); None: fixed 0.5.
+        latent_camera: Camera of VAE reconstruction targets for files that do not record it.
+        grouping: Score pour's 12 spheres as one object (False: each its own).
+        progress: Show a progress bar.
+    """
+
+    workers: int = 1
+    ray: str | None = None
+    segmentation: str = "auto"
+    tune_thresholds: float | None = None
+    latent_camera: str | None = None
+    grouping: bool = True
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if self.segmentation not in SEGMENTATION_MODES:
+            raise ValueError(f"segmentation must be one of {SEGMENTATION_MODES}, got {self.segmentation!r}")
+        if self.tune_thresholds is not None and not 0 < self.tune_thresholds < 1:
+            raise ValueError(f"--tune-thresholds must be in (0, 1), got {self.tune_thresholds}")
+
+
+@dataclasses.dataclass(frozen=True)
+class ReportOptions:
+    """`rolldeck report`: what to evaluate and where the report goes.
+
+    Attributes:
+        runs: Run folders (or folders holding runs).
+        out: Output folder for metrics.json and report.html.
+        batch: How episodes are evaluated.
+        worst: Thumbnails per kind of bad frame.
+        training: Training runs (*.train.mcap or folders) whose curves to plot.
+    """
+
+    runs: tuple[Path, ...]
+    out: Path
+    batch: BatchOptions = BatchOptions()
+    worst: int = 8
+    training: tuple[Path, ...] = ()
+
+
+def compute(batch: BatchOptions, paths: list[Path]) -> tuple[list[RunResults], dict[str, Any]]:
+    """Evaluates the runs of `paths`; returns (results, metrics doc).
 
     Raises:
-        MissingPerceptionError: `--segmentation require` and a run has no slot masks.
+        MissingPerceptionError: `segmentation="require"` and a run has no slot masks.
         NothingToReportError: No episode could be evaluated.
     """
-    if args.tune_thresholds is not None and not 0 < args.tune_thresholds < 1:
-        raise ValueError(f"--tune-thresholds must be in (0, 1), got {args.tune_thresholds}")
     run_dirs = find_runs(paths)
     options = EvalOptions(
-        perception=args.segmentation != "off",
-        latent_camera=args.latent_camera,
-        group_kinds=() if getattr(args, "no_grouping", False) else GROUPED_KINDS,
+        perception=batch.segmentation != "off",
+        latent_camera=batch.latent_camera,
+        group_kinds=GROUPED_KINDS if batch.grouping else (),
     )
-    if args.segmentation == "require":
+    if batch.segmentation == "require":
         _require_slots(run_dirs)
     total = sum(len(list(d.glob("*.mcap"))) for d in run_dirs)
-    with _progress(total, enabled=not args.no_progress) as update:
+    with _progress(total, enabled=batch.progress) as update:
         results = evaluate_runs(
-            run_dirs, options, workers=args.workers, ray_address=args.ray, progress=update
+            run_dirs, options, workers=batch.workers, ray_address=batch.ray, progress=update
         )
     for r in results:
         for p, err in r.damaged:
@@ -62,11 +115,11 @@ def compute(args: argparse.Namespace, paths: list[Path]) -> tuple[list[RunResult
         )
     doc = build_metrics(
         results,
-        val_fraction=args.tune_thresholds,
+        val_fraction=batch.tune_thresholds,
         options={
-            "segmentation": args.segmentation,
-            "tune_thresholds": args.tune_thresholds,
-            "latent_camera": args.latent_camera,
+            "segmentation": batch.segmentation,
+            "tune_thresholds": batch.tune_thresholds,
+            "latent_camera": batch.latent_camera,
             "grouped_kinds": list(options.group_kinds),
         },
     )
@@ -137,16 +190,16 @@ def training_logs(paths: list[str]) -> dict[str, list[dict[str, Any]]]:
     return logs
 
 
-def run_report(args: argparse.Namespace) -> int:
-    """Handler of `rolldeck report`."""
+def run_report(options: ReportOptions) -> int:
+    """`rolldeck report`: writes metrics.json and report.html; returns the exit code."""
     from analysis.report_html import render_html
 
-    results, doc = compute(args, args.runs)
-    out: Path = args.out
+    results, doc = compute(options.batch, list(options.runs))
+    out = options.out
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(json_safe(doc), indent=1, allow_nan=False))
-    sources = [r["path"] for r in doc["runs"]] + [str(p) for p in args.training or []]
-    page = render_html(doc, results, worst=args.worst, logs=training_logs(sources))
+    sources = [r["path"] for r in doc["runs"]] + [str(p) for p in options.training]
+    page = render_html(doc, results, worst=options.worst, logs=training_logs(sources))
     (out / "report.html").write_text(page, encoding="utf-8")
     n = len(doc["episodes"])
     skipped = sum(len(r.damaged) + len(r.incomplete) for r in results)

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from pipelines.errors import PipelineError
 from pipelines.models.registry import CheckpointError, file_hash, load_checkpoint
 from pipelines.representations import FamilyEncoder, RepresentationSpec, vector
 from pipelines.sim.task import CHUNK, ActionChunk
@@ -70,7 +71,7 @@ class BCController:
         if self._plan is None or self._k >= min(self.replan, len(self._plan)):
             frame = next((f for f in frames if f.camera == self.camera), None)
             if frame is None and self.spec.family != "proprio":
-                raise ValueError(f"the policy sees camera {self.camera!r}, which the task does not render")
+                raise PipelineError(f"the policy sees camera {self.camera!r}, which the task does not render")
             encoded = self.encoder_model(frame)  # type: ignore[arg-type]
             rep = torch.from_numpy(vector(self.spec, encoded))[None]
             joints = torch.from_numpy(env.physics.joint_pos()[:7].astype(np.float32))[None]

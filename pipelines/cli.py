@@ -1,15 +1,22 @@
-"""The `rolldeck` command line: one entry point, one subcommand per job.
+"""The `rolldeck` command line: one entry point, the flags in `pipelines.cli_parsers`.
 
-Each subcommand lives in the module that owns it and exposes `register(subparsers)`,
-which adds its parser and sets `handler(args) -> int`. Every user-facing failure is one
-line on stderr and a non-zero exit code: 2 for usage errors, 1 for bad data.
+A subcommand runs in two phases: its flags become typed options (a `ValueError` there, e.g.
+from an options dataclass's checks, is a usage error), then its entry point runs with them.
+Failures map to exit codes in one table, `exit_codes()`, each as one line on stderr; an
+exception outside the table is a bug and shows its traceback with exit code 70.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 from collections.abc import Sequence
+
+USAGE_EXIT = 2
+DATA_EXIT = 1
+BUG_EXIT = 70
+"""EX_SOFTWARE: an internal error, not the user's."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -17,58 +24,72 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(2)
+        raise SystemExit(USAGE_EXIT)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Builds the top-level parser with every subcommand registered."""
-    from analysis import commands as analysis_commands
-    from pipelines import annotate as annotate_command
-    from pipelines import record as record_command
-    from pipelines import train as train_command
-    from pipelines.experiments import commands as experiment_commands
+    from pipelines.cli_parsers import add_subcommands
 
-    parser = _Parser(prog="rolldeck", description=__doc__.splitlines()[0])
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    parser = _Parser(prog="rolldeck", description="Record, replay, score and view robot episodes.")
+    subparsers = parser.add_subparsers(dest="command_name", metavar="COMMAND", parser_class=_Parser)
     subparsers.required = True
-    record_command.register(subparsers)
-    train_command.register(subparsers)
-    annotate_command.register(subparsers)
-    experiment_commands.register(subparsers)
-    analysis_commands.register(subparsers)
-    __import__("viewer.commands").commands.register(subparsers)
+    add_subcommands(subparsers)
     return parser
 
 
-def _user_errors() -> tuple[type[BaseException], ...]:
+def exit_codes() -> tuple[tuple[tuple[type[BaseException], ...], int], ...]:
+    """The exit-code table: (exception types, exit code) rows in priority order, the first
+    matching row applies (a function, so that `rolldeck --help` imports no package's errors)."""
     from analysis.errors import AnalysisError
-    from pipelines.sim.errors import SimError
+    from pipelines.errors import PipelineError, UsageError
+    from pipelines.sim.errors import ConfigError, SimError
     from recorder.errors import RecorderError
+    from viewer.errors import EpisodeSelectionError, ViewerError
 
-    return (AnalysisError, SimError, RecorderError, OSError, ValueError)
+    return (
+        ((UsageError, ConfigError, EpisodeSelectionError), USAGE_EXIT),
+        ((AnalysisError, RecorderError, SimError, ViewerError, PipelineError, OSError), DATA_EXIT),
+    )
 
 
-def _usage_errors() -> tuple[type[BaseException], ...]:
-    from pipelines.sim.errors import ConfigError
-
-    return (ConfigError,)
+def _code_for(err: BaseException) -> int | None:
+    for types, code in exit_codes():
+        if isinstance(err, types):
+            return code
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the CLI and returns the process exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
+    name = args.command_name
     try:
-        return int(args.handler(args))
+        options = args.command.build(args)
+    except ValueError as err:
+        code = _code_for(err)
+        sys.stderr.write(f"rolldeck {name}: error: {err}\n")
+        return USAGE_EXIT if code is None else code
+    except Exception as err:  # noqa: BLE001 (mapped by the table, else a bug below)
+        if _code_for(err) is None:
+            raise
+        sys.stderr.write(f"rolldeck {name}: error: {err}\n")
+        return int(_code_for(err) or DATA_EXIT)
+    try:
+        return args.command.run(options)
     except KeyboardInterrupt:
         sys.stderr.write("rolldeck: interrupted\n")
         return 130
-    except _usage_errors() as err:
-        sys.stderr.write(f"rolldeck {args.command}: error: {err}\n")
-        return 2
-    except _user_errors() as err:
-        sys.stderr.write(f"rolldeck {args.command}: error: {err}\n")
-        return 1
+    except BrokenPipeError:
+        return 0  # the reader went away (`rolldeck ls ... | head`): exit quietly
+    except Exception as err:  # noqa: BLE001 (one table; anything else is a bug)
+        code = _code_for(err)
+        if code is None:
+            traceback.print_exc()
+            sys.stderr.write(f"rolldeck {name}: internal error (a bug, not your input): {err!r}\n")
+            return BUG_EXIT
+        sys.stderr.write(f"rolldeck {name}: error: {err}\n")
+        return code
 
 
 if __name__ == "__main__":

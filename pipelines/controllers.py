@@ -13,6 +13,7 @@ import pathlib
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Protocol
 
+from pipelines.errors import UsageError
 from pipelines.sim.task import ActionChunk
 from recorder.records import CameraFrame
 
@@ -69,4 +70,4 @@ def make_controller(policy: str) -> Controller:
         from pipelines.bc_controller import BCController
 
         return BCController(pathlib.Path(path))
-    raise ValueError(f"unknown policy {policy!r} (known: expert, bc:<checkpoint.pt>)")
+    raise UsageError(f"unknown policy {policy!r} (known: expert, bc:<checkpoint.pt>)")

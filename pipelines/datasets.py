@@ -12,6 +12,7 @@ from rich.progress import track
 
 from analysis.metrics.grouping import group_ids, grouping_table
 from analysis.replay import open_episode, open_run
+from pipelines.errors import PipelineError
 
 
 @dataclasses.dataclass
@@ -73,11 +74,11 @@ def load_frames(run_dirs: Sequence[str | pathlib.Path], camera: str, *, every: i
     seen = 0  # frames passed so far over all episodes: `every` counts across them
     paths = [p for run_dir in run_dirs for p in open_run(run_dir).episode_paths]
     if not paths:
-        raise ValueError(f"no finished episodes in {', '.join(map(str, run_dirs))}")
+        raise PipelineError(f"no finished episodes in {', '.join(map(str, run_dirs))}")
     for e, path in enumerate(track(paths, description=f"reading {camera} frames", transient=True)):
         with open_episode(path) as ep:
             if camera not in {c.name for c in ep.info.cameras}:
-                raise ValueError(f"{path}: no {camera!r} camera (has {[c.name for c in ep.info.cameras]})")
+                raise PipelineError(f"{path}: no {camera!r} camera (has {[c.name for c in ep.info.cameras]})")
             table = grouping_table((o.instance_id, o.kind) for o in ep.info.objects)
             affs.append({table.get(o.instance_id, o.instance_id): np.array(o.affordances, np.float32)
                          for o in ep.info.objects})
@@ -89,7 +90,7 @@ def load_frames(run_dirs: Sequence[str | pathlib.Path], camera: str, *, every: i
                     continue  # decode only the frames that are kept
                 frame = ep.frame(camera, step=k)
                 if frame.segmentation is None or frame.depth is None:
-                    raise ValueError(f"{path}: {camera} frames lack depth or segmentation")
+                    raise PipelineError(f"{path}: {camera} frames lack depth or segmentation")
                 rgb.append(frame.rgb)
                 depth.append(frame.depth)
                 seg.append(group_ids(frame.segmentation.astype(np.int64), table))

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from pipelines.errors import UsageError
 from pipelines.models.merge import cluster_slots
 from pipelines.models.registry import file_hash, load_checkpoint
 from recorder.records import AffordancePrediction, CameraFrame, Latent, ModelSource, SlotSet
@@ -64,7 +65,7 @@ class Perception:
     ) -> None:
         unknown = sorted(set(encoders) - set(ENCODERS))
         if unknown:
-            raise ValueError(f"unknown encoder(s) {', '.join(unknown)} (known: {', '.join(ENCODERS)})")
+            raise UsageError(f"unknown encoder(s) {', '.join(unknown)} (known: {', '.join(ENCODERS)})")
         paths = {**DEFAULTS, **(checkpoints or {})}
         self.camera = camera
         self.merge_to = merge_to

@@ -26,6 +26,7 @@ from rich.progress import (
 
 from analysis.batch import worker_context
 from pipelines import rollout
+from pipelines.errors import UsageError
 from pipelines.sim.config import TaskConfig
 from recorder.run import RunWriter, episode_file_name
 
@@ -83,7 +84,7 @@ def run_jobs(
     if not jobs:
         return []
     if extra_sinks and (workers > 1 or ray_address is not None):
-        raise ValueError("live sinks (--rerun) stream from one process; use --workers 1")
+        raise UsageError("live sinks (--rerun) stream from one process; use --workers 1")
     with Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("success {task.fields[success]}"), TimeElapsedColumn(), TextColumn("ETA"),

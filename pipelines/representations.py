@@ -29,6 +29,7 @@ import torch
 from torch.nn import functional as F
 
 from pipelines.encoders import Perception, PerceptionOutput
+from pipelines.errors import UsageError
 from pipelines.models.merge import merge_slots
 from recorder.records import CameraFrame, SlotSet
 
@@ -57,7 +58,7 @@ class RepresentationSpec:
 
     def __post_init__(self) -> None:
         if self.family not in FAMILIES:
-            raise ValueError(f"unknown representation family {self.family!r} (known: {', '.join(FAMILIES)})")
+            raise UsageError(f"unknown representation family {self.family!r} (known: {', '.join(FAMILIES)})")
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -88,7 +89,7 @@ def get_spec(name: str) -> RepresentationSpec:
     try:
         return PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown encoder {name!r} (known: {', '.join(PRESETS)})") from None
+        raise UsageError(f"unknown encoder {name!r} (known: {', '.join(PRESETS)})") from None
 
 
 def slot_vector(slots: SlotSet, merge_to: int, where: bool) -> np.ndarray:
@@ -155,14 +156,14 @@ class FamilyEncoder:
             self.net = _RandomCNN()
         elif family == "backbone":
             if backbone is None:
-                raise ValueError("the backbone encoder needs a weights file (config key `backbone`)")
+                raise UsageError("the backbone encoder needs a weights file (config key `backbone`)")
             from pipelines.models.backbone import load_vit
             from pipelines.models.registry import file_hash
 
             self.net = load_vit(backbone)
             self.hashes = {"backbone": file_hash(backbone)}
         elif family != "proprio":
-            raise ValueError(f"unknown representation family {family!r}")
+            raise UsageError(f"unknown representation family {family!r}")
 
     @property
     def name(self) -> str | None:

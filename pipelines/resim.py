@@ -27,6 +27,7 @@ import numpy as np
 
 from analysis.replay import open_episode
 from pipelines import rollout
+from pipelines.errors import PipelineError
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.env import PandaTaskEnv
 from recorder import provenance as prov
@@ -114,7 +115,7 @@ def resimulate(path: str | Path) -> ResimResult:
     manifest = read_manifest(path.parent)
     with open_episode(path) as ep:
         if ep.info.policy != "expert":
-            raise ValueError(f"{path}: policy {ep.info.policy!r}; only expert episodes re-simulate")
+            raise PipelineError(f"{path}: policy {ep.info.policy!r}; only expert episodes re-simulate")
         recorded_steps = list(ep.steps())
         recorded_reward = float(ep.summary.reward) if ep.summary else float("nan")
         recorded_success = bool(ep.summary.success) if ep.summary else None

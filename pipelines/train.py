@@ -1,85 +1,115 @@
-"""`rolldeck train slots|affordance|vae`: train a perception model from recorded runs."""
+"""`rolldeck train slots|affordance|vae`: train a perception model from recorded runs.
+
+One options dataclass per model (`SlotsTrainOptions`, ...) and one entry point each
+(`train_slots_model`, `train_affordance_head`, `train_vae_model`).
+"""
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import pathlib
-from typing import Any
 
 import numpy as np
 
 from pipelines.datasets import load_frames
+from pipelines.errors import PipelineError
 from pipelines.models.registry import file_hash, load_checkpoint
 from pipelines.models.slot_attention import SlotConfig
 from pipelines.training.common import LoopConfig, console
 
 
-def _common(parser: argparse.ArgumentParser, *, camera: str, epochs: int, batch: int, lr: float) -> None:
-    parser.add_argument("--runs", nargs="+", required=True, type=pathlib.Path, help="recorded run folders")
-    parser.add_argument("--camera", default=camera, help=f"camera whose frames to use (default {camera})")
-    parser.add_argument("--out", required=True, type=pathlib.Path, help="checkpoint to write (.pt)")
-    parser.add_argument("--epochs", type=int, default=epochs)
-    parser.add_argument("--batch-size", type=int, default=batch)
-    parser.add_argument("--lr", type=float, default=lr)
-    parser.add_argument("--warmup", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--val-fraction", type=float, default=0.15, help="episodes held out")
-    parser.add_argument("--every", type=int, default=1, help="use every n-th frame")
-    parser.add_argument("--resume", type=pathlib.Path, default=None, help="continue from this checkpoint")
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class TrainOptions:
+    """What every `rolldeck train MODEL` shares.
+
+    Attributes:
+        runs: Recorded run folders whose frames to train on.
+        out: The checkpoint to write (.pt).
+        camera: Camera whose frames to use.
+        epochs: Training epochs.
+        batch_size: Minibatch size.
+        lr: Peak learning rate (after warm-up).
+        warmup: Warm-up steps.
+        seed: Seed of the split, the initialisation and the batches.
+        val_fraction: Fraction of episodes held out for validation.
+        every: Use every n-th frame.
+        resume: Continue from this checkpoint, or None.
+    """
+
+    runs: tuple[pathlib.Path, ...]
+    out: pathlib.Path
+    camera: str
+    epochs: int
+    batch_size: int
+    lr: float = 1e-3
+    warmup: int = 200
+    seed: int = 0
+    val_fraction: float = 0.15
+    every: int = 1
+    resume: pathlib.Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.every < 1:
+            raise ValueError(f"epochs, batch size and every must be >= 1, got "
+                             f"{self.epochs}, {self.batch_size}, {self.every}")  # fmt: skip
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
 
 
-def register(subparsers: Any) -> None:
-    """Adds `train` and its three models."""
-    parser = subparsers.add_parser("train", help="train a perception model from recorded runs")
-    sub = parser.add_subparsers(dest="model", metavar="MODEL", parser_class=type(parser))
-    sub.required = True
-    slots = sub.add_parser("slots", help="slot-attention autoencoder")
-    _common(slots, camera="close", epochs=30, batch=32, lr=1e-3)
-    slots.add_argument("--resolution", type=int, default=64)
-    slots.add_argument("--num-slots", type=int, default=8)
-    slots.add_argument("--slot-dim", type=int, default=128)
-    slots.add_argument("--mask-supervision", type=float, default=0.5,
-                       help="fraction of frames with the auxiliary mask loss (0 = unsupervised)")
-    slots.add_argument("--mask-weight", type=float, default=2.0, help="weight of the auxiliary mask loss")
-    slots.add_argument("--decoder-channels", type=int, default=32)
-    slots.add_argument("--no-depth", action="store_true", help="reconstruct RGB only")
-    slots.set_defaults(handler=_train_slots)
-    aff = sub.add_parser("affordance", help="affordance head on a trained slot model's slots")
-    _common(aff, camera="close", epochs=20, batch=18, lr=1e-3)
-    aff.add_argument("--slots", required=True, type=pathlib.Path, help="slot model checkpoint")
-    aff.add_argument("--holdout-kinds", nargs="*", default=None,
-                     help="object-based split: these kinds only in validation (default: episode split)")
-    aff.set_defaults(handler=_train_affordance)
-    vae = sub.add_parser("vae", help="study B's MLP VAE (masks) or the conv VAE (RGB)")
-    _common(vae, camera="top", epochs=30, batch=128, lr=1e-3)
-    vae.add_argument("--kind", choices=("mlp", "conv"), default="mlp")
-    vae.add_argument("--resolution", type=int, default=48)
-    vae.add_argument("--objects", type=int, default=1, help="mlp: latent = 7 x objects")
-    vae.add_argument("--latent", type=int, default=32, help="conv: latent size")
-    vae.set_defaults(handler=_train_vae)
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class SlotsTrainOptions(TrainOptions):
+    """`rolldeck train slots`: the slot-attention autoencoder (see `SlotConfig`)."""
+
+    resolution: int = 64
+    num_slots: int = 8
+    slot_dim: int = 128
+    mask_supervision: float = 0.5
+    mask_weight: float = 2.0
+    decoder_channels: int = 32
+    depth: bool = True
 
 
-def _loop(args: argparse.Namespace) -> LoopConfig:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class AffordanceTrainOptions(TrainOptions):
+    """`rolldeck train affordance`: the head on a trained slot model's slots; with
+    `holdout_kinds`, an object-based split (those kinds only in validation)."""
+
+    slots: pathlib.Path
+    holdout_kinds: tuple[str, ...] | None = None
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class VAETrainOptions(TrainOptions):
+    """`rolldeck train vae`: study B's MLP VAE on masks (latent 7 x objects) or the conv VAE
+    on RGB (latent `latent`)."""
+
+    kind: str = "mlp"
+    resolution: int = 48
+    objects: int = 1
+    latent: int = 32
+
+
+def _loop(args: TrainOptions) -> LoopConfig:
     return LoopConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, warmup=args.warmup,
                       seed=args.seed)
 
 
-def _frames(args: argparse.Namespace):  # noqa: ANN202
-    frames = load_frames(args.runs, args.camera, every=args.every)
+def _frames(args: TrainOptions):  # noqa: ANN202
+    frames = load_frames(list(args.runs), args.camera, every=args.every)
     train, val = frames.split_by_episode(args.val_fraction, seed=args.seed)
     if len(val) == 0:
-        raise ValueError("validation needs at least 2 episodes (split by episode)")
+        raise PipelineError("validation needs at least 2 episodes (split by episode)")
     console.print(f"{len(train)} training and {len(val)} validation frames from "
                   f"{len(frames.sources)} episodes ({args.camera})")
     return frames, train, val
 
 
-def _train_slots(args: argparse.Namespace) -> int:
+def train_slots_model(args: SlotsTrainOptions) -> int:
     from pipelines.training.slots import SlotTrainConfig, train_slots
 
     loop = _loop(args)
     model_config = SlotConfig(resolution=args.resolution, num_slots=args.num_slots, slot_dim=args.slot_dim,
-                              decoder_channels=args.decoder_channels, predict_depth=not args.no_depth)
+                              decoder_channels=args.decoder_channels, predict_depth=args.depth)
     recipe = SlotTrainConfig(mask_supervision=args.mask_supervision, mask_weight=args.mask_weight)
     _, train, val = _frames(args)
     history = train_slots(train, val, model_config=model_config, recipe=recipe, loop=loop, out=args.out,
@@ -88,21 +118,21 @@ def _train_slots(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train_affordance(args: argparse.Namespace) -> int:
+def train_affordance_head(args: AffordanceTrainOptions) -> int:
     from pipelines.training.affordance import slot_pairs, train_affordance
 
     slot_model, _ = load_checkpoint(args.slots, expect="slots")
-    frames = load_frames(args.runs, args.camera, every=args.every)
+    frames = load_frames(list(args.runs), args.camera, every=args.every)
     pairs = slot_pairs(slot_model, frames, seed=args.seed)
     if args.holdout_kinds:
-        val_mask = np.isin(pairs.kind, args.holdout_kinds)
+        val_mask = np.isin(pairs.kind, list(args.holdout_kinds))
         val_mask |= (pairs.object_id < 0) & (np.random.default_rng(args.seed).random(len(val_mask)) < 0.2)
     else:
         episodes = np.unique(pairs.episode)
         held = np.random.default_rng(args.seed).permutation(episodes)[: max(1, int(args.val_fraction * len(episodes)))]
         val_mask = np.isin(pairs.episode, held)
     if val_mask.all() or not val_mask.any():
-        raise ValueError("the split leaves no training or no validation pairs")
+        raise PipelineError("the split leaves no training or no validation pairs")
     subset = lambda m: type(pairs)(pairs.slots[m], pairs.targets[m], pairs.object_id[m], pairs.kind[m], pairs.episode[m])  # noqa: E731
     console.print(f"{int((~val_mask).sum())} training and {int(val_mask.sum())} validation slot pairs")
     train_affordance(subset(~val_mask), subset(val_mask), loop=_loop(args), out=args.out,
@@ -111,7 +141,7 @@ def _train_affordance(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train_vae(args: argparse.Namespace) -> int:
+def train_vae_model(args: VAETrainOptions) -> int:
     from pipelines.training.vae import train_vae
 
     _, train, val = _frames(args)

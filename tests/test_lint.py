@@ -44,3 +44,14 @@ def test_modules_stay_small() -> None:
                 continue
             lines = len(path.read_text().splitlines())
             assert lines <= 600, f"{path.relative_to(ROOT)} has {lines} lines (limit 600)"
+
+
+def test_only_the_cli_speaks_argparse() -> None:
+    """Library entry points take typed options; argparse lives in the CLI (and scripts)."""
+    allowed = {"pipelines/cli.py", "pipelines/cli_parsers.py", "pipelines/demo.py"}
+    speaking = set()
+    for package in ("recorder", "analysis", "viewer", "pipelines"):
+        for path in (ROOT / package).rglob("*.py"):
+            if "argparse" in path.read_text():
+                speaking.add(str(path.relative_to(ROOT)))
+    assert speaking == allowed

@@ -16,7 +16,6 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures as futures
 import dataclasses
 import pathlib
@@ -27,7 +26,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from analysis.batch import worker_context
 from analysis.studies.manifest import BC_POUR, BCPourLayout
 from pipelines.encoders import DEFAULTS
-from pipelines.experiments.common import ExperimentDir, add_common_flags, console, load_config
+from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
 from pipelines.jobs import EpisodeJob, missing_indices, record_run, run_jobs
 from pipelines.representations import get_spec
 from pipelines.sim.config import TaskConfig, default_config
@@ -102,14 +101,6 @@ class BCPourConfig:
 QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6",),
                          "episode_seconds": 9.0}
 """The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
-
-
-def register(subparsers: Any) -> None:
-    """Adds `experiment bc-pour`."""
-    parser = subparsers.add_parser(BC_POUR, help="study A: BC policies on slot and baseline encoders (pour)")
-    add_common_flags(parser)
-    parser.add_argument("--backbone", default=None, help="local ViT weights file: adds the backbone encoder")
-    parser.set_defaults(handler=run)
 
 
 def _agent_path(root: pathlib.Path, encoder: str, seed: int) -> pathlib.Path:
@@ -190,13 +181,11 @@ def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], work
              description="evaluate agents", log_episodes=False)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: ExperimentOptions) -> int:
     """Runs (or resumes) the experiment; returns the exit code."""
     preset = dict(QUICK) if args.quick else {}
     cfg: BCPourConfig = load_config(BCPourConfig, preset, args.config, {"backbone": args.backbone})
-    if args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": "quick" if args.quick else "full"})
+    exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": args.preset})
     demos_dir, pairs = exp.path / "demos", exp.path / "demos" / "pairs.npz"
     with exp.stage("demos"):
         options = {"encoders": ["slots", "vae"], "encoder_camera": cfg.camera, "checkpoints": {}}

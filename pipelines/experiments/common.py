@@ -9,7 +9,6 @@ different config in an existing folder is refused.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import json
@@ -28,13 +27,14 @@ from analysis.studies.manifest import (
     StageTime,
     read_experiment,
 )
+from pipelines.errors import PipelineError, UsageError
 from recorder.provenance import provenance
 from recorder.run import code_version
 
 console = Console(stderr=True)
 
 
-class ExperimentDirError(ValueError):
+class ExperimentDirError(PipelineError):
     """The folder holds another experiment, or a different config of this one."""
 
 
@@ -43,23 +43,27 @@ def load_config(cls: type, preset: dict[str, Any], path: pathlib.Path | None,
     """A config dataclass from a preset, a JSON file's keys on top, then flag overrides.
 
     Raises:
-        ValueError: Unreadable file or an unknown key (one line, naming the key).
+        UsageError: Unreadable file, an unknown key (one line, naming the key) or a value
+            the config refuses.
     """
     values = dict(preset)
     if path is not None:
         try:
             loaded = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as err:
-            raise ValueError(f"{path}: unreadable config ({err})") from None
+            raise UsageError(f"{path}: unreadable config ({err})") from None
         if not isinstance(loaded, dict):
-            raise ValueError(f"{path}: a config file holds one JSON object")
+            raise UsageError(f"{path}: a config file holds one JSON object")
         values.update(loaded)
     values.update({k: v for k, v in overrides.items() if v is not None})
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - known)
     if unknown:
-        raise ValueError(f"unknown config key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
-    return cls(**values)
+        raise UsageError(f"unknown config key(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as err:
+        raise UsageError(f"bad config: {err}") from err
 
 
 class ExperimentDir:
@@ -120,11 +124,33 @@ class ExperimentDir:
         os.replace(tmp, self.manifest_path)
 
 
-def add_common_flags(parser: argparse.ArgumentParser) -> None:
-    """--out, --config, --quick, --workers, --ray: the flags every experiment takes."""
-    parser.add_argument("--out", required=True, type=pathlib.Path, help="experiment folder (rerun to resume)")
-    parser.add_argument("--config", type=pathlib.Path, default=None, help="JSON file overriding the preset's keys")
-    parser.add_argument("--quick", action="store_true", help="the small preset (minutes on 2 cores): tests and demo")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes for rollouts")
-    parser.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                        help="run rollouts on Ray (local, auto, ray://host:10001)")
+@dataclasses.dataclass(frozen=True)
+class ExperimentOptions:
+    """`rolldeck experiment NAME`: the options every study takes.
+
+    Attributes:
+        out: Experiment folder (run again to resume).
+        config: JSON file overriding keys of the preset's config, or None.
+        quick: The small preset (minutes on 2 cores): tests and the demo.
+        workers: Worker processes for rollouts (>= 1).
+        ray: Run rollouts on Ray at this address ("local", "auto", "ray://host:10001").
+        backbone: bc-pour: a local ViT weights file, adding the backbone encoder.
+    """
+
+    out: pathlib.Path
+    config: pathlib.Path | None = None
+    quick: bool = False
+    workers: int = 2
+    ray: str | None = None
+    backbone: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+
+    @property
+    def preset(self) -> str:
+        """"quick" or "full"."""
+        return "quick" if self.quick else "full"
+
+

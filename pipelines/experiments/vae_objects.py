@@ -22,7 +22,6 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures as futures
 import dataclasses
 import json
@@ -39,7 +38,8 @@ from analysis.batch import worker_context
 from analysis.replay import open_episode, open_run
 from analysis.studies.manifest import VAE_OBJECTS, VAEModel, VAEObjectsLayout
 from pipelines.datasets import FrameSet
-from pipelines.experiments.common import ExperimentDir, add_common_flags, console, load_config
+from pipelines.errors import PipelineError, UsageError
+from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
 from pipelines.experiments.goal_episodes import record_goals
 from pipelines.jobs import record_run
 from pipelines.models.registry import file_hash, load_checkpoint, read_checkpoint
@@ -138,13 +138,6 @@ QUICK: dict[str, Any] = {"episodes": 4, "resolution": 48, "epochs": 20, "conv_ep
 """The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
 
 
-def register(subparsers: Any) -> None:
-    """Adds `experiment vae-objects`."""
-    parser = subparsers.add_parser(VAE_OBJECTS, help="study B: VAEs on push scenes with 1, 2, 3 objects")
-    add_common_flags(parser)
-    parser.set_defaults(handler=run)
-
-
 # -- the frames each model sees --------------------------------------------------------------
 
 
@@ -171,7 +164,7 @@ def draw_frames(root: pathlib.Path, cfg: VAEObjectsConfig, lay: VAEObjectsLayout
     for n in counts:
         per_episode = _candidates(root / lay.counts[n].push, cfg.every)
         if len(per_episode) != cfg.episodes:
-            raise ValueError(f"{lay.counts[n].push}: {len(per_episode)} episodes, expected {cfg.episodes}")
+            raise PipelineError(f"{lay.counts[n].push}: {len(per_episode)} episodes, expected {cfg.episodes}")
         pools[n] = {split: [f for e, frames in enumerate(per_episode) if (e in val_eps) == (split == "val")
                             for f in frames] for split in ("train", "val")}
     size = {s: min(len(p[s]) for p in pools.values()) for s in ("train", "val")}
@@ -296,7 +289,7 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str,
     if (out / MANIFEST_NAME).is_file():
         old = read_manifest(out).get("checkpoints", {})
         if old and old != hashes:
-            raise ValueError(f"{out}: annotated by other checkpoints; delete the folder to annotate again")
+            raise PipelineError(f"{out}: annotated by other checkpoints; delete the folder to annotate again")
     src = open_run(source)
     writer = RunWriter(out, {"annotated_from": str(source), "experiment": VAE_OBJECTS,
                              "latents": sorted(hashes), "source_config": (src.manifest or {}).get("config")},
@@ -310,7 +303,7 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str,
             frames = [f for _, f in ep.iter_frames(CAMERA)]
             steps = list(ep.steps())
             if len(frames) != len(steps):
-                raise ValueError(f"{path}: {len(frames)} {CAMERA} frames for {len(steps)} steps")
+                raise PipelineError(f"{path}: {len(frames)} {CAMERA} frames for {len(steps)} steps")
             latents = _latents(models, _frameset(frames, [0] * len(frames), list(range(len(frames))),
                                                  [str(path)]), resolution, hashes)
             info = dataclasses.replace(ep.info, encoder="+".join(name for name, _ in models.values()))
@@ -335,13 +328,13 @@ def _annotate_one(task: tuple[str, str, dict[str, tuple[str, str]], int, bool]) 
     return pathlib.Path(out).name
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: ExperimentOptions) -> int:
     """Runs (or resumes) the experiment; returns the exit code."""
+    if args.backbone is not None:
+        raise UsageError("--backbone is a bc-pour option")
     preset = dict(QUICK) if args.quick else {}
     cfg: VAEObjectsConfig = load_config(VAEObjectsConfig, preset, args.config, {})
-    if args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    exp = ExperimentDir(args.out, VAE_OBJECTS, {**dataclasses.asdict(cfg), "preset": "quick" if args.quick else "full"})
+    exp = ExperimentDir(args.out, VAE_OBJECTS, {**dataclasses.asdict(cfg), "preset": args.preset})
     root, lay = exp.path, cfg.layout()
     with exp.stage("record"):
         for n in cfg.object_counts:

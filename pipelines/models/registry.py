@@ -16,6 +16,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from pipelines.errors import PipelineError
 from pipelines.models.affordance import AffordanceConfig, AffordanceHead
 from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
@@ -34,7 +35,7 @@ MODELS: dict[str, tuple[type[nn.Module], type[Any]]] = {
 """Model name -> (module class, config dataclass)."""
 
 
-class CheckpointError(ValueError):
+class CheckpointError(PipelineError, ValueError):
     """A checkpoint file is missing, not a checkpoint, or of another model or shape."""
 
 

@@ -121,18 +121,11 @@ def test_bad_input_gets_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFix
 def test_compare_flags_differences_beyond_the_spread(perception_run: Path, tmp_path: Path) -> None:
     noisy = make_perception_run(tmp_path / "noisy", noise=0.4)
     from analysis.compare import compare_docs, side_figures  # noqa: PLC0415
-    from analysis.report import compute  # noqa: PLC0415
+    from analysis.report import BatchOptions, compute  # noqa: PLC0415
 
-    class Args:
-        tune_thresholds = None
-        segmentation = "auto"
-        latent_camera = None
-        no_progress = True
-        workers = 1
-        ray = None
-
-    a = compute(Args(), [perception_run])[1]
-    b = compute(Args(), [noisy])[1]
+    batch = BatchOptions(progress=False)  # library code takes typed options, not argparse
+    a = compute(batch, [perception_run])[1]
+    b = compute(batch, [noisy])[1]
     rows = {r["figure"]: r for r in compare_docs(a, b)}
     assert rows["segmentation/object_fg_ari"]["diff"] < -0.1
     assert rows["mean_reward"]["diff"] == pytest.approx(0.0)

@@ -153,4 +153,4 @@ def test_record_also_saves_rerun_files(tmp_path: Path) -> None:
     assert verify.returncode == 0, verify.stderr
     bad = _rolldeck("record", "--task", "pour", "--out", str(tmp_path / "x"), *CHEAP,
                     "--rerun", "spawn", "--workers", "2")
-    assert bad.returncode == 1 and "--workers 1" in bad.stderr
+    assert bad.returncode == 2 and "--workers 1" in bad.stderr

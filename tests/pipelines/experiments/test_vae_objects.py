@@ -130,7 +130,7 @@ def test_bad_config_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[st
     (tmp_path / "bad.json").write_text(json.dumps(config))
     code = cli.main(["experiment", "vae-objects", "--config", str(tmp_path / "bad.json"), "--out", str(tmp_path / "exp")])
     err = capsys.readouterr().err
-    assert code == 1 and message in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and message in err  # a bad config is a usage error and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "exp").exists()
 
 

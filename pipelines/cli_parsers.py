@@ -1,0 +1,279 @@
+"""Every flag of the `rolldeck` CLI, and how each subcommand's flags become its options.
+
+The one place argparse appears. Each subcommand's parser sets `command=Command(...)`: a
+builder turning the parsed flags into the library's typed options (a dataclass defined
+beside its entry point, e.g. `analysis.report.ReportOptions`) and the entry point that
+runs them. Entry points are imported only when their command runs, so `rolldeck --help`
+and unrelated subcommands never import torch, matplotlib, viser or rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from analysis.studies.manifest import BC_POUR, VAE_OBJECTS
+from pipelines.encoders import ENCODERS
+from pipelines.sim.config import CAMERA_NAMES, MESH_MODES, TASK_NAMES
+
+Builder = Callable[[argparse.Namespace], Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class Command:
+    """A subcommand: how to build its options, and its entry point "module:function"."""
+
+    build: Builder
+    entry: str
+
+    def run(self, options: Any) -> int:
+        """Imports the entry point and runs it with the options; returns the exit code."""
+        module, name = self.entry.split(":")
+        return int(getattr(importlib.import_module(module), name)(options))
+
+
+def _cls(path: str) -> Any:
+    """The options class "module:Name", imported when a command runs (not for --help)."""
+    module, name = path.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _fields(cls: type, ns: argparse.Namespace, **extra: Any) -> Any:
+    """`cls` from the flags whose names are its fields (tuples for lists), plus `extra`."""
+    values = {}
+    for f in dataclasses.fields(cls):
+        if f.name in extra or not hasattr(ns, f.name):
+            continue
+        value = getattr(ns, f.name)
+        values[f.name] = tuple(value) if isinstance(value, list) else value
+    return cls(**values, **extra)
+
+
+# -- record, annotate, train, experiment -----------------------------------------------------
+
+
+def _encoder_flags(p: argparse.ArgumentParser, *, required: bool = False) -> None:
+    p.add_argument("--encoder", action="append", choices=ENCODERS, required=required,
+                   help="run a perception model on every frame and record its outputs (repeatable): "
+                   "slots (slot masks + affordances), vae (conv VAE latents)")  # fmt: skip
+    p.add_argument("--encoder-camera", choices=CAMERA_NAMES, default="close",
+                   help="camera the encoders see (added to the cameras if missing)")  # fmt: skip
+    p.add_argument("--checkpoint", action="append", default=[], metavar="MODEL=PATH",
+                   help="use this checkpoint instead of the shipped one (slots, affordance, conv_vae)")  # fmt: skip
+
+
+def _encoders(ns: argparse.Namespace) -> Any:
+    return _cls("pipelines.record:EncoderOptions").from_flags(ns.encoder, ns.encoder_camera, ns.checkpoint)
+
+
+def _build_record(ns: argparse.Namespace) -> Any:
+    options = _fields(_cls("pipelines.record:RecordOptions"), ns, cameras=tuple(ns.camera) if ns.camera else None,
+                      encoders=_encoders(ns))  # fmt: skip
+    options.task_config()  # a bad task config is a usage error: refuse before anything runs
+    return options
+
+
+def _add_record(sub: Any) -> None:
+    p = sub.add_parser("record", help="roll out a policy and record episodes to MCAP")
+    p.add_argument("--task", required=True, choices=TASK_NAMES)
+    p.add_argument("--episodes", type=_positive, default=1, help="number of episodes")
+    p.add_argument("--policy", default="expert",
+                   help="expert (default) or bc:<checkpoint.pt>, a trained behaviour-cloning policy")  # fmt: skip
+    p.add_argument("--out", required=True, type=Path, help="run folder to create")
+    p.add_argument("--seed", type=int, default=0, help="seed of episode 0; episode i uses seed+i")
+    p.add_argument("--workers", type=_positive, default=1, help="parallel worker processes")
+    p.add_argument("--camera", action="append", choices=CAMERA_NAMES,
+                   help="camera to record (repeat for several; default: front and top)")  # fmt: skip
+    p.add_argument("--resolution", type=int, default=None, help="image side in pixels (default 96)")
+    p.add_argument("--mesh", choices=MESH_MODES, default=None,
+                   help="meshes the cameras render (collision: ~5x cheaper)")  # fmt: skip
+    p.add_argument("--objects", type=int, default=None, help="push: number of objects (1-3)")
+    p.add_argument("--seconds", type=float, default=None, help="simulated episode length")
+    p.add_argument("--image-format", choices=("png", "jpeg"), default="jpeg",
+                   help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)")  # fmt: skip
+    _encoder_flags(p)
+    p.add_argument("--rerun", choices=("spawn", "connect", "save"), default=None,
+                   help="also stream to Rerun: spawn a viewer, connect to one, or save "
+                   "episode_XXXX.rrd beside each episode")  # fmt: skip
+    p.add_argument("--rerun-target", default=None,
+                   help="connect: the viewer's URL; save: the .rrd path (one episode)")  # fmt: skip
+    p.add_argument("--overwrite", action="store_true",
+                   help="add to an existing run folder (finished episodes are never overwritten)")  # fmt: skip
+    p.set_defaults(command=Command(_build_record, "pipelines.record:record"))
+
+
+def _add_annotate(sub: Any) -> None:
+    p = sub.add_parser("annotate", help="write a copy of a run with model outputs added")
+    p.add_argument("run", type=Path, help="the recorded run folder (left unchanged)")
+    p.add_argument("--out", required=True, type=Path, help="new run folder")
+    _encoder_flags(p, required=True)
+    p.set_defaults(command=Command(lambda ns: _cls("pipelines.annotate:AnnotateOptions")(ns.run, ns.out, _encoders(ns)),
+                                   "pipelines.annotate:run"))  # fmt: skip
+
+
+def _train_flags(p: argparse.ArgumentParser, *, camera: str, epochs: int, batch: int) -> None:
+    p.add_argument("--runs", nargs="+", required=True, type=Path, help="recorded run folders")
+    p.add_argument("--camera", default=camera, help=f"camera whose frames to use (default {camera})")
+    p.add_argument("--out", required=True, type=Path, help="checkpoint to write (.pt)")
+    p.add_argument("--epochs", type=int, default=epochs)
+    p.add_argument("--batch-size", type=int, default=batch)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--warmup", type=int, default=200)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--val-fraction", type=float, default=0.15, help="episodes held out")
+    p.add_argument("--every", type=int, default=1, help="use every n-th frame")
+    p.add_argument("--resume", type=Path, default=None, help="continue from this checkpoint")
+
+
+def _add_train(sub: Any) -> None:
+    parser = sub.add_parser("train", help="train a perception model from recorded runs")
+    models = parser.add_subparsers(dest="model", metavar="MODEL", parser_class=type(parser))
+    models.required = True
+    p = models.add_parser("slots", help="slot-attention autoencoder")
+    _train_flags(p, camera="close", epochs=30, batch=32)
+    p.add_argument("--resolution", type=int, default=64)
+    p.add_argument("--num-slots", type=int, default=8)
+    p.add_argument("--slot-dim", type=int, default=128)
+    p.add_argument("--mask-supervision", type=float, default=0.5,
+                   help="fraction of frames with the auxiliary mask loss (0 = unsupervised)")  # fmt: skip
+    p.add_argument("--mask-weight", type=float, default=2.0, help="weight of the auxiliary mask loss")
+    p.add_argument("--decoder-channels", type=int, default=32)
+    p.add_argument("--no-depth", action="store_true", help="reconstruct RGB only")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("pipelines.train:SlotsTrainOptions"), ns, depth=not ns.no_depth),
+                                   "pipelines.train:train_slots_model"))  # fmt: skip
+    p = models.add_parser("affordance", help="affordance head on a trained slot model's slots")
+    _train_flags(p, camera="close", epochs=20, batch=18)
+    p.add_argument("--slots", required=True, type=Path, help="slot model checkpoint")
+    p.add_argument("--holdout-kinds", nargs="*", default=None,
+                   help="object-based split: these kinds only in validation (default: episode split)")  # fmt: skip
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("pipelines.train:AffordanceTrainOptions"), ns),
+                                   "pipelines.train:train_affordance_head"))  # fmt: skip
+    p = models.add_parser("vae", help="study B's MLP VAE (masks) or the conv VAE (RGB)")
+    _train_flags(p, camera="top", epochs=30, batch=128)
+    p.add_argument("--kind", choices=("mlp", "conv"), default="mlp")
+    p.add_argument("--resolution", type=int, default=48)
+    p.add_argument("--objects", type=int, default=1, help="mlp: latent = 7 x objects")
+    p.add_argument("--latent", type=int, default=32, help="conv: latent size")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("pipelines.train:VAETrainOptions"), ns),
+                                   "pipelines.train:train_vae_model"))  # fmt: skip
+
+
+def _add_experiment(sub: Any) -> None:
+    parser = sub.add_parser("experiment", help="run a study end to end (record, train, evaluate, report)")
+    studies = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT", parser_class=type(parser))
+    studies.required = True
+    for name, module, text in (
+        (BC_POUR, "bc_pour", "study A: BC policies on slot and baseline encoders (pour)"),
+        (VAE_OBJECTS, "vae_objects", "study B: VAEs on push scenes with 1, 2, 3 objects"),
+    ):
+        p = studies.add_parser(name, help=text)
+        p.add_argument("--out", required=True, type=Path, help="experiment folder (rerun to resume)")
+        p.add_argument("--config", type=Path, default=None, help="JSON file overriding the preset's keys")
+        p.add_argument("--quick", action="store_true", help="the small preset (minutes on 2 cores): tests and demo")
+        p.add_argument("--workers", type=int, default=2, help="worker processes for rollouts")
+        p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                       help="run rollouts on Ray (local, auto, ray://host:10001)")  # fmt: skip
+        if name == BC_POUR:
+            p.add_argument("--backbone", default=None, help="local ViT weights file: adds the backbone encoder")
+        p.set_defaults(command=Command(lambda ns: _fields(_cls("pipelines.experiments.common:ExperimentOptions"), ns),
+                                       f"pipelines.experiments.{module}:run"))  # fmt: skip
+
+
+# -- info, check, report, compare, regress, ls, view, export-rrd -----------------------------
+
+
+def _batch_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=_positive, default=1, help="worker processes (default 1)")
+    p.add_argument("--ray", metavar="ADDRESS", default=None,
+                   help="evaluate on a Ray cluster (e.g. auto, ray://host:10001); needs rolldeck[ray]")  # fmt: skip
+    p.add_argument("--segmentation", choices=("auto", "require", "off"), default="auto",
+                   help="perception metrics when recorded (auto), demand slot masks (require), or skip (off)")  # fmt: skip
+    p.add_argument("--tune-thresholds", type=float, metavar="VAL_FRACTION", default=None,
+                   help="tune affordance thresholds on the first VAL_FRACTION of each run's episodes")  # fmt: skip
+    p.add_argument("--latent-camera", default=None,
+                   help="camera of VAE reconstruction targets (files that do not record it)")  # fmt: skip
+    p.add_argument("--no-grouping", action="store_true",
+                   help="score every sphere as its own object (default: the spheres are one)")  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _batch(ns: argparse.Namespace) -> Any:
+    return _fields(_cls("analysis.report:BatchOptions"), ns, grouping=not ns.no_grouping, progress=not ns.no_progress)
+
+
+def _add_analysis(sub: Any) -> None:
+    p = sub.add_parser("info", help="topics, counts, duration, size, outcome of an episode or run")
+    p.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
+    p.add_argument("--json", action="store_true", help="print JSON for machines")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.commands:InfoOptions"), ns), "analysis.commands:run_info"))
+    p = sub.add_parser("check", help="validate an episode or every episode of a run")
+    p.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.commands:CheckOptions"), ns), "analysis.commands:run_check"))
+
+    p = sub.add_parser("report", help="metrics.json + self-contained report.html of runs")
+    p.add_argument("runs", nargs="+", type=Path, help="run folders (or folders holding runs)")
+    p.add_argument("-o", "--out", type=Path, required=True, help="output folder")
+    _batch_flags(p)
+    p.add_argument("--worst", type=int, default=8, help="thumbnails per kind of bad frame")
+    p.add_argument("--training", nargs="*", type=Path, default=[], metavar="TRAIN_MCAP",
+                   help="training runs (*.train.mcap or folders) whose curves to plot")  # fmt: skip
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.report:ReportOptions"), ns, batch=_batch(ns)),
+                                   "analysis.report:run_report"))  # fmt: skip
+    p = sub.add_parser("compare", help="two runs (or groups of seed runs) side by side")
+    p.add_argument("a", type=Path, help="run folder, folder of seed runs, or metrics.json")
+    p.add_argument("b", type=Path, help="the same for the other side")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    _batch_flags(p)
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.compare:CompareOptions"), ns, batch=_batch(ns)),
+                                   "analysis.compare:run_compare"))  # fmt: skip
+    p = sub.add_parser("regress", help="recompute fixture metrics, compare with golden files")
+    p.add_argument("paths", nargs="*", type=Path, default=[Path("recordings")],
+                   help="fixture run folders or folders holding them (default recordings/)")  # fmt: skip
+    p.add_argument("--update", action="store_true", help="write golden files from the current code")
+    p.add_argument("--workers", type=_positive, default=1, help="worker processes")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.regress:RegressOptions"), ns), "analysis.regress:run_regress"))
+    p = sub.add_parser("ls", help="list and filter episodes (catalog from MCAP summaries)")
+    p.add_argument("runs", nargs="+", type=Path, help="run folders (or folders holding runs)")
+    p.add_argument("--where", default=None, help='filter, e.g. "success and reward < 50"')
+    p.add_argument("--columns", default=None, help="comma-separated columns to show")
+    p.add_argument("--json", action="store_true", help="print JSON rows")
+    p.add_argument("--no-cache", action="store_true", help="neither read nor write catalog.parquet")
+    columns = lambda ns: tuple(c.strip() for c in ns.columns.split(",")) if ns.columns else None  # noqa: E731
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.catalog:LsOptions"), ns, columns=columns(ns), cache=not ns.no_cache),
+                                   "analysis.catalog:run_ls"))  # fmt: skip
+
+
+def _add_viewer(sub: Any) -> None:
+    p = sub.add_parser("view", help="browse runs in a viser web viewer")
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run folders to serve")
+    p.add_argument("--episode", help="episode to open: index, file name, or RUN/episode_XXXX")
+    p.add_argument("--time", type=float, dest="time_s", metavar="T", help="jump to simulation time T (seconds)")
+    p.add_argument("--step", type=int, help="jump to a step (instead of --time)")
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("viewer.commands:ViewOptions"), ns), "viewer.commands:run_view"))
+    p = sub.add_parser("export-rrd", help="replay a recording into a Rerun .rrd file")
+    p.add_argument("path", type=Path, metavar="RUN_DIR_OR_EPISODE")
+    p.add_argument("-o", "--output", type=Path, required=True, help="the .rrd file to write")
+    p.add_argument("--episode", help="with a run folder: which episode (default: all)")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("viewer.commands:ExportOptions"), ns), "viewer.commands:run_export"))
+
+
+def add_subcommands(subparsers: Any) -> None:
+    """Adds every subcommand to the top-level parser's subparsers."""
+    for add in (_add_record, _add_train, _add_annotate, _add_experiment, _add_analysis, _add_viewer):
+        add(subparsers)
