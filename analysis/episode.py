@@ -249,20 +249,24 @@ class Episode:
 
     def _frame_at(self, camera: str, k: int) -> CameraFrame:
         t, rgb = self._message(schema.camera_topic(camera, schema.RGB), k)
-        images: dict[str, np.ndarray | None] = {}
-        for stream in (schema.DEPTH, schema.SEGMENTATION):
-            topic = schema.camera_topic(camera, stream)
-            idx = self._mcap.channel_index(topic)
-            j = int(np.searchsorted(idx.times, t))
-            images[stream] = None
-            if j < len(idx.times) and idx.times[j] == t:
-                images[stream] = self._message(topic, j)[1]
-        return CameraFrame(
-            camera=camera,
-            rgb=rgb,
-            depth=images[schema.DEPTH],
-            segmentation=images[schema.SEGMENTATION],
-        )
+        depth, seg = (self._stream_at(camera, s, t) for s in (schema.DEPTH, schema.SEGMENTATION))
+        return CameraFrame(camera=camera, rgb=rgb, depth=depth, segmentation=seg)
+
+    def _stream_at(self, camera: str, stream: str, t: int) -> np.ndarray | None:
+        topic = schema.camera_topic(camera, stream)
+        idx = self._mcap.channel_index(topic)
+        j = int(np.searchsorted(idx.times, t))
+        return self._message(topic, j)[1] if j < len(idx.times) and idx.times[j] == t else None
+
+    def segmentation(
+        self, camera: str, *, step: int | None = None, time_ns: int | None = None
+    ) -> np.ndarray | None:
+        """The true segmentation of the frame `frame()` would return, decoding nothing else
+        (None if not rendered). Raises as `frame`."""
+        self._camera(camera)
+        idx = self._mcap.channel_index(schema.camera_topic(camera, schema.RGB))
+        t = int(idx.times[self._nearest(idx, step=step, time_ns=time_ns)])
+        return self._stream_at(camera, schema.SEGMENTATION, t)
 
     def iter_frames(self, camera: str) -> Iterator[tuple[int, CameraFrame]]:
         """Yields (sim_time_ns, frame) for every frame of a camera, in time order."""

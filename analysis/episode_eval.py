@@ -158,7 +158,7 @@ def _true_ids(ep: Episode, camera: str, t: int, tolerance_ns: int) -> np.ndarray
     nearest = int(idx_times[np.argmin(np.abs(idx_times - t))])
     if abs(nearest - t) > tolerance_ns:
         return None
-    return ep.frame(camera, time_ns=t).segmentation
+    return ep.segmentation(camera, time_ns=t)
 
 
 def _segmentation(
@@ -344,21 +344,20 @@ def _reconstruction_target(
     (H, W) or (H, W, 1) reconstructions are scored against the object mask and (H, W, 3)
     ones against the RGB frame, both at the camera's own size.
     """
-    try:
-        frame = ep.frame(camera, time_ns=t)
-    except AnalysisError:
-        return None
     shape = recon.shape
     kind = source.input if source is not None else ("rgb" if len(shape) == 3 and shape[2] == 3 else "object_mask")
     size = (source.input_width, source.input_height) if source is not None else None
-    if kind == "rgb":
-        rgb = frame.rgb
+    try:  # decode only the image the target is made of
+        seg = ep.segmentation(camera, time_ns=t) if kind != "rgb" else None
+        rgb = ep.frame(camera, time_ns=t).rgb if kind == "rgb" else None
+    except AnalysisError:
+        return None
+    if rgb is not None:
         if size is not None and (rgb.shape[1], rgb.shape[0]) != size:
             rgb = np.asarray(Image.fromarray(rgb).resize(size, Image.Resampling.BILINEAR))
         return rgb.astype(np.float64) / 255.0 if rgb.shape == shape else None
-    if frame.segmentation is None:
+    if seg is None:
         return None
-    seg = frame.segmentation
     if size is not None and (seg.shape[1], seg.shape[0]) != size:
         seg = np.asarray(Image.fromarray(seg.astype(np.int32)).resize(size, Image.Resampling.NEAREST))
     mask = (seg >= OBJECT_MIN_ID).astype(np.float64)

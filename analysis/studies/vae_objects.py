@@ -106,9 +106,9 @@ def episode_curves(root: Path, entry: VAEObjectCount) -> list[dict[str, Any]]:
             cam = ep.info.cameras[0].name
             curve: dict[str, Any] = {"file": path.name, "index": ep.info.episode_index,
                                      "t": ep.step_times() / 1e9, "true": _true_distance(ep), "latent": {},
-                                     "pixels": {"goal": _objects(goal.frame(cam, step=0).segmentation),
-                                                "first": _objects(ep.frame(cam, step=0).segmentation),
-                                                "last": _objects(ep.frame(cam, step=ep.num_steps - 1).segmentation)}}
+                                     "pixels": {"goal": _objects(goal.segmentation(cam, step=0)),
+                                                "first": _objects(ep.segmentation(cam, step=0)),
+                                                "last": _objects(ep.segmentation(cam, step=ep.num_steps - 1))}}
             for model in _ordered(entry.models).values():
                 g = _goal_mean(goals, path.name, model.name)
                 means = np.stack([lat.mean for _, lat in ep.iter_latents(model.name)]).astype(np.float64)

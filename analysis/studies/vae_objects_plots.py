@@ -69,9 +69,9 @@ def goal_latents(root: Path, count: dict[str, Any]) -> str:
     with open_episode(root / count["runs"]["latents"] / file) as ep:
         cam = ep.info.cameras[0].name
         for label, step in (("first step", 0), ("last step", ep.num_steps - 1)):
-            shown[label] = (ep.frame(cam, step=step).segmentation, ep.latent(name, step=step))
+            shown[label] = (ep.segmentation(cam, step=step), ep.latent(name, step=step))
     with open_episode(root / count["runs"]["goal_latents"] / file) as ep:
-        shown["goal"] = (ep.frame(ep.info.cameras[0].name, step=0).segmentation, ep.latent(name, step=0))
+        shown["goal"] = (ep.segmentation(ep.info.cameras[0].name, step=0), ep.latent(name, step=0))
     fig, axes = plt.subplots(1, 4, figsize=(12, 2.6), gridspec_kw={"width_ratios": [1, 1, 1, 3]})
     width = 0.8 / len(shown)
     for k, (label, (seg, latent)) in enumerate(shown.items()):

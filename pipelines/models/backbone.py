@@ -17,6 +17,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from pipelines.models.slot_attention import SlotAttention, SlotOutput
+from pipelines.models.torch_files import load_tensors
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,10 +120,7 @@ def load_vit(path: str | pathlib.Path, *, heads: int | None = None) -> VisionTra
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such backbone weights file")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises several unrelated types for a bad file
-        raise ValueError(f"{path}: not a torch state dict ({type(err).__name__})") from err
+    state = load_tensors(path, what="torch state dict")
     if isinstance(state, dict) and "model" in state and isinstance(state["model"], dict):
         state = state["model"]
     try:

@@ -16,10 +16,11 @@ from typing import Any
 import torch
 from torch import nn
 
-from pipelines.errors import PipelineError
 from pipelines.models.affordance import AffordanceConfig, AffordanceHead
 from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
+from pipelines.models.torch_files import CheckpointError as CheckpointError
+from pipelines.models.torch_files import load_tensors
 from pipelines.models.vae import MLPVAE, ConvVAE, ConvVAEConfig, MLPVAEConfig
 
 CHECKPOINT_FORMAT = "rolldeck-checkpoint"
@@ -33,10 +34,6 @@ MODELS: dict[str, tuple[type[nn.Module], type[Any]]] = {
     "bc": (BCPolicy, BCConfig),
 }
 """Model name -> (module class, config dataclass)."""
-
-
-class CheckpointError(PipelineError, ValueError):
-    """A checkpoint file is missing, not a checkpoint, or of another model or shape."""
 
 
 def make_model(name: str, config: dict[str, Any] | None = None) -> nn.Module:
@@ -104,10 +101,7 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     path = pathlib.Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises many unrelated types for a bad file
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(err).__name__})") from err
+    payload = load_tensors(path, what="checkpoint")
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a rolldeck checkpoint")
     if payload.get("version") != CHECKPOINT_VERSION:
