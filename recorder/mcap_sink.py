@@ -13,12 +13,12 @@ import queue
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
 from recorder import convert, schema, topics
+from recorder.closing import Closing
 from recorder.conventions import conventions
 from recorder.errors import RunDirError, WriterStateError
 from recorder.mcap_channels import ChannelTable
@@ -43,7 +43,7 @@ def partial_path(path: str | os.PathLike[str]) -> Path:
     return path.with_name(path.name + schema.PARTIAL_SUFFIX)
 
 
-class EpisodeWriter:
+class EpisodeWriter(Closing):
     """Writes one episode to `path` (zstd chunks, full indexes, chunk and data CRCs).
 
     At open it writes the `rolldeck.episode` and `rolldeck.scene` metadata and the scene
@@ -148,17 +148,6 @@ class EpisodeWriter:
         self._channels.register(topics.episode_topics([cam.name for cam in self.info.cameras]))
         for cam in self.info.cameras:
             self._calibrations[cam.name] = convert.calibration_to_proto(cam, 0)
-
-    def __enter__(self) -> EpisodeWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def finish(self, summary: EpisodeSummary) -> Path:
         """Writes the summary, closes the file and renames it to its final name.

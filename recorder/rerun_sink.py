@@ -23,11 +23,11 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import Literal
 
 import numpy as np
 
+from recorder.closing import Closing
 from recorder.errors import WriterStateError
 from recorder.records import (
     AffordancePrediction,
@@ -46,7 +46,7 @@ from recorder.rerun_static import MeshLike, blueprint, log_static, xyzw
 Mode = Literal["spawn", "connect", "save"]
 
 
-class RerunSink:
+class RerunSink(Closing):
     """Logs one episode to Rerun: a file, a spawned viewer, or a running one.
 
     Example:
@@ -177,17 +177,6 @@ class RerunSink:
             self.rec.disconnect()
         finally:
             self._closed = True
-
-    def __enter__(self) -> RerunSink:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # ------------------------------------------------------------------ columns
 

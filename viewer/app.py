@@ -16,11 +16,11 @@ import socket
 import threading
 import time
 from collections.abc import Sequence
-from types import TracebackType
 
 import numpy as np
 import viser
 
+from recorder.closing import Closing
 from viewer.catalog import Catalog, markdown_table
 from viewer.clients import Clients
 from viewer.controls import NONE, SPEEDS, ViewerControls
@@ -48,7 +48,7 @@ def check_port_free(host: str, port: int) -> None:
             raise
 
 
-class ViewerApp:
+class ViewerApp(Closing):
     """Serves the given runs in a browser.
 
     Args:
@@ -359,13 +359,3 @@ class ViewerApp:
                 pane.close()
         self.server.stop()
 
-    def __enter__(self) -> ViewerApp:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
