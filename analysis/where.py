@@ -1,187 +1,58 @@
-"""A small, safe filter language for `rolldeck ls --where` (no Python eval).
+"""`rolldeck ls --where`: SQL (DuckDB) over the episode catalog, nothing home-made.
 
-Grammar (keywords case-insensitive)::
+The expression is a DuckDB `WHERE` clause over the catalog's columns: `success and reward
+< 50`, `task = 'pour' and not (reward >= 40)`, `"extra/score:cube_0" > 0.5` (names with
+other characters than letters, digits and `_` in double quotes; strings in single quotes).
+SQL's three-valued logic holds: a comparison with a missing value (the reward of an
+incomplete episode) is unknown, and an unknown row is not selected.
 
-    expr    := and ("or" and)*
-    and     := not ("and" not)*
-    not     := "not" not | cmp
-    cmp     := operand (("==" | "=" | "!=" | "<" | "<=" | ">" | ">=") operand)?
-    operand := NUMBER | 'string' | "string" | true | false | null | COLUMN | "(" expr ")"
-
-A bare column must be boolean (`success`). Comparisons with a missing value (null, e.g.
-the reward of an incomplete episode) are unknown, and an unknown row is not selected
-(SQL's three-valued logic).
+The query runs on an in-memory database holding only the catalog, with external access
+(files, network, extensions) disabled and one statement allowed, so a filter can read
+nothing but the rows it filters.
 """
 
 from __future__ import annotations
 
-import operator
-import re
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
+
+import duckdb
+import pyarrow as pa
 
 from analysis.errors import AnalysisError
 
-_TOKEN = re.compile(
-    r"\s*(?:(?P<num>-?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)|(?P<str>'[^']*'|\"[^\"]*\")"
-    r"|(?P<op>==|!=|<=|>=|=|<|>|\(|\))|(?P<name>[A-Za-z_][A-Za-z0-9_./:]*))"
-)
-_OPS: dict[str, Callable[[Any, Any], bool]] = {
-    "==": operator.eq, "=": operator.eq, "!=": operator.ne,
-    "<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge,
-}  # fmt: skip
-_KEYWORDS = {"and", "or", "not", "true", "false", "null"}
+_ROW = "__rolldeck_row"
 
 
 class FilterSyntaxError(AnalysisError):
-    """A `--where` expression that does not parse or names an unknown column."""
+    """A `--where` expression that does not parse, names an unknown column, or is refused."""
 
 
-@dataclass(frozen=True)
-class Node:
-    """One node of a parsed filter: ("const", v), ("col", name), (op, left, right), ("not", x)."""
+def select(rows: Sequence[dict[str, Any]], where: str) -> list[dict[str, Any]]:
+    """The rows (in their order) for which the SQL condition `where` is true.
 
-    kind: str
-    args: tuple[Any, ...]
-
-
-def _tokens(text: str) -> list[tuple[str, str]]:
-    out, pos = [], 0
-    text = text.rstrip()
-    while pos < len(text):
-        m = _TOKEN.match(text, pos)
-        if not m or m.end() == pos:
-            raise FilterSyntaxError(f"--where: cannot read {text[pos:].strip()!r} (at {pos})")
-        kind = m.lastgroup or ""
-        value = m.group(kind)
-        if kind == "name" and value.lower() in _KEYWORDS:
-            kind, value = "kw", value.lower()
-        out.append((kind, value))
-        pos = m.end()
-    return out
-
-
-class _Parser:
-    def __init__(self, text: str, columns: set[str]) -> None:
-        self.text, self.columns = text, columns
-        self.toks = _tokens(text)
-        self.i = 0
-
-    def peek(self) -> tuple[str, str] | None:
-        return self.toks[self.i] if self.i < len(self.toks) else None
-
-    def take(self) -> tuple[str, str]:
-        tok = self.peek()
-        if tok is None:
-            raise FilterSyntaxError(f"--where: {self.text!r} ends too early")
-        self.i += 1
-        return tok
-
-    def parse(self) -> Node:
-        if not self.toks:
-            raise FilterSyntaxError("--where: empty expression")
-        node = self.expr()
-        if self.peek() is not None:
-            raise FilterSyntaxError(f"--where: unexpected {self.peek()[1]!r} in {self.text!r}")  # type: ignore[index]
-        return node
-
-    def expr(self) -> Node:
-        node = self.conj()
-        while self.peek() == ("kw", "or"):
-            self.take()
-            node = Node("or", (node, self.conj()))
-        return node
-
-    def conj(self) -> Node:
-        node = self.neg()
-        while self.peek() == ("kw", "and"):
-            self.take()
-            node = Node("and", (node, self.neg()))
-        return node
-
-    def neg(self) -> Node:
-        if self.peek() == ("kw", "not"):
-            self.take()
-            return Node("not", (self.neg(),))
-        return self.cmp()
-
-    def cmp(self) -> Node:
-        left = self.operand()
-        tok = self.peek()
-        if tok and tok[0] == "op" and tok[1] in _OPS:
-            self.take()
-            return Node(tok[1], (left, self.operand()))
-        return left
-
-    def operand(self) -> Node:
-        kind, value = self.take()
-        if kind == "num":
-            return Node("const", (float(value) if any(c in value for c in ".eE") else int(value),))
-        if kind == "str":
-            return Node("const", (value[1:-1],))
-        if kind == "kw" and value in ("true", "false", "null"):
-            return Node("const", ({"true": True, "false": False, "null": None}[value],))
-        if kind == "name":
-            if value not in self.columns:
-                raise FilterSyntaxError(
-                    f"--where: unknown column {value!r}; columns are {', '.join(sorted(self.columns))}"
-                )
-            return Node("col", (value,))
-        if (kind, value) == ("op", "("):
-            node = self.expr()
-            if self.take() != ("op", ")"):
-                raise FilterSyntaxError(f"--where: missing ')' in {self.text!r}")
-            return node
-        raise FilterSyntaxError(f"--where: unexpected {value!r} in {self.text!r}")
-
-
-def parse(text: str, columns: set[str]) -> Node:
-    """Parses a filter; every column it names must be in `columns`."""
-    return _Parser(text, columns).parse()
-
-
-def _value(node: Node, row: dict[str, Any]) -> Any:
-    if node.kind == "const":
-        return node.args[0]
-    if node.kind == "col":
-        return row.get(node.args[0])
-    return _truth(node, row)
-
-
-def _truth(node: Node, row: dict[str, Any]) -> bool | None:
-    kind = node.kind
-    if kind == "col":
-        v = row.get(node.args[0])
-        if v is not None and not isinstance(v, bool):
-            raise FilterSyntaxError(
-                f"--where: column {node.args[0]!r} is not true/false; compare it (e.g. {node.args[0]} > 0)"
-            )
-        return v
-    if kind == "const":
-        v = node.args[0]
-        if v is not None and not isinstance(v, bool):
-            raise FilterSyntaxError(f"--where: {v!r} is not a condition")
-        return v
-    if kind == "not":
-        v = _truth(node.args[0], row)
-        return None if v is None else not v
-    if kind in ("and", "or"):
-        a, b = _truth(node.args[0], row), _truth(node.args[1], row)
-        if kind == "and":
-            return False if a is False or b is False else (None if a is None or b is None else True)
-        return True if a is True or b is True else (None if a is None or b is None else False)
-    a, b = _value(node.args[0], row), _value(node.args[1], row)
-    if a is None or b is None:
-        return None
+    Raises:
+        FilterSyntaxError: Empty, not one condition, unknown column or function, or a
+            query that tries to reach outside the catalog.
+    """
+    if not where.strip():
+        raise FilterSyntaxError("--where: empty filter")
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    table = pa.Table.from_pylist([{**{k: r.get(k) for k in keys}, _ROW: i} for i, r in enumerate(rows)])
+    con = duckdb.connect(":memory:", config={"enable_external_access": False,
+                                              "autoload_known_extensions": False,
+                                              "autoinstall_known_extensions": False})  # fmt: skip
     try:
-        return bool(_OPS[kind](a, b))
-    except TypeError as err:
-        raise FilterSyntaxError(f"--where: cannot compare {a!r} {kind} {b!r}") from err
-
-
-def select(rows: list[dict[str, Any]], text: str) -> list[dict[str, Any]]:
-    """The rows for which the filter is true (unknown counts as false)."""
-    columns = {k for r in rows for k in r}
-    node = parse(text, columns)
-    return [r for r in rows if _truth(node, r) is True]
+        con.register("episodes", table)
+        con.execute("SET lock_configuration = true")
+        sql = f"SELECT {_ROW} FROM episodes WHERE ({where}) ORDER BY {_ROW}"
+        try:
+            if len(con.extract_statements(sql)) != 1:
+                raise FilterSyntaxError(f"--where: one condition, not several statements: {where!r}")
+            chosen = [int(i) for (i,) in con.execute(sql).fetchall()]
+        except duckdb.Error as err:
+            first = str(err).splitlines()[0]
+            raise FilterSyntaxError(f"--where {where!r}: {first}") from None
+    finally:
+        con.close()
+    return [rows[i] for i in chosen]
