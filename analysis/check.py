@@ -135,6 +135,8 @@ def check_episode(path: str | os.PathLike[str]) -> list[str]:
         Problems found; an unfinished (`.partial`) episode is always a problem.
     """
     path = Path(path)
+    if not path.is_file():
+        return ["not a regular file (nothing was read)"]
     problems: list[str] = []
     if path.name.endswith(schema.PARTIAL_SUFFIX):
         problems.append("incomplete episode: it never finished (.partial), not counted")

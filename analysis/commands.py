@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from analysis.errors import PathNotFoundError
+from analysis.errors import NotARunError, PathNotFoundError
 
 if TYPE_CHECKING:
     from analysis.replay import Episode
@@ -36,6 +36,8 @@ class CheckOptions:
 def _require(path: Path) -> None:
     if not path.exists():
         raise PathNotFoundError(f"{path}: no such file or folder")
+    if not (path.is_file() or path.is_dir()):  # a named pipe would block `info` and `check`
+        raise NotARunError(f"{path}: neither a regular file nor a folder")
 
 
 def episode_facts(ep: Episode) -> dict[str, Any]:

@@ -55,7 +55,7 @@ def load_side(path: Path, batch: BatchOptions) -> dict[str, Any]:
     if file.is_file():
         try:
             doc = json.loads(file.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
             raise BadMetricsFileError(f"{file}: not a readable metrics.json ({err})") from err
         if not isinstance(doc, dict) or doc.get("format") != "rolldeck.metrics":
             raise BadMetricsFileError(f"{file}: not a rolldeck metrics.json")

@@ -31,7 +31,7 @@ def parse_episode_path(path: str) -> tuple[Path, int, int] | None:
     if not path.startswith(EPISODE_PATH):
         return None
     parts = path[len(EPISODE_PATH):].split("/")
-    if len(parts) not in (2, 3) or not all(p.isdigit() for p in parts[1:]):
-        return None
+    if len(parts) not in (2, 3) or not all(p.isdigit() and len(p) <= 9 for p in parts[1:]):
+        return None  # not a link, or an index/step no episode has (at most 9 digits)
     step = int(parts[2]) if len(parts) == 3 else 0
     return Path(urllib.parse.unquote(parts[0])), int(parts[1]), step

@@ -159,7 +159,7 @@ def compare_run(
 def _load_golden(path: Path) -> dict[str, Any]:
     try:
         doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
         raise GoldenFileError(f"{path}: unreadable golden file ({err})") from err
     if not isinstance(doc, dict) or doc.get("format") != GOLDEN_FORMAT:
         raise GoldenFileError(f"{path}: not a rolldeck golden metrics file")

@@ -45,6 +45,8 @@ def open_episode(path: str | os.PathLike[str], *, validate_crcs: bool = False) -
         raise PathNotFoundError(f"{path}: no such file")
     if path.is_dir():
         raise NotAnEpisodeError(f"{path}: a folder, not an episode file (open it as a run)")
+    if not path.is_file():  # a FIFO, socket or device would block or stream forever
+        raise NotAnEpisodeError(f"{path}: not a regular file")
     index = McapIndex.open(
         path, allow_recovery=path.name.endswith(schema.PARTIAL_SUFFIX), validate_crcs=validate_crcs
     )

@@ -10,10 +10,15 @@ from typing import Any
 from rich.console import Console
 
 from pipelines import rollout
-from pipelines.encoders import ENCODERS
+from pipelines.encoders import DEFAULTS, ENCODERS
 from pipelines.jobs import EpisodeJob, run_jobs
 from pipelines.sim.config import TaskConfig, default_config
 from recorder.run import RunWriter
+
+MAX_EPISODES = 1_000_000
+"""More episodes than this in one run is a typo (each is a file; the job list is built up front)."""
+CHECKPOINT_MODELS: tuple[str, ...] = tuple(DEFAULTS)
+"""Models whose checkpoint `--checkpoint MODEL=PATH` replaces."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +39,12 @@ class EncoderOptions:
         unknown = sorted(set(self.encoders) - set(ENCODERS))
         if unknown:
             raise ValueError(f"unknown encoder(s) {', '.join(unknown)} (known: {', '.join(ENCODERS)})")
+        models = sorted({name for name, _ in self.checkpoints} - set(CHECKPOINT_MODELS))
+        if models:
+            raise ValueError(f"--checkpoint for unknown model(s) {', '.join(models)} "
+                             f"(known: {', '.join(CHECKPOINT_MODELS)})")  # fmt: skip
+        if self.checkpoints and not self.encoders:
+            raise ValueError("--checkpoint without --encoder: no model would use it")
 
     @classmethod
     def from_flags(cls, encoders: Sequence[str] | None, camera: str, checkpoints: Sequence[str]) -> EncoderOptions:
@@ -97,8 +108,16 @@ class RecordOptions:
     overwrite: bool = False
 
     def __post_init__(self) -> None:
-        if self.episodes < 1 or self.workers < 1:
-            raise ValueError(f"episodes and workers must be >= 1, got {self.episodes} and {self.workers}")
+        if not 1 <= self.episodes <= MAX_EPISODES or self.workers < 1:
+            raise ValueError(f"episodes must be in 1..{MAX_EPISODES:,} and workers >= 1, got "
+                             f"{self.episodes} and {self.workers}")  # fmt: skip
+        if not 0 <= self.seed <= 2**32 - 1 - self.episodes:
+            raise ValueError(f"--seed must be in 0..{2**32 - 1 - self.episodes} (seeds are 32-bit, episode i "
+                             f"uses seed + i), got {self.seed}")  # fmt: skip
+        if self.objects is not None and self.task != "push":
+            raise ValueError(f"--objects is a push option; {self.task} has a fixed scene")
+        if self.rerun == "save" and self.rerun_target and not pathlib.Path(self.rerun_target).parent.is_dir():
+            raise ValueError(f"--rerun-target: no folder {pathlib.Path(self.rerun_target).parent} for the .rrd file")
         if self.rerun is not None and self.workers > 1:
             raise ValueError("--rerun streams from one process; use --workers 1")
         if self.rerun == "save" and self.rerun_target and self.episodes > 1:

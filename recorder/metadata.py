@@ -74,7 +74,7 @@ def info_from_metadata(meta: Mapping[str, str], where: str = "episode") -> Episo
             joint_names=tuple(json.loads(meta["joint_names"])),
             encoder=meta.get("encoder") or None,
         )
-    except (KeyError, TypeError, ValueError) as err:
+    except (KeyError, TypeError, ValueError, RecursionError) as err:
         raise NotAnEpisodeError(
             f"{where}: malformed {schema.EPISODE_METADATA} metadata ({err!r})"
         ) from err
@@ -113,7 +113,7 @@ def summary_from_metadata(meta: Mapping[str, str], where: str = "episode") -> Ep
             terminated=meta["terminated"] == "true",
             extra={k: float(v) for k, v in json.loads(meta["extra"]).items()},
         )
-    except (KeyError, TypeError, ValueError, AttributeError) as err:
+    except (KeyError, TypeError, ValueError, AttributeError, RecursionError) as err:
         raise CorruptEpisodeError(
             f"{where}: malformed {schema.SUMMARY_METADATA} metadata ({err!r})"
         ) from err
@@ -152,7 +152,7 @@ def scene_from_mcap(
             assets={n: attachments[schema.ASSET_PREFIX + n] for n in names},
             body_names=tuple(json.loads(meta["body_names"])),
         )
-    except (KeyError, TypeError, ValueError) as err:
+    except (KeyError, TypeError, ValueError, RecursionError) as err:
         raise CorruptEpisodeError(
             f"{where}: scene incomplete ({err!r} missing or malformed)"
         ) from err
@@ -166,7 +166,7 @@ def body_names_from_metadata(meta: Mapping[str, str], where: str = "episode") ->
     """
     try:
         return tuple(json.loads(meta["body_names"]))
-    except (KeyError, TypeError, ValueError) as err:
+    except (KeyError, TypeError, ValueError, RecursionError) as err:
         raise CorruptEpisodeError(
             f"{where}: {schema.SCENE_METADATA} metadata lacks body_names"
         ) from err

@@ -43,8 +43,9 @@ def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
         data = json.loads(path.read_text())
     except FileNotFoundError as err:
         raise ManifestError(f"{path}: no run manifest") from err
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ManifestError(f"{path}: unreadable run manifest ({err})") from err
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        what = "nested too deeply" if isinstance(err, RecursionError) else str(err)
+        raise ManifestError(f"{path}: unreadable run manifest ({what})") from err
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         raise ManifestError(f"{path}: not a rolldeck run manifest")
     if data.get("version") not in KNOWN_MANIFEST_VERSIONS:
@@ -54,6 +55,10 @@ def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
         )
     if not isinstance(data.get("episodes"), list):
         raise ManifestError(f"{path}: run manifest has no episode list")
+    for entry in data["episodes"]:
+        if not (isinstance(entry, dict) and isinstance(entry.get("index"), int)
+                and isinstance(entry.get("file"), str)):  # fmt: skip
+            raise ManifestError(f"{path}: episode entry {str(entry)[:60]!r} is not an object with an index and a file")
     return data
 
 

@@ -17,6 +17,7 @@ import tempfile
 from pathlib import Path
 
 from analysis.replay import Episode, open_episode, open_run
+from recorder import schema
 from viewer.errors import ExportError
 from viewer.meshes import extract_meshes
 
@@ -38,10 +39,17 @@ def export_episode(ep: Episode, output: str | os.PathLike[str]) -> int:
     """Writes one episode to `output` (.rrd) and returns its number of steps."""
     from recorder.rerun_sink import RerunSink
 
+    cams = [c.name for c in ep.info.cameras]
+    topics = ep.topics()
+    for cam in cams:
+        info = topics.get(schema.camera_topic(cam, schema.RGB))
+        frames = 0 if info is None else info.count
+        if frames != ep.num_steps:
+            raise ExportError(f"{ep.path}: camera {cam!r} has {frames} frames for {ep.num_steps} steps "
+                              "(an unfinished or inconsistent recording); nothing exported")  # fmt: skip
     parts = extract_meshes(ep.scene).parts
     rid = f"{ep.path.parent.name}/{ep.path.name.split('.')[0]}"
     n = 0
-    cams = [c.name for c in ep.info.cameras]
     with RerunSink(
         ep.info, ep.scene, mode="save", path=output, meshes=parts, recording_id=rid, flush_every=250
     ) as sink:

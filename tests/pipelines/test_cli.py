@@ -60,3 +60,81 @@ def test_bad_options_are_usage_errors_and_a_closed_pipe_is_quiet(
     assert capsys.readouterr().err == "rolldeck view: error: give --time or --step, not both\n"
     assert _run_with(monkeypatch, BrokenPipeError()) == 0
     assert capsys.readouterr().err == ""
+
+
+# -- bad input found by the outside check (issue 12): one line, non-zero, nothing written ---
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--episodes", "1000000000000"], "episodes must be in 1..1,000,000"),
+        (["--seed", "-1"], "--seed must be in 0.."),
+        (["--rerun", "save", "--rerun-target", "/nonexistent/dir/x.rrd"], "no folder /nonexistent/dir"),
+        (["--checkpoint", "foo=a.pt", "--encoder", "slots"], "unknown model(s) foo"),
+        (["--checkpoint", "slots=a.pt"], "--checkpoint without --encoder"),
+        (["--objects", "2"], "--objects is a push option"),
+    ],
+)
+def test_bad_record_flags_are_refused_before_anything_is_written(
+    flags: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    assert cli.main(["record", "--task", "pour", "--out", str(out), *flags]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_deep_json_and_bad_manifest_entries_are_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import json
+
+    run = tmp_path / "run"
+    run.mkdir()
+    manifest = json.loads((RECORDINGS / "push_1obj" / "run.json").read_text())
+    (run / "episode_0000.mcap").write_bytes((RECORDINGS / "push_1obj" / "episode_0000.mcap").read_bytes())
+    for bad, text in ((dict(manifest, episodes=[1, 2]), "is not an object"),
+                      ("[" * 100_000 + "]" * 100_000, "nested too deeply")):  # fmt: skip
+        (run / "run.json").write_text(bad if isinstance(bad, str) else json.dumps(bad))
+        for command in (["check", str(run)], ["info", str(run)], ["ls", str(run), "--no-cache"]):
+            code = cli.main(command)
+            err = capsys.readouterr().err
+            assert code == 1 and text in err and len(err.strip().splitlines()) == 1, (command, err)
+
+
+def test_named_pipes_are_refused_not_read(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+
+    fifo = tmp_path / "x.mcap"
+    os.mkfifo(fifo)
+    for command in ("info", "check"):
+        assert cli.main([command, str(fifo)]) == 1  # returns at once: nothing opens the pipe
+        assert "neither a regular file nor a folder" in capsys.readouterr().err
+
+
+def test_export_of_a_recording_missing_frames_is_one_line_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from recorder.mcap_sink import EpisodeWriter
+    from tests.fakes.episodes import make_info, make_records, make_scene, summary_for
+
+    info, scene = make_info(cameras=("front", "top")), make_scene()
+    path = tmp_path / "episode_0000.mcap"
+    with EpisodeWriter(path, info, scene) as writer:
+        for i, (step, poses, frames) in enumerate(make_records(info, scene, 3)):
+            writer.write_step(step, poses, frames if i < 2 else frames[:1])  # killed mid-step
+        writer.finish(summary_for(3))
+    out = tmp_path / "x.rrd"
+    assert cli.main(["export-rrd", str(path), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "camera 'top' has 2 frames for 3 steps" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_links_with_absurd_numbers_are_not_links() -> None:
+    from analysis.links import parse_episode_path
+
+    assert parse_episode_path("/episode/run/0/" + "9" * 5000) is None
+    assert parse_episode_path("/episode/run/3/12") is not None
