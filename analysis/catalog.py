@@ -164,7 +164,7 @@ def run_ls(args: LsOptions) -> int:
     rows = [r for d in find_runs(list(args.runs)) for r in build_catalog(d, cache=args.cache)]
     chosen = select(rows, args.where) if args.where else rows
     cols = list(args.columns) if args.columns else list(DEFAULT_COLUMNS)
-    known = {k for r in rows for k in r}
+    known = {k for r in rows for k in r} | set(DEFAULT_COLUMNS)  # a damaged row lacks most
     unknown = [c for c in cols if c not in known]
     if unknown:
         raise UnknownColumnError(f"--columns: unknown column(s) {unknown}; columns are {sorted(known)}")

@@ -38,6 +38,9 @@ def check_port_free(host: str, port: int) -> None:
     """Raises PortInUseError if `host:port` cannot be bound (viser would silently move on)."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as sock:
+        # as the server itself binds: a stopped viewer's TIME_WAIT connections don't count
+        # (without this a restart was refused for ~60 s); a listening server still does
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind((host, port))
         except OSError as err:

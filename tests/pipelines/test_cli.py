@@ -138,3 +138,34 @@ def test_links_with_absurd_numbers_are_not_links() -> None:
 
     assert parse_episode_path("/episode/run/0/" + "9" * 5000) is None
     assert parse_episode_path("/episode/run/3/12") is not None
+
+
+def test_ls_of_a_run_whose_only_episode_is_damaged_lists_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "episode_0000.mcap").write_bytes(b"\x89MCAP0\r\n not really")
+    assert cli.main(["ls", str(run), "--no-cache"]) == 0
+    out = capsys.readouterr().out
+    assert "damaged" in out and "unknown column" not in out
+
+
+def test_the_port_check_does_not_count_a_stopped_servers_connections() -> None:
+    import socket
+
+    from viewer.app import check_port_free
+    from viewer.errors import PortInUseError
+
+    with socket.socket() as server:
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        port = server.getsockname()[1]
+        with pytest.raises(PortInUseError):
+            check_port_free("127.0.0.1", port)  # a listening server is still detected
+        client = socket.create_connection(("127.0.0.1", port))
+        conn, _ = server.accept()
+        conn.close()  # the server side closes first: its end goes to TIME_WAIT
+        client.close()
+    check_port_free("127.0.0.1", port)  # free again at once, as the viewer binds it
