@@ -64,18 +64,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Runs the CLI and returns the process exit code."""
     args = build_parser().parse_args(argv)
     name = args.command_name
+    building = True
     try:
         options = args.command.build(args)
-    except ValueError as err:
-        code = _code_for(err)
-        sys.stderr.write(f"rolldeck {name}: error: {err}\n")
-        return USAGE_EXIT if code is None else code
-    except Exception as err:  # noqa: BLE001 (mapped by the table, else a bug below)
-        if _code_for(err) is None:
-            raise
-        sys.stderr.write(f"rolldeck {name}: error: {err}\n")
-        return int(_code_for(err) or DATA_EXIT)
-    try:
+        building = False
         return args.command.run(options)
     except KeyboardInterrupt:
         sys.stderr.write("rolldeck: interrupted\n")
@@ -84,6 +76,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0  # the reader went away (`rolldeck ls ... | head`): exit quietly
     except Exception as err:  # noqa: BLE001 (one table; anything else is a bug)
         code = _code_for(err)
+        if code is None and building and isinstance(err, ValueError):
+            code = USAGE_EXIT  # an options dataclass refused a value
         if code is None:
             traceback.print_exc()
             sys.stderr.write(f"rolldeck {name}: internal error (a bug, not your input): {err!r}\n")

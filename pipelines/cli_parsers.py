@@ -139,6 +139,15 @@ def _train_flags(p: argparse.ArgumentParser, *, camera: str, epochs: int, batch:
     p.add_argument("--resume", type=Path, default=None, help="continue from this checkpoint")
 
 
+def _build_train_slots(ns: argparse.Namespace) -> Any:
+    model = _cls("pipelines.models.slot_attention:SlotConfig")(
+        resolution=ns.resolution, num_slots=ns.num_slots, slot_dim=ns.slot_dim,
+        decoder_channels=ns.decoder_channels, predict_depth=not ns.no_depth)  # fmt: skip
+    recipe = _cls("pipelines.training.slots:SlotTrainConfig")(
+        mask_supervision=ns.mask_supervision, mask_weight=ns.mask_weight)  # fmt: skip
+    return _fields(_cls("pipelines.train:SlotsTrainOptions"), ns, model=model, recipe=recipe)
+
+
 def _add_train(sub: Any) -> None:
     parser = sub.add_parser("train", help="train a perception model from recorded runs")
     models = parser.add_subparsers(dest="model", metavar="MODEL", parser_class=type(parser))
@@ -153,8 +162,7 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--mask-weight", type=float, default=2.0, help="weight of the auxiliary mask loss")
     p.add_argument("--decoder-channels", type=int, default=32)
     p.add_argument("--no-depth", action="store_true", help="reconstruct RGB only")
-    p.set_defaults(command=Command(lambda ns: _fields(_cls("pipelines.train:SlotsTrainOptions"), ns, depth=not ns.no_depth),
-                                   "pipelines.train:train_slots_model"))  # fmt: skip
+    p.set_defaults(command=Command(_build_train_slots, "pipelines.train:train_slots_model"))
     p = models.add_parser("affordance", help="affordance head on a trained slot model's slots")
     _train_flags(p, camera="close", epochs=20, batch=18)
     p.add_argument("--slots", required=True, type=Path, help="slot model checkpoint")

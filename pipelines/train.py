@@ -16,6 +16,7 @@ from pipelines.errors import PipelineError
 from pipelines.models.registry import file_hash, load_checkpoint
 from pipelines.models.slot_attention import SlotConfig
 from pipelines.training.common import LoopConfig, console
+from pipelines.training.slots import SlotTrainConfig
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -58,15 +59,10 @@ class TrainOptions:
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class SlotsTrainOptions(TrainOptions):
-    """`rolldeck train slots`: the slot-attention autoencoder (see `SlotConfig`)."""
+    """`rolldeck train slots`: the slot-attention autoencoder `model` trained with `recipe`."""
 
-    resolution: int = 64
-    num_slots: int = 8
-    slot_dim: int = 128
-    mask_supervision: float = 0.5
-    mask_weight: float = 2.0
-    decoder_channels: int = 32
-    depth: bool = True
+    model: SlotConfig = dataclasses.field(default_factory=SlotConfig)
+    recipe: SlotTrainConfig = dataclasses.field(default_factory=SlotTrainConfig)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -105,15 +101,11 @@ def _frames(args: TrainOptions):  # noqa: ANN202
 
 
 def train_slots_model(args: SlotsTrainOptions) -> int:
-    from pipelines.training.slots import SlotTrainConfig, train_slots
+    from pipelines.training.slots import train_slots
 
-    loop = _loop(args)
-    model_config = SlotConfig(resolution=args.resolution, num_slots=args.num_slots, slot_dim=args.slot_dim,
-                              decoder_channels=args.decoder_channels, predict_depth=args.depth)
-    recipe = SlotTrainConfig(mask_supervision=args.mask_supervision, mask_weight=args.mask_weight)
     _, train, val = _frames(args)
-    history = train_slots(train, val, model_config=model_config, recipe=recipe, loop=loop, out=args.out,
-                          resume=args.resume)
+    history = train_slots(train, val, model_config=args.model, recipe=args.recipe, loop=_loop(args),
+                          out=args.out, resume=args.resume)  # fmt: skip
     console.print(f"wrote {args.out} (val object FG-ARI {history[-1].get('val/object_fg_ari', float('nan')):.3f})")
     return 0
 

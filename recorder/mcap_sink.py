@@ -113,7 +113,7 @@ class EpisodeWriter(Closing):
         self._queue: queue.Queue[tuple[Callable[..., None], tuple[Any, ...]] | None] | None = None
         self._thread: threading.Thread | None = None
         self._thread_error: BaseException | None = None
-        self._sources: dict[str, set[str]] = {}
+        self._sources: dict[str, set[tuple[str, ModelSource | None]]] = {}
         self.begin()
         if background:
             self._queue = queue.Queue(maxsize=64)
@@ -165,9 +165,6 @@ class EpisodeWriter(Closing):
         self._stop_thread()
         writer = self._live()
         writer.add_metadata(schema.SUMMARY_METADATA, convert.summary_to_metadata(summary))
-        if self._sources:
-            writer.add_metadata(schema.PERCEPTION_METADATA, self._perception_metadata())
-            self._sources = {}
         self._finished = True
         self._close_file(durable=True)
         os.replace(self.partial_path, self.path)
@@ -233,7 +230,7 @@ class EpisodeWriter(Closing):
             return
         try:
             if writer is not None:
-                if self._sources:  # an unfinished episode still says what produced its outputs
+                if self._sources:  # finished or not, the file says what produced its outputs
                     writer.add_metadata(schema.PERCEPTION_METADATA, self._perception_metadata())
                 writer.finish()
             stream.flush()
@@ -305,15 +302,17 @@ class EpisodeWriter(Closing):
         self._write(topic, sim_time_ns, convert.latent_to_proto(record))
 
     def _note_source(self, topic: str, camera: str, source: ModelSource | None) -> None:
-        """Remembers what produced a topic's messages, for the `rolldeck.perception` metadata."""
-        entry = {"camera": camera, **(dataclasses.asdict(source) if source else {"model": None})}
-        self._sources.setdefault(topic, set()).add(json.dumps(entry, sort_keys=True))
+        """Remembers what produced a topic's messages (a set add per message; serialised
+        once, into the `rolldeck.perception` metadata, when the file closes)."""
+        self._sources.setdefault(topic, set()).add((camera, source))
 
     def _perception_metadata(self) -> dict[str, str]:
-        return {
-            topic: json.dumps([json.loads(e) for e in sorted(entries)])
-            for topic, entries in sorted(self._sources.items())
-        }
+        out = {}
+        for topic, entries in sorted(self._sources.items()):
+            rows = [json.dumps({"camera": camera, **(dataclasses.asdict(src) if src else {"model": None})},
+                               sort_keys=True) for camera, src in entries]  # fmt: skip
+            out[topic] = json.dumps([json.loads(r) for r in sorted(rows)])
+        return out
 
     def _write(self, topic: str, sim_time_ns: int, msg: Any) -> None:
         self._submit(self._write_now, topic, sim_time_ns, msg)

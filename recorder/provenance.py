@@ -51,14 +51,20 @@ def _version(dist: str) -> str:
         return "absent"
 
 
+@functools.lru_cache(maxsize=1)
+def _provenance() -> tuple[tuple[str, str], ...]:
+    # computed once per process: every episode writer asks, and versions do not change
+    return (
+        ("python", platform.python_version()),
+        *((dist, _version(dist)) for dist in PACKAGES),
+        ("rolldeck", code_version()),
+        ("platform", platform.platform()),
+    )
+
+
 def provenance() -> dict[str, str]:
     """This process's provenance: `python`, one key per `PACKAGES`, `rolldeck`, `platform`."""
-    return {
-        "python": platform.python_version(),
-        **{dist: _version(dist) for dist in PACKAGES},
-        "rolldeck": code_version(),
-        "platform": platform.platform(),
-    }
+    return dict(_provenance())
 
 
 def differences(recorded: Mapping[str, str] | None, current: Mapping[str, str]) -> list[str]:
