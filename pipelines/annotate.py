@@ -50,8 +50,8 @@ def run(args: AnnotateOptions) -> int:
     perception = rollout.make_perception(options)
     assert perception is not None
     writer = RunWriter(args.out, {"annotated_from": str(args.run), "encoders": options,
-                                  "source_config": (source.manifest or {}).get("config")})
-    writer.set_checkpoints(perception.hashes)
+                                  "source_config": (source.manifest or {}).get("config")},
+                       checkpoints=perception.hashes)
     for index, path in enumerate(track(source.episode_paths, description="annotate")):
         with open_episode(path) as ep:
             if perception.camera not in {c.name for c in ep.info.cameras}:

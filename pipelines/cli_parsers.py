@@ -112,7 +112,8 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--rerun-target", default=None,
                    help="connect: the viewer's URL; save: the .rrd path (one episode)")  # fmt: skip
     p.add_argument("--overwrite", action="store_true",
-                   help="add to an existing run folder (finished episodes are never overwritten)")  # fmt: skip
+                   help="record into a non-empty folder that holds no run (rerunning the same "
+                        "command resumes a run without it; nothing is ever overwritten)")  # fmt: skip
     p.set_defaults(command=Command(_build_record, "pipelines.record:record"))
 
 

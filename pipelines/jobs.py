@@ -3,7 +3,7 @@
 `record` and the experiments hand a list of `EpisodeJob`s (which run, which index and
 seed, which policy) to `run_jobs`; each finished episode is listed in its run's manifest
 as it lands, so a killed batch keeps everything it finished and a rerun (`record_run`)
-records only what is missing.
+records only what is missing (`resume_jobs`).
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from rich.progress import (
 
 from analysis.batch import worker_context
 from pipelines import rollout
-from pipelines.errors import UsageError
+from pipelines.errors import PipelineError, UsageError
 from pipelines.sim.config import TaskConfig
-from recorder.run import RunWriter, episode_file_name
+from recorder.mcap_sink import partial_path
+from recorder.run import RunWriter, episode_file_name, episode_index_of
 
 console = Console(stderr=True)
 
@@ -141,9 +142,46 @@ def _run_ray(config: TaskConfig, options: dict[str, Any], args: list[tuple], add
     ray_map(_ray_episode, [(config.as_dict(), options, a) for a in args], address, finished)
 
 
-def missing_indices(run_dir: pathlib.Path, episodes: int) -> list[int]:
-    """Indices in 0..episodes-1 whose finished file is not in `run_dir` yet."""
-    return [i for i in range(episodes) if not (run_dir / episode_file_name(i)).is_file()]
+def adopt_unlisted(writer: RunWriter) -> list[int]:
+    """Lists finished episode files the manifest does not list yet (a run killed between an
+    episode's rename and the manifest's rewrite); returns their indices.
+
+    Raises:
+        PipelineError: Such a file cannot be read.
+    """
+    from analysis.replay import open_episode
+    from recorder.errors import RecorderError
+
+    adopted = []
+    for path in sorted(writer.run_dir.glob("episode_*.mcap")):
+        index = episode_index_of(path.name)
+        if index is None or index in writer.listed():
+            continue
+        try:
+            with open_episode(path) as ep:
+                summary, seed = ep.summary, ep.info.seed
+        except RecorderError as err:
+            raise PipelineError(f"{path}: finished but not in run.json, and unreadable ({err}); move it "
+                                f"away to record it again") from err
+        if summary is None:
+            raise PipelineError(f"{path}: finished but not in run.json, and has no summary; move it away")
+        writer.add_episode(index, summary, seed)
+        adopted.append(index)
+    return adopted
+
+
+def resume_jobs(writer: RunWriter, episodes: int, seed: int, policy: str, key: str = "run") -> list[EpisodeJob]:
+    """The jobs of episodes 0..episodes-1 (seed + i) that `writer`'s run does not hold yet
+    (after adopting finished but unlisted files), with one line on what a resume keeps."""
+    adopted = adopt_unlisted(writer)
+    missing = writer.missing(episodes)
+    if writer.resumed:
+        partial = [i for i in missing if partial_path(writer.run_dir / episode_file_name(i)).exists()]
+        console.print(
+            f"resuming {writer.run_dir}: {episodes - len(missing)} of {episodes} episode(s) already recorded"
+            + (f" ({len(adopted)} adopted from files run.json did not list)" if adopted else "")
+            + (f"; {len(partial)} unfinished .partial file(s) will be recorded again" if partial else ""))
+    return [EpisodeJob(key, i, seed + i, policy) for i in missing]
 
 
 def record_run(
@@ -163,11 +201,9 @@ def record_run(
     skipping those already finished there (a rerun completes an interrupted run)."""
     manifest = {"task_config": config.as_dict(), "policy": policy, "episodes": episodes,
                 "seed": seed, **(run_config or {})}
-    writer = RunWriter(out, manifest, overwrite=True)
     perception = rollout.make_perception(options or {})
-    if perception is not None:
-        writer.set_checkpoints(perception.hashes)
-    jobs = [EpisodeJob("run", i, seed + i, policy) for i in missing_indices(out, episodes)]
+    writer = RunWriter(out, manifest, resume=True, checkpoints=perception.hashes if perception else None)
+    jobs = resume_jobs(writer, episodes, seed, policy)
     run_jobs(config, {"run": writer}, jobs, workers=workers, ray_address=ray_address,
              options=options, description=description or f"record {out.name}", log_episodes=False)
     return writer

@@ -11,7 +11,7 @@ from rich.console import Console
 
 from pipelines import rollout
 from pipelines.encoders import DEFAULTS, ENCODERS
-from pipelines.jobs import EpisodeJob, run_jobs
+from pipelines.jobs import resume_jobs, run_jobs
 from pipelines.sim.config import TaskConfig, default_config
 from recorder.run import RunWriter
 
@@ -87,7 +87,9 @@ class RecordOptions:
         encoders: Perception models run on every frame.
         rerun: Also stream to Rerun: "spawn", "connect" or "save" (None: no).
         rerun_target: connect: the viewer's URL; save: the .rrd path (one episode).
-        overwrite: Add to an existing run folder (finished episodes are never overwritten).
+        overwrite: Record into a folder that is not empty but holds no run (its files are kept).
+            A folder holding this same recording is resumed without it; one holding a
+            recording of another config is always refused.
     """
 
     task: str
@@ -155,10 +157,9 @@ def record(options: RecordOptions) -> int:
         "image_format": options.image_format,
         "encoders": encoder_options,
     }
-    run_writer = RunWriter(options.out, run_config, overwrite=options.overwrite)
-    if perception is not None:
-        run_writer.set_checkpoints(perception.hashes)
-    jobs = [EpisodeJob("run", i, options.seed + i, options.policy) for i in range(options.episodes)]
+    run_writer = RunWriter(options.out, run_config, resume=True, overwrite=options.overwrite,
+                           checkpoints=perception.hashes if perception is not None else None)
+    jobs = resume_jobs(run_writer, options.episodes, options.seed, options.policy)
     job_options = {"image_format": options.image_format, **encoder_options}
     results = run_jobs(config, {"run": run_writer}, jobs, workers=options.workers, options=job_options,
                        description=f"record {config.task}", extra_sinks=extra)

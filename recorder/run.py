@@ -3,6 +3,9 @@
 The manifest is rewritten atomically (temporary file + `os.replace`) after every finished
 episode, so a killed run always leaves a readable manifest listing every finished
 episode. Episodes still being written are `episode_XXXX.mcap.partial` and are never in it.
+Running the same recording again resumes it (`RunWriter(..., resume=True)`): only the
+episodes it does not list are recorded; a different config is refused before anything
+is written.
 """
 
 from __future__ import annotations
@@ -30,6 +33,14 @@ def episode_file_name(index: int) -> str:
     if index < 0:
         raise ValueError(f"episode index must be >= 0, got {index}")
     return f"episode_{index:04d}.mcap"
+
+
+def episode_index_of(name: str) -> int | None:
+    """The index in an `episode_XXXX.mcap` file name (None for any other name)."""
+    stem = name.removeprefix("episode_").removesuffix(".mcap")
+    if stem.isascii() and stem.isdigit() and len(stem) < 10 and episode_file_name(int(stem)) == name:
+        return int(stem)
+    return None
 
 
 def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
@@ -62,55 +73,97 @@ def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     return data
 
 
+RESUME_FREE_KEYS: frozenset[str] = frozenset({"episodes"})
+"""Config keys a resumed run may change (asking for more episodes extends the run)."""
+
+
+def config_differences(old: Any, new: Any, prefix: str = "") -> list[str]:
+    """`key: old -> new` lines where two JSON configs differ (nested keys dotted)."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        out: list[str] = []
+        for key in sorted(set(old) | set(new), key=str):
+            name = f"{prefix}{key}"
+            if key not in old or key not in new:
+                out.append(f"{name}: {old.get(key, '(absent)')!r} -> {new.get(key, '(absent)')!r}")
+            else:
+                out += config_differences(old[key], new[key], f"{name}.")
+        return out
+    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} -> {new!r}"]
+
+
 class RunWriter:
-    """Creates (or, when told, extends) a run folder and keeps its manifest current.
+    """Creates or resumes a run folder and keeps its manifest current.
 
     Example:
-        run = RunWriter("runs/pour", {"task": "pour", "episodes": 2})
-        for i, seed in enumerate(seeds):
+        run = RunWriter("runs/pour", {"task": "pour", "episodes": 2}, resume=True)
+        for i in run.missing(2):
             with EpisodeWriter(run.episode_path(i), info, scene) as writer:
                 ...
                 writer.finish(summary)
             run.add_episode(i, summary, seed)
 
+    The manifest only ever changes together with the episodes it describes: a new run writes
+    it at once (empty), a resumed one first when an episode is added. Everything is checked
+    before anything is written, so a refusal leaves the folder as it was.
+
     Args:
         run_dir: The run folder; created if missing.
         config: The run's configuration, JSON-serialisable.
-        overwrite: Allow a folder that is not empty (another run, or other files). The
-            manifest is replaced by this run's, keeping the entries of episodes whose files
-            still exist; no file is ever deleted and finished episodes are never overwritten.
+        resume: A folder holding a run (`run.json`) recorded with the same `config` (keys
+            in `RESUME_FREE_KEYS` aside) and `checkpoints` is continued: its finished
+            episodes are kept and listed. A different config is refused.
+        overwrite: Allow a folder that is not empty and holds no run (other files). No file
+            is ever deleted and finished episodes are never overwritten.
+        checkpoints: Model checkpoint hashes (name -> hex digest) for the manifest.
 
     Raises:
-        RunDirError: The folder is not empty and `overwrite` is False, or is not a folder.
-        ManifestError: `overwrite` is True and the existing manifest is unreadable.
+        RunDirError: The folder holds another run (or a run of a different config when
+            resuming), is not empty and `overwrite` is False, or is not a folder.
+        ManifestError: The folder's manifest is unreadable.
         ValueError: `config` is not JSON-serialisable.
     """
 
     def __init__(
-        self, run_dir: str | os.PathLike[str], config: dict[str, Any], *, overwrite: bool = False
+        self,
+        run_dir: str | os.PathLike[str],
+        config: dict[str, Any],
+        *,
+        resume: bool = False,
+        overwrite: bool = False,
+        checkpoints: dict[str, str] | None = None,
     ) -> None:
         self.run_dir = Path(run_dir)
         if self.run_dir.exists() and not self.run_dir.is_dir():
             raise RunDirError(f"{self.run_dir}: exists and is not a folder")
+        config = json.loads(json.dumps(config))  # fail now, and compare as JSON
+        checkpoints = dict(checkpoints or {})
         existing = sorted(p.name for p in self.run_dir.iterdir()) if self.run_dir.exists() else []
-        episodes: dict[int, dict[str, Any]] = {}
-        if existing and not overwrite:
-            what = (
-                "another run (run.json)"
-                if MANIFEST_NAME in existing
-                else f"{len(existing)} entries"
-            )
-            raise RunDirError(
-                f"{self.run_dir}: not empty, holds {what}; choose a new folder or pass "
-                f"overwrite=True (--overwrite) to add to it"
-            )
+        self._episodes: dict[int, dict[str, Any]] = {}
+        self.resumed = False
         if MANIFEST_NAME in existing:
-            for entry in read_manifest(self.run_dir)["episodes"]:
-                if (self.run_dir / str(entry.get("file", ""))).is_file():
-                    episodes[int(entry["index"])] = entry
+            if not resume:
+                raise RunDirError(
+                    f"{self.run_dir}: holds another run (run.json); choose a new folder, or run the "
+                    f"same command again to resume it"
+                )
+            old = read_manifest(self.run_dir)
+            self._check_same_run(old, config, checkpoints)
+            for entry in old["episodes"]:
+                if (self.run_dir / entry["file"]).is_file():
+                    self._episodes[int(entry["index"])] = entry
+            episodes = [v for v in (old["config"].get("episodes"), config.get("episodes")) if isinstance(v, int)]
+            if episodes:
+                config["episodes"] = max(episodes)
+            self._manifest: dict[str, Any] = {**old, "config": config}
+            self.resumed = True
+            return
+        if existing and not overwrite:
+            raise RunDirError(
+                f"{self.run_dir}: not empty, holds {len(existing)} entries and no run; choose a new "
+                f"folder or pass overwrite=True (--overwrite) to record into it"
+            )
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        json.dumps(config)  # fail now, not after the first episode
-        self._manifest: dict[str, Any] = {
+        self._manifest = {
             "format": MANIFEST_FORMAT,
             "version": MANIFEST_VERSION,
             "schema_version": schema.SCHEMA_VERSION,
@@ -118,12 +171,33 @@ class RunWriter:
             "code_version": code_version(),
             "provenance": provenance(),
             "config": config,
-            "checkpoints": {},
+            "checkpoints": checkpoints,
             "seeds": [],
             "episodes": [],
         }
-        self._episodes = episodes
         self._write_manifest()
+
+    def _check_same_run(self, old: dict[str, Any], config: dict[str, Any], checkpoints: dict[str, str]) -> None:
+        def free(c: Any) -> Any:
+            return {k: v for k, v in c.items() if k not in RESUME_FREE_KEYS} if isinstance(c, dict) else c
+
+        diffs = config_differences(free(old.get("config")), free(config))
+        if checkpoints != old.get("checkpoints", {}):
+            diffs.append("checkpoints: other model files")
+        if diffs:
+            shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
+            raise RunDirError(
+                f"{self.run_dir}: holds a run recorded with a different config ({shown}); nothing was "
+                f"changed; choose a new folder"
+            )
+
+    def listed(self) -> list[int]:
+        """Indices of the episodes the manifest lists (finished, file present)."""
+        return sorted(self._episodes)
+
+    def missing(self, episodes: int) -> list[int]:
+        """Indices in 0..episodes-1 that the manifest does not list yet."""
+        return [i for i in range(episodes) if i not in self._episodes]
 
     @property
     def manifest_path(self) -> Path:
@@ -140,11 +214,6 @@ class RunWriter:
         if path.exists():
             raise RunDirError(f"{path}: episode {index} already exists; it is never overwritten")
         return path
-
-    def set_checkpoints(self, hashes: dict[str, str]) -> None:
-        """Records model checkpoint hashes (name -> hex digest) in the manifest."""
-        self._manifest["checkpoints"] = dict(hashes)
-        self._write_manifest()
 
     def add_episode(self, index: int, summary: EpisodeSummary, seed: int) -> None:
         """Lists a finished episode in the manifest and rewrites it atomically.

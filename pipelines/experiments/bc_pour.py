@@ -27,7 +27,7 @@ from analysis.batch import worker_context
 from analysis.studies.manifest import BC_POUR, BCPourLayout
 from pipelines.encoders import DEFAULTS
 from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
-from pipelines.jobs import EpisodeJob, missing_indices, record_run, run_jobs
+from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
 from pipelines.representations import get_spec
 from pipelines.sim.config import TaskConfig, default_config
 from pipelines.training.bc import DemoPairs, demo_pairs, train_bc
@@ -174,9 +174,8 @@ def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], work
             writers[key] = RunWriter(run_dir, {
                 "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
                 "policy": f"bc:{agent}", "task_config": cfg.task_config().as_dict(),
-                "episodes": cfg.eval_episodes, "seed": cfg.eval_seed}, overwrite=True)
-            jobs += [EpisodeJob(key, i, cfg.eval_seed + i, f"bc:{agent}")
-                     for i in missing_indices(run_dir, cfg.eval_episodes)]
+                "episodes": cfg.eval_episodes, "seed": cfg.eval_seed}, resume=True)
+            jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, f"bc:{agent}", key=key)
     run_jobs(cfg.task_config(), writers, jobs, workers=workers, ray_address=ray,
              description="evaluate agents", log_episodes=False)
 

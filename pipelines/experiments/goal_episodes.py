@@ -21,7 +21,7 @@ from pipelines.sim.panda import ARM_JOINTS
 from pipelines.sim.scene import segmentation_lut
 from recorder.mcap_sink import EpisodeWriter
 from recorder.records import EpisodeInfo, EpisodeSummary, Step
-from recorder.run import RunWriter, episode_file_name
+from recorder.run import RunWriter
 
 ARM_AWAY = np.array([2.8, -0.5, 0.0, -2.5, 0.0, 2.0, 0.785])
 """Arm joints of the goal image: swung behind the base, outside the top camera's view."""
@@ -30,8 +30,8 @@ ARM_AWAY = np.array([2.8, -0.5, 0.0, -2.5, 0.0, 2.0, 0.785])
 def record_goals(out: pathlib.Path, config: TaskConfig, *, episodes: int, seed: int) -> None:
     """One-step episodes 0..episodes-1 (seed + i) of the goal arrangement (skips finished ones)."""
     writer = RunWriter(out, {"task_config": config.as_dict(), "policy": "goal-state", "episodes": episodes,
-                             "seed": seed, "experiment": VAE_OBJECTS, "role": "goal"}, overwrite=True)
-    missing = [i for i in range(episodes) if not (out / episode_file_name(i)).is_file()]
+                             "seed": seed, "experiment": VAE_OBJECTS, "role": "goal"}, resume=True)
+    missing = writer.missing(episodes)
     if not missing:
         return
     env = PandaTaskEnv(config)

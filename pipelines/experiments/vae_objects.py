@@ -49,7 +49,7 @@ from pipelines.training.slots import to_tensors
 from pipelines.training.vae import foreground_masks, train_vae
 from recorder.mcap_sink import EpisodeWriter
 from recorder.records import CameraFrame, Latent, ModelSource
-from recorder.run import MANIFEST_NAME, RunWriter, read_manifest
+from recorder.run import RunWriter
 
 CAMERA = "top"
 MODELS = ("mlp", "conv")
@@ -286,15 +286,10 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str,
     """Copies every finished episode of `source` into `out` with each model's latent per step
     (skips episodes already there; refuses a folder annotated by other checkpoints)."""
     hashes = {name: file_hash(path) for name, path in checkpoints.values()}
-    if (out / MANIFEST_NAME).is_file():
-        old = read_manifest(out).get("checkpoints", {})
-        if old and old != hashes:
-            raise PipelineError(f"{out}: annotated by other checkpoints; delete the folder to annotate again")
     src = open_run(source)
     writer = RunWriter(out, {"annotated_from": str(source), "experiment": VAE_OBJECTS,
                              "latents": sorted(hashes), "source_config": (src.manifest or {}).get("config")},
-                       overwrite=True)
-    writer.set_checkpoints(hashes)
+                       resume=True, checkpoints=hashes)
     models = {kind: (name, load_checkpoint(path)[0]) for kind, (name, path) in checkpoints.items()}
     for path in src.episode_paths:
         if (out / path.name).is_file():

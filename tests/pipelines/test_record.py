@@ -107,6 +107,24 @@ def test_killed_run_keeps_finished_episodes(tmp_path: Path) -> None:
     check = _rolldeck("check", str(out))
     assert check.returncode == 1 and "incomplete" in (check.stdout + check.stderr).lower()
 
+    first = (out / "episode_0000.mcap").read_bytes()
+    manifest = (out / "run.json").read_bytes()
+    other = _rolldeck("record", "--task", "pour", "--episodes", "5", "--out", str(out), "--resolution", "48",
+                      "--camera", "top", "--seconds", "3")  # fmt: skip
+    assert other.returncode == 1 and "different config" in other.stderr and "48" in other.stderr
+    assert len(other.stderr.strip().splitlines()) == 1 and "Traceback" not in other.stderr
+    assert (out / "run.json").read_bytes() == manifest, "a refused resume must not touch the manifest"
+
+    again = _rolldeck("record", "--task", "pour", "--episodes", "5", "--out", str(out), "--resolution", "32",
+                      "--camera", "top", "--seconds", "3")  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert "resuming" in again.stderr and "episode 0000" not in again.stderr
+    run = open_run(out)
+    assert [p.name for p in run.episode_paths] == [f"episode_{i:04d}.mcap" for i in range(5)]
+    assert not run.incomplete_paths and (out / "episode_0000.mcap").read_bytes() == first
+    assert [e["seed"] for e in json.loads((out / "run.json").read_text())["episodes"]] == [0, 1, 2, 3, 4]
+    assert _rolldeck("check", str(out)).returncode == 0
+
 
 @pytest.mark.parametrize(
     "flags, fragment, code",
@@ -154,3 +172,19 @@ def test_record_also_saves_rerun_files(tmp_path: Path) -> None:
     bad = _rolldeck("record", "--task", "pour", "--out", str(tmp_path / "x"), *CHEAP,
                     "--rerun", "spawn", "--workers", "2")
     assert bad.returncode == 2 and "--workers 1" in bad.stderr
+
+
+def test_a_resume_adopts_finished_files_the_manifest_missed(tmp_path: Path) -> None:
+    from pipelines.jobs import resume_jobs  # noqa: PLC0415
+    from recorder.mcap_sink import partial_path  # noqa: PLC0415
+    from recorder.run import RunWriter, read_manifest  # noqa: PLC0415
+    from tests.fakes.episodes import write_episode  # noqa: PLC0415
+
+    run = RunWriter(tmp_path / "run", {"task": "pour", "episodes": 3, "seed": 100})
+    write_episode(run.episode_path(0), 2, seed=100, episode_index=0)  # killed before add_episode
+    write_episode(run.episode_path(1), 2, seed=101, episode_index=1, finish=False)  # killed mid-episode
+    assert partial_path(run.episode_path(1)).exists()
+    resumed = RunWriter(tmp_path / "run", {"task": "pour", "episodes": 3, "seed": 100}, resume=True)
+    jobs = resume_jobs(resumed, 3, 100, "expert")
+    assert [(j.index, j.seed) for j in jobs] == [(1, 101), (2, 102)]
+    assert [(e["index"], e["seed"]) for e in read_manifest(tmp_path / "run")["episodes"]] == [(0, 100)]

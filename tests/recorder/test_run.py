@@ -35,8 +35,6 @@ def test_manifest_lists_finished_episodes(tmp_path: Path) -> None:
         "episode_0001.mcap",
         MANIFEST_NAME,
     ]  # no temp file left
-    run.set_checkpoints({"slots": "ab12"})
-    assert read_manifest(run.run_dir)["checkpoints"] == {"slots": "ab12"}
 
 
 def test_refuses_other_runs_and_non_empty_folders(tmp_path: Path) -> None:
@@ -52,16 +50,43 @@ def test_refuses_other_runs_and_non_empty_folders(tmp_path: Path) -> None:
         RunWriter(tmp_path / "file", {})
 
 
-def test_overwrite_keeps_existing_episodes(tmp_path: Path) -> None:
+def test_resume_keeps_finished_episodes_and_extends_the_run(tmp_path: Path) -> None:
     _run_with_episodes(tmp_path / "run", 2)
-    run = RunWriter(tmp_path / "run", {"task": "push"}, overwrite=True)
-    assert [e["index"] for e in read_manifest(run.run_dir)["episodes"]] == [0, 1]
+    before = (tmp_path / "run" / MANIFEST_NAME).read_bytes()
+    run = RunWriter(tmp_path / "run", {"task": "pour", "episodes": 4}, resume=True)
+    assert run.resumed and run.listed() == [0, 1] and run.missing(4) == [2, 3]
+    assert (tmp_path / "run" / MANIFEST_NAME).read_bytes() == before, "unchanged until an episode lands"
     with pytest.raises(RunDirError, match="never overwritten"):
         run.episode_path(1)
     write_episode(run.episode_path(2), 2)
     run.add_episode(2, summary_for(2), seed=5)
     manifest = read_manifest(run.run_dir)
-    assert manifest["config"] == {"task": "push"} and manifest["seeds"] == [100, 101, 5]
+    assert manifest["config"] == {"task": "pour", "episodes": 4} and manifest["seeds"] == [100, 101, 5]
+
+
+@pytest.mark.parametrize("config, checkpoints, fragment", [
+    ({"task": "push", "episodes": 2}, None, "task: 'pour' -> 'push'"),
+    ({"task": "pour", "episodes": 2, "seed": 3}, None, "seed: '(absent)' -> 3"),
+    ({"task": "pour", "episodes": 2}, {"slots": "ab"}, "checkpoints"),
+])  # fmt: skip
+def test_a_resume_of_another_config_is_refused_touching_nothing(
+    tmp_path: Path, config: dict, checkpoints: dict | None, fragment: str
+) -> None:
+    _run_with_episodes(tmp_path / "run", 2)
+    before = {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir()}
+    for overwrite in (False, True):
+        with pytest.raises(RunDirError, match="different config") as err:
+            RunWriter(tmp_path / "run", config, resume=True, overwrite=overwrite, checkpoints=checkpoints)
+        assert fragment in str(err.value) and "\n" not in str(err.value)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir()} == before
+
+
+def test_overwrite_records_into_a_folder_that_holds_no_run(tmp_path: Path) -> None:
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "notes.txt").write_text("mine")
+    run = RunWriter(tmp_path / "run", {"task": "push"}, overwrite=True, checkpoints={"slots": "ab"})
+    assert not run.resumed and read_manifest(run.run_dir)["checkpoints"] == {"slots": "ab"}
+    assert (tmp_path / "run" / "notes.txt").read_text() == "mine"
 
 
 def test_add_episode_requires_a_finished_file(tmp_path: Path) -> None:
