@@ -18,6 +18,7 @@ from analysis.episode_eval import EvalOptions
 from analysis.errors import AnalysisError
 from analysis.formatting import json_safe
 from analysis.metrics.grouping import GROUPED_KINDS
+from analysis.output_files import replace_folder
 from recorder import schema
 
 
@@ -191,16 +192,18 @@ def training_logs(paths: list[str]) -> dict[str, list[dict[str, Any]]]:
 
 
 def run_report(options: ReportOptions) -> int:
-    """`rolldeck report`: writes metrics.json and report.html; returns the exit code."""
+    """`rolldeck report`: writes metrics.json and report.html; returns the exit code.
+
+    Both are computed first and swapped in together (`output_files.replace_folder`): a
+    killed report leaves the previous one whole."""
     from analysis.report_html import render_html
 
     results, doc = compute(options.batch, list(options.runs))
     out = options.out
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(json_safe(doc), indent=1, allow_nan=False))
+    metrics = json.dumps(json_safe(doc), indent=1, allow_nan=False)
     sources = [r["path"] for r in doc["runs"]] + [str(p) for p in options.training]
     page = render_html(doc, results, worst=options.worst, logs=training_logs(sources))
-    (out / "report.html").write_text(page, encoding="utf-8")
+    replace_folder(out, {"metrics.json": metrics, "report.html": page})
     n = len(doc["episodes"])
     skipped = sum(len(r.damaged) + len(r.incomplete) for r in results)
     print(

@@ -23,6 +23,7 @@ from analysis.errors import AnalysisError
 from analysis.formatting import esc, json_safe
 from analysis.links import DEFAULT_VIEWER, episode_link
 from analysis.metrics.stats import policy_summary, seed_table, t_interval
+from analysis.output_files import replace_files
 from analysis.replay import open_episode, open_run
 from analysis.studies import bc_pour_plots
 from analysis.studies.manifest import BC_POUR, BCPourLayout, read_layout
@@ -197,8 +198,8 @@ def write_report(root: str | os.PathLike[str], *, viewer: str = DEFAULT_VIEWER) 
     Episode links open in the viewer at `viewer` (host:port)."""
     root = Path(root)
     doc = compute(root)
-    (root / "results.json").write_text(json.dumps(json_safe(doc), indent=1) + "\n")
-    (root / "report.html").write_text(render_html(root, doc, viewer=viewer))
+    replace_files(root, {"results.json": json.dumps(json_safe(doc), indent=1) + "\n",
+                         "report.html": render_html(root, doc, viewer=viewer)})
     return doc
 
 

@@ -23,6 +23,7 @@ from scipy.stats import spearmanr
 
 from analysis.errors import AnalysisError
 from analysis.formatting import esc, json_safe
+from analysis.output_files import replace_files
 from analysis.replay import Episode, open_episode, open_run
 from analysis.studies import vae_objects_plots as plots
 from analysis.studies.manifest import (
@@ -298,8 +299,8 @@ def write_report(root: str | os.PathLike[str]) -> dict[str, Any]:
     """Writes `report.html` and `results.json` into the experiment folder; returns the results."""
     root = Path(root).resolve()
     doc, curves = compute(root)
-    (root / "results.json").write_text(json.dumps(json_safe(doc), indent=1) + "\n")
-    (root / "report.html").write_text(render_html(root, doc, curves))
+    replace_files(root, {"results.json": json.dumps(json_safe(doc), indent=1) + "\n",
+                         "report.html": render_html(root, doc, curves)})
     return doc
 
 
