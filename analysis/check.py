@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from analysis.errors import AnalysisError
-from analysis.mcap_index import DECODE_ERRORS, MAGIC, McapIndex, scan_records
+from analysis.mcap_index import McapIndex
+from analysis.mcap_integrity import DECODE_ERRORS, MAGIC, scan_records
 from analysis.replay import Episode, open_episode, open_run
 from recorder import schema
 from recorder.errors import RecorderError

@@ -4,11 +4,13 @@
 and, on first use, the per-chunk message indexes (a few bytes per message, never the
 message data). A message is then one chunk decompression away (the last few chunks are
 cached). A file without a summary (an episode killed mid-write) is *recovered* instead:
-its complete chunks are read once, in memory, and the truncated tail is ignored.
+its complete chunks are read once, in memory, and the truncated tail is ignored. What it
+reads is verified by its CRCs (`analysis.mcap_integrity`): a damaged file raises
+`CorruptEpisodeError` instead of giving numbers.
 
-It is analysis's one MCAP reader: episodes (`analysis.replay`), training runs
-(`analysis.training_runs`) and the full record scan of `rolldeck check` (`scan_records`)
-all read through it.
+It is analysis's one MCAP reader: episodes (`analysis.replay`) and training runs
+(`analysis.training_runs`) read through it; `rolldeck check` adds a record-by-record scan
+(`mcap_integrity.scan_records`).
 """
 
 from __future__ import annotations
@@ -16,31 +18,31 @@ from __future__ import annotations
 import io
 import os
 import struct
-import zlib
 from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import zstandard
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
+from analysis.mcap_integrity import (
+    DECODE_ERRORS,
+    MAGIC,
+    Verify,
+    attachment_crc_ok,
+    decompress,
+    verify_file_crcs,
+)
 from recorder.errors import CorruptEpisodeError, NotAnEpisodeError
 
-MAGIC = b"\x89MCAP0\r\n"
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_MESSAGE_INDEX = 0x03, 0x04, 0x05, 0x07
 _U64 = struct.Struct("<Q")
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log_time, publish_time
-DECODE_ERRORS: tuple[type[BaseException], ...] = (
-    McapError, struct.error, ValueError, EOFError, KeyError, IndexError, zstandard.ZstdError
-)  # fmt: skip
-"""What a damaged MCAP makes the mcap library (and this module) raise."""
 _CACHE_CHUNKS = 4
 
 
@@ -77,11 +79,10 @@ class McapIndex:
         end_time: Largest log time (0 without messages).
     """
 
-    def __init__(
-        self, path: Path, stream: io.BufferedReader, *, validate_crcs: bool = False
-    ) -> None:
+    def __init__(self, path: Path, stream: io.BufferedReader, *, verify: Verify = "full") -> None:
         self.path = path
-        self._validate_crcs = validate_crcs
+        self.verify = verify
+        self._check_chunks = verify != "none"  # off once the data-section CRC covered them
         self._f = stream
         self.recovered = False
         self.summary: Summary | None = None
@@ -90,7 +91,7 @@ class McapIndex:
         self.channels: dict[str, tuple[int, str]] = {}
         self.message_counts: dict[str, int] = {}
         self.start_time = self.end_time = 0
-        self._attachments: dict[str, int] = {}  # name -> record offset (indexed)
+        self._attachments: dict[str, tuple[int, int]] = {}  # name -> record offset, length
         self._mem_attachments: dict[str, bytes] = {}
         self._mem_chunks: list[bytes] = []
         self._cache: OrderedDict[int, bytes] = OrderedDict()
@@ -105,7 +106,7 @@ class McapIndex:
         path: str | os.PathLike[str],
         *,
         allow_recovery: bool = False,
-        validate_crcs: bool = False,
+        verify: Verify = "full",
     ) -> McapIndex:
         """Opens an MCAP file, reading only its summary section.
 
@@ -113,8 +114,8 @@ class McapIndex:
             path: The file.
             allow_recovery: If the summary is missing or unreadable, rebuild the index from
                 the complete chunks instead of failing (for `.partial` episodes).
-            validate_crcs: Check every chunk's CRC when it is read (costs about half the
-                decode time; `rolldeck check` validates every CRC regardless).
+            verify: Which CRCs to check (`mcap_integrity.Verify`): by default the summary and
+                data-section CRCs now and every chunk's CRC when it is decompressed.
 
         Raises:
             NotAnEpisodeError: Empty, or not an MCAP file.
@@ -129,11 +130,13 @@ class McapIndex:
                 raise NotAnEpisodeError(f"{path}: empty file, not an MCAP episode")
             if f.read(len(MAGIC)) != MAGIC:
                 raise NotAnEpisodeError(f"{path}: not an MCAP file (bad magic bytes)")
-            index = cls(path, f, validate_crcs=validate_crcs)
+            index = cls(path, f, verify=verify)
             try:
                 f.seek(size - len(MAGIC))
                 if f.read(len(MAGIC)) != MAGIC:
                     raise CorruptEpisodeError(f"{path}: truncated MCAP (no closing magic)")
+                if verify != "none":
+                    index._check_chunks = not verify_file_crcs(f, size, path, data_section=verify == "full")
                 index._load_summary()
             except (CorruptEpisodeError, *DECODE_ERRORS) as err:
                 if not allow_recovery:
@@ -154,7 +157,7 @@ class McapIndex:
             raise CorruptEpisodeError(f"{self.path}: MCAP without a summary section")
         self.summary = summary
         self.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        self._attachments = {a.name: a.offset for a in summary.attachment_indexes}
+        self._attachments = {a.name: (a.offset, a.length) for a in summary.attachment_indexes}
         self.schemas = {sid: s.name for sid, s in summary.schemas.items()}
         for ch in summary.channels.values():
             self._add_channel(ch)
@@ -188,7 +191,7 @@ class McapIndex:
                 elif isinstance(record, Attachment):
                     self._mem_attachments[record.name] = record.data
                 elif isinstance(record, Chunk):
-                    data = _decompress(record, self.path, validate_crc=True)
+                    data = decompress(record, self.path, validate_crc=True)
                     self._walk_chunk(data, len(self._mem_chunks), entries)
                     self._mem_chunks.append(data)
         except DECODE_ERRORS:
@@ -299,7 +302,7 @@ class McapIndex:
             chunk = Chunk.read(ReadDataStream(io.BytesIO(self._f.read(ci.chunk_length - 9))))
         except DECODE_ERRORS as err:
             raise CorruptEpisodeError(f"{self.path}: unreadable chunk {no} ({err})") from err
-        data = _decompress(chunk, self.path, validate_crc=self._validate_crcs)
+        data = decompress(chunk, self.path, validate_crc=self._check_chunks)
         self._cache[no] = data
         if len(self._cache) > _CACHE_CHUNKS:
             self._cache.popitem(last=False)
@@ -317,11 +320,17 @@ class McapIndex:
         """
         if self.recovered:
             return self._mem_attachments[name]
-        self._f.seek(self._attachments[name])
-        record = next(StreamReader(self._f, skip_magic=True).records)
-        if not isinstance(record, Attachment):
+        offset, length = self._attachments[name]
+        self._f.seek(offset)
+        raw = self._f.read(length)
+        if len(raw) != length or length < 9 + 4 or raw[0] != 0x09:
             raise CorruptEpisodeError(f"{self.path}: attachment index of {name!r} is wrong")
-        return record.data
+        if self._check_chunks and not attachment_crc_ok(raw[9:]):
+            raise CorruptEpisodeError(f"{self.path}: attachment {name!r} CRC mismatch (damaged data)")
+        try:
+            return Attachment.read(ReadDataStream(io.BytesIO(raw[9:]))).data
+        except DECODE_ERRORS as err:
+            raise CorruptEpisodeError(f"{self.path}: unreadable attachment {name!r} ({err})") from err
 
     def close(self) -> None:
         """Closes the file (safe to call twice)."""
@@ -333,67 +342,3 @@ class McapIndex:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _decompress(chunk: Chunk, path: Path, *, validate_crc: bool) -> bytes:
-    """Returns a chunk's records, checking its CRC if asked."""
-    if chunk.compression == "zstd":
-        try:
-            data = zstandard.ZstdDecompressor().decompress(
-                chunk.data, max_output_size=chunk.uncompressed_size
-            )
-        except zstandard.ZstdError as err:
-            raise CorruptEpisodeError(f"{path}: chunk does not decompress ({err})") from err
-    elif chunk.compression == "":
-        data = chunk.data
-    else:
-        raise CorruptEpisodeError(f"{path}: unsupported chunk compression {chunk.compression!r}")
-    if validate_crc and chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise CorruptEpisodeError(f"{path}: chunk CRC mismatch (damaged data)")
-    return data
-
-
-@dataclass
-class RecordScan:
-    """What reading every record of a file once found.
-
-    Attributes:
-        channels: Channel id -> topic.
-        message_counts: Channel id -> number of messages.
-        backwards: In file order, the topic of every message logged earlier than the
-            previous one of its channel (None if its channel was not seen yet).
-        data_section_crc: The data end's data-section CRC (0: not written; None: no data end).
-        has_footer: True if the file has a footer record.
-    """
-
-    channels: dict[int, str] = field(default_factory=dict)
-    message_counts: dict[int, int] = field(default_factory=dict)
-    backwards: list[str | None] = field(default_factory=list)
-    data_section_crc: int | None = None
-    has_footer: bool = False
-
-
-def scan_records(path: Path) -> RecordScan:
-    """Reads every record of an MCAP file once, validating chunk and data-section CRCs.
-
-    Raises:
-        OSError: The file cannot be read.
-        One of `DECODE_ERRORS`: A record is damaged or the file is truncated.
-    """
-    scan = RecordScan()
-    last_time: dict[int, int] = {}
-    with open(path, "rb") as f:
-        for record in StreamReader(f, validate_crcs=True).records:
-            if isinstance(record, Channel):
-                scan.channels[record.id] = record.topic
-            elif isinstance(record, Message):
-                cid = record.channel_id
-                scan.message_counts[cid] = scan.message_counts.get(cid, 0) + 1
-                if record.log_time < last_time.get(cid, -1):
-                    scan.backwards.append(scan.channels.get(cid))
-                last_time[cid] = record.log_time
-            elif isinstance(record, DataEnd):
-                scan.data_section_crc = record.data_section_crc
-            elif isinstance(record, Footer):
-                scan.has_footer = True
-    return scan

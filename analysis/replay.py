@@ -19,12 +19,13 @@ from analysis.episode import TopicInfo as TopicInfo
 from analysis.episode import nearest_index as nearest_index
 from analysis.errors import NotARunError, PathNotFoundError
 from analysis.mcap_index import McapIndex
+from analysis.mcap_integrity import Verify
 from recorder import schema
 from recorder.errors import NotAnEpisodeError
 from recorder.run import MANIFEST_NAME, read_manifest
 
 
-def open_episode(path: str | os.PathLike[str], *, validate_crcs: bool = False) -> Episode:
+def open_episode(path: str | os.PathLike[str], *, verify: Verify = "full") -> Episode:
     """Opens one episode, reading only its summary section and metadata.
 
     A `.partial` episode (never finished) opens too, with `summary=None`; if it has no
@@ -32,7 +33,9 @@ def open_episode(path: str | os.PathLike[str], *, validate_crcs: bool = False) -
 
     Args:
         path: The episode file.
-        validate_crcs: Check each chunk's CRC as it is read (slower; `check` always does).
+        verify: Which CRCs to check (`analysis.mcap_integrity.Verify`): by default the whole
+            file's at open and each chunk's as it is decompressed; a mismatch is a
+            `CorruptEpisodeError`.
 
     Raises:
         PathNotFoundError: The path does not exist.
@@ -48,7 +51,7 @@ def open_episode(path: str | os.PathLike[str], *, validate_crcs: bool = False) -
     if not path.is_file():  # a FIFO, socket or device would block or stream forever
         raise NotAnEpisodeError(f"{path}: not a regular file")
     index = McapIndex.open(
-        path, allow_recovery=path.name.endswith(schema.PARTIAL_SUFFIX), validate_crcs=validate_crcs
+        path, allow_recovery=path.name.endswith(schema.PARTIAL_SUFFIX), verify=verify
     )
     try:
         return Episode(path, index)

@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from analysis.errors import AnalysisError
-from analysis.mcap_index import DECODE_ERRORS, McapIndex
+from analysis.mcap_index import McapIndex
+from analysis.mcap_integrity import DECODE_ERRORS
 from recorder.errors import RecorderError
 from recorder.training_run import EPOCH_TOPIC, TRAINING_METADATA
 

@@ -1,4 +1,4 @@
-"""Recorder benchmark: writer vs plain `mcap` writer, seek time, replay vs raw iteration.
+"""Recorder benchmark: writer vs plain `mcap` writer, seek time, replay vs raw iteration, CRC cost.
 
 Run: `.venv/bin/python bench/recorder_bench.py [--repeats 5]`. Prints medians side by side.
 Episodes are synthetic (`tests.fakes.episodes`): 128 px JPEG RGB + uint16 label mask (no
@@ -208,6 +208,32 @@ def main() -> int:
         "s",
         "raw iter+proto",
     )
+
+    print("4) what verifying CRCs costs (the 1,000-step file; interleaved, medians)")
+
+    def decode(verify: str) -> Callable[[], None]:
+        def run() -> None:
+            with open_episode(ep, verify=verify) as e:  # type: ignore[arg-type]
+                for _ in e.steps():
+                    pass
+                for _ in e.iter_frames("front"):
+                    pass
+        return run
+
+    def open_only(verify: str) -> Callable[[], None]:
+        return lambda: open_episode(ep, verify=verify).close()  # type: ignore[arg-type]
+
+    for label, make in (("open + decode steps and frames", decode), ("open only", open_only)):
+        times: dict[str, list[float]] = {"none": [], "chunks": [], "full": []}
+        for _ in range(max(args.repeats, 5)):
+            for verify, samples in times.items():
+                t0 = time.perf_counter()
+                make(verify)()
+                samples.append(time.perf_counter() - t0)
+        none, chunks, full = (statistics.median(times[k]) for k in ("none", "chunks", "full"))
+        print(f"  {label:<34} none {none * 1e3:8.2f} ms  chunks {chunks * 1e3:8.2f} ms ({chunks / none - 1:+.1%})"
+              f"  full {full * 1e3:8.2f} ms ({full / none - 1:+.1%})")
+    print(f"  (file size {ep.stat().st_size / 1e6:.1f} MB)")
     return 0
 
 

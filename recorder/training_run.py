@@ -40,7 +40,7 @@ class TrainingRunWriter:
         self.partial_path = self.path.with_name(self.path.name + ".partial")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._stream = open(self.partial_path, "wb")  # noqa: SIM115 (closed in close)
-        self._writer: Writer | None = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer: Writer | None = Writer(self._stream, compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._writer.start(profile="", library="rolldeck")
         self._writer.add_metadata(TRAINING_METADATA, {k: json.dumps(v) for k, v in meta.items()})
         schema_id = self._writer.register_schema("rolldeck.TrainingEpoch", "jsonschema", _SCHEMA)

@@ -65,9 +65,9 @@ def test_steps_poses_frames_round_trip(episode_path: Path) -> None:
 
 def test_random_access_reads_one_chunk(episode_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     reads: list[int] = []
-    real = mcap_index._decompress
+    real = mcap_index.decompress
     monkeypatch.setattr(
-        mcap_index, "_decompress", lambda c, p, **kw: reads.append(1) or real(c, p, **kw)
+        mcap_index, "decompress", lambda c, p, **kw: reads.append(1) or real(c, p, **kw)
     )
     with open_episode(episode_path) as ep:
         assert len(ep._mcap.summary.chunk_indexes) > 5
@@ -182,7 +182,7 @@ def test_bad_inputs_raise_specific_errors(
     (tmp_path / "flipped.mcap").write_bytes(bytes(flipped))
     with (
         pytest.raises(CorruptEpisodeError),
-        open_episode(tmp_path / "flipped.mcap", validate_crcs=True) as ep,
+        open_episode(tmp_path / "flipped.mcap", verify="chunks") as ep,
     ):
         for _ in ep.iter_frames("front"):
             pass
@@ -228,12 +228,13 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_replay_parses_no_bytes_and_one_module_reads_mcap() -> None:
-    """Replay indexes and looks up; the recorder decodes; only `mcap_index` reads MCAP."""
+    """Replay indexes and looks up; the recorder decodes; only `mcap_index` reads MCAP (with
+    `mcap_integrity`, which checks its CRCs and scans records for `check`)."""
     for module in ("replay.py", "episode.py"):
         assert not {m for m in _imports(ROOT / "analysis" / module) if m.startswith(_WIRE)}
     readers = {p.name for p in (ROOT / "analysis").rglob("*.py")
                if any(m == "mcap" or m.startswith("mcap.") for m in _imports(p))}  # fmt: skip
-    assert readers == {"mcap_index.py"}
+    assert readers == {"mcap_index.py", "mcap_integrity.py"}
 
 
 def test_training_runs_read_through_the_index(tmp_path: Path) -> None:
