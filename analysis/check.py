@@ -7,17 +7,17 @@ is sound. Nothing is ever modified.
 from __future__ import annotations
 
 import os
-import zlib
 from pathlib import Path
 
 import numpy as np
 
+from analysis.check_deep import check_manifest, check_payloads
 from analysis.errors import AnalysisError
 from analysis.mcap_index import McapIndex
-from analysis.mcap_integrity import DECODE_ERRORS, MAGIC, scan_records
+from analysis.mcap_integrity import DECODE_ERRORS, MAGIC, scan_records, verify_file_crcs
 from analysis.replay import Episode, open_episode, open_run
 from recorder import schema
-from recorder.errors import RecorderError
+from recorder.errors import CorruptEpisodeError, RecorderError
 
 _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 
@@ -62,19 +62,15 @@ def check_structure(path: Path) -> list[str]:
 
 
 def _check_summary_crc(path: Path) -> list[str]:
-    size = path.stat().st_size
     with open(path, "rb") as f:
-        f.seek(size - len(MAGIC) - _FOOTER_LEN)
-        footer = f.read(_FOOTER_LEN)
-        summary_start = int.from_bytes(footer[9:17], "little")
-        crc = int.from_bytes(footer[25:29], "little")
-        if summary_start == 0:
+        f.seek(-len(MAGIC) - _FOOTER_LEN + 9, os.SEEK_END)
+        if int.from_bytes(f.read(8), "little") == 0:
             return ["MCAP has no summary section"]
-        if crc == 0:
-            return []
-        f.seek(summary_start)
-        data = f.read(size - len(MAGIC) - 4 - summary_start)
-    return [] if zlib.crc32(data) == crc else ["summary section CRC mismatch"]
+        try:
+            verify_file_crcs(f, path.stat().st_size, path, data_section=False)
+        except CorruptEpisodeError as err:
+            return [str(err).removeprefix(f"{path}: ")]
+    return []
 
 
 def check_consistency(ep: Episode) -> list[str]:
@@ -129,8 +125,12 @@ def check_consistency(ep: Episode) -> list[str]:
     return problems
 
 
-def check_episode(path: str | os.PathLike[str]) -> list[str]:
+def check_episode(path: str | os.PathLike[str], *, deep: bool = False) -> list[str]:
     """Runs every check on one episode file.
+
+    Args:
+        path: The episode.
+        deep: Also decode every message and image (`check_deep.check_payloads`).
 
     Returns:
         Problems found; an unfinished (`.partial`) episode is always a problem.
@@ -154,32 +154,27 @@ def check_episode(path: str | os.PathLike[str]) -> list[str]:
                 problems.append("episode has no summary (never finished)")
             else:
                 problems += check_consistency(ep)
+                if deep:
+                    problems += check_payloads(ep)
     except (RecorderError, AnalysisError) as err:
         problems.append(str(err).removeprefix(f"{path}: "))
     return problems
 
 
-def check_run(path: str | os.PathLike[str]) -> dict[Path, list[str]]:
-    """Checks every episode of a run and the manifest against the files.
+def check_run(path: str | os.PathLike[str], *, deep: bool = False) -> dict[Path, list[str]]:
+    """Checks every episode of a run (`deep`: decoding every message) and the manifest
+    against the files (`check_deep.check_manifest`).
 
     Returns:
         Problems per file (the folder itself for manifest problems); only files with problems.
     """
-    run = open_run(path)
+    run = open_run(path, warn=False)
     out: dict[Path, list[str]] = {}
     for p in run.episode_paths + run.incomplete_paths:
-        problems = check_episode(p)
+        problems = check_episode(p, deep=deep)
         if problems:
             out[p] = problems
-    if run.manifest is not None:
-        listed = {str(e.get("file")) for e in run.manifest["episodes"]}
-        present = {p.name for p in run.episode_paths}
-        run_problems = [
-            f"run.json lists {name}, which is missing" for name in sorted(listed - present)
-        ]
-        run_problems += [
-            f"{name} is finished but not in run.json" for name in sorted(present - listed)
-        ]
-        if run_problems:
-            out[run.path] = run_problems
+    run_problems = check_manifest(run)
+    if run_problems:
+        out[run.path] = run_problems
     return out

@@ -28,9 +28,15 @@ class InfoOptions:
 
 @dataclasses.dataclass(frozen=True)
 class CheckOptions:
-    """`rolldeck check PATH`: an episode .mcap file or a run folder."""
+    """`rolldeck check PATH [--deep]`: an episode .mcap file or a run folder.
+
+    Attributes:
+        path: The episode or run.
+        deep: Also decode every message and image against its schema and calibration.
+    """
 
     path: Path
+    deep: bool = False
 
 
 def _require(path: Path) -> None:
@@ -149,10 +155,10 @@ def run_check(args: CheckOptions) -> int:
     path: Path = args.path
     _require(path)
     if path.is_dir():
-        results = check_run(path)
+        results = check_run(path, deep=args.deep)
         checked = len(list(path.glob("*.mcap"))) + len(list(path.glob("*.mcap.partial")))
     else:
-        problems = check_episode(path)
+        problems = check_episode(path, deep=args.deep)
         results = {path: problems} if problems else {}
         checked = 1
     for p, problems in results.items():
@@ -161,5 +167,5 @@ def run_check(args: CheckOptions) -> int:
     if results:
         print(f"check: {len(results)} of {checked} item(s) damaged, incomplete or inconsistent")
         return 1
-    print(f"check: {checked} episode(s) OK")
+    print(f"check: {checked} episode(s) OK" + (" (every message decoded)" if args.deep else ""))
     return 0

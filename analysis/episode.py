@@ -219,7 +219,7 @@ class Episode:
 
     def steps(self) -> Iterator[Step]:
         """Yields every step in time order."""
-        for _, step in self._iter(schema.STEP_TOPIC):
+        for _, step in self.records(schema.STEP_TOPIC):
             yield step
 
     def poses(self, step: int) -> BodyPoses:
@@ -301,7 +301,13 @@ class Episode:
         k = self._nearest(idx, step=step, time_ns=time_ns, latest=latest)
         return None if k < 0 else self._message(topic, k)[1]
 
-    def _iter(self, topic: str) -> Iterator[tuple[int, Any]]:
+    def records(self, topic: str) -> Iterator[tuple[int, Any]]:
+        """Yields (log time, record) of every message of any rolldeck topic, in time order.
+
+        Raises:
+            UnknownTopicError: Not a rolldeck topic.
+            CorruptEpisodeError: A message does not decode.
+        """
         idx = self._mcap.channel_index(topic)
         for t, data in self._mcap.iter_messages(idx):
             yield t, self._decode(topic, data)
@@ -314,7 +320,7 @@ class Episode:
 
     def iter_slots(self) -> Iterator[tuple[int, SlotSet]]:
         """Yields (sim_time_ns, slot set) in time order."""
-        return self._iter(schema.SLOTS_TOPIC)
+        return self.records(schema.SLOTS_TOPIC)
 
     def affordances(
         self, *, step: int | None = None, time_ns: int | None = None, latest: bool = False
@@ -324,7 +330,7 @@ class Episode:
 
     def iter_affordances(self) -> Iterator[tuple[int, AffordancePrediction]]:
         """Yields (sim_time_ns, affordance prediction) in time order."""
-        return self._iter(schema.AFFORDANCES_TOPIC)
+        return self.records(schema.AFFORDANCES_TOPIC)
 
     def latent_names(self) -> list[str]:
         """Names of the recorded latents."""
@@ -345,7 +351,7 @@ class Episode:
 
     def iter_latents(self, name: str) -> Iterator[tuple[int, Latent]]:
         """Yields (sim_time_ns, latent) of model `name` in time order (camera as in `latent`)."""
-        for t, latent in self._iter(schema.latent_topic(name)):
+        for t, latent in self.records(schema.latent_topic(name)):
             yield t, self._with_camera(latent)
 
     def _with_camera(self, latent: Latent) -> Latent:

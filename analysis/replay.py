@@ -9,8 +9,9 @@ step is fetched through the MCAP indexes (one chunk read), never by scanning the
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -69,12 +70,14 @@ class Run:
         manifest: The parsed `run.json`, or None if the folder has none.
         episode_paths: Finished episodes (`*.mcap`), sorted by name.
         incomplete_paths: Episodes that never finished (`*.mcap.partial`), sorted.
+        missing_paths: Episodes `run.json` lists whose file is gone, sorted.
     """
 
     path: Path
     manifest: dict[str, Any] | None
     episode_paths: list[Path]
     incomplete_paths: list[Path]
+    missing_paths: list[Path] = field(default_factory=list)
 
     def episodes(self) -> Iterator[Episode]:
         """Opens the finished episodes one at a time (each closed after its iteration)."""
@@ -87,8 +90,14 @@ class Run:
         return open_episode(self.episode_paths[i])
 
 
-def open_run(path: str | os.PathLike[str]) -> Run:
+_warned: set[Path] = set()
+
+
+def open_run(path: str | os.PathLike[str], *, warn: bool = True) -> Run:
     """Opens a run folder (no episode is read yet).
+
+    If `run.json` lists episodes whose files are gone, one line says so on stderr (once per
+    folder and process; `warn=False` for callers that report it themselves).
 
     Raises:
         PathNotFoundError: The path does not exist.
@@ -105,4 +114,11 @@ def open_run(path: str | os.PathLike[str]) -> Run:
     has_manifest = (path / MANIFEST_NAME).exists()
     if not (done or partial or has_manifest):
         raise NotARunError(f"{path}: not a run folder (no {MANIFEST_NAME}, no episodes)")
-    return Run(path, read_manifest(path) if has_manifest else None, done, partial)
+    manifest = read_manifest(path) if has_manifest else None
+    listed = {str(e["file"]) for e in manifest["episodes"]} if manifest else set()
+    missing = sorted(path / name for name in listed - {p.name for p in done})
+    if missing and warn and path.resolve() not in _warned:
+        _warned.add(path.resolve())
+        names = ", ".join(p.name for p in missing[:3]) + (", ..." if len(missing) > 3 else "")
+        sys.stderr.write(f"warning: {path}: run.json lists {len(missing)} episode(s) whose file is gone ({names})\n")
+    return Run(path, manifest, done, partial, missing)

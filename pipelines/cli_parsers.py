@@ -231,6 +231,8 @@ def _add_analysis(sub: Any) -> None:
     p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.commands:InfoOptions"), ns), "analysis.commands:run_info"))
     p = sub.add_parser("check", help="validate an episode or every episode of a run")
     p.add_argument("path", type=Path, help="an episode .mcap file or a run folder")
+    p.add_argument("--deep", action="store_true",
+                   help="also decode every message and image against its schema and calibration")  # fmt: skip
     p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.commands:CheckOptions"), ns), "analysis.commands:run_check"))
 
     p = sub.add_parser("report", help="metrics.json + self-contained report.html of runs")
