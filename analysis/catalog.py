@@ -3,13 +3,16 @@
 A row per episode file, read from the file's summary section and metadata only (replay's
 `open_episode` reads no message data). Incomplete `.partial` files are listed from their
 names alone (never opened: reading one means scanning its chunks); damaged files get a
-row with status "damaged" and the error. The catalog is cached as `RUN_DIR/catalog.parquet`
-and rebuilt only for files whose size or modification time changed.
+row with status "damaged" and the error. The catalog is cached outside the run (a reader
+never writes into data folders): `$ROLLDECK_CACHE/catalogs/<hash of the run's path>.parquet`,
+`ROLLDECK_CACHE` defaulting to `$XDG_CACHE_HOME/rolldeck` or `~/.cache/rolldeck`; rows are
+rebuilt only for files whose size or modification time changed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -26,7 +29,6 @@ from analysis.where import select
 from recorder import schema
 from recorder.errors import RecorderError
 
-CATALOG_NAME = "catalog.parquet"
 CATALOG_VERSION = 1
 DEFAULT_COLUMNS = ("run", "file", "status", "task", "seed", "success", "reward", "length")
 
@@ -74,8 +76,16 @@ def episode_row(path: Path) -> dict[str, Any]:
     return row
 
 
+def cache_path(run_dir: Path) -> Path:
+    """Where the catalog of `run_dir` is cached (see the module docstring)."""
+    root = os.environ.get("ROLLDECK_CACHE") or Path(
+        os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rolldeck"  # fmt: skip
+    key = hashlib.sha256(os.fsencode(run_dir.resolve())).hexdigest()[:24]
+    return Path(root) / "catalogs" / f"{key}.parquet"
+
+
 def _cached(run_dir: Path) -> dict[str, dict[str, Any]]:
-    path = run_dir / CATALOG_NAME
+    path = cache_path(run_dir)
     if not path.exists():
         return {}
     try:
@@ -96,7 +106,8 @@ def build_catalog(run_dir: str | os.PathLike[str], *, cache: bool = True) -> lis
 
     Args:
         run_dir: The run folder.
-        cache: Reuse and rewrite `RUN_DIR/catalog.parquet` (skipped if not writable).
+        cache: Reuse and rewrite the run's cached catalog (`cache_path`; skipped if the cache
+            folder is not writable).
     """
     run = open_run(run_dir)
     old = _cached(run.path) if cache else {}
@@ -112,7 +123,7 @@ def build_catalog(run_dir: str | os.PathLike[str], *, cache: bool = True) -> lis
             rows.append(episode_row(p))
             changed = True
     if cache and rows and changed:
-        _write(run.path / CATALOG_NAME, rows)
+        _write(cache_path(run.path), rows)
     return rows
 
 
@@ -120,8 +131,9 @@ def _write(path: Path, rows: list[dict[str, Any]]) -> None:
     keys = list(dict.fromkeys(k for r in rows for k in r))
     table = pa.Table.from_pylist([{k: r.get(k) for k in keys} for r in rows])
     table = table.replace_schema_metadata({"rolldeck_catalog_version": str(CATALOG_VERSION)})
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         pq.write_table(table, tmp)
         os.replace(tmp, path)
     except OSError:
@@ -149,7 +161,7 @@ class LsOptions:
         where: Filter expression (`analysis.where`), e.g. "success and reward < 50".
         columns: Columns to show (default `DEFAULT_COLUMNS`).
         json: Print JSON rows.
-        cache: Read and write catalog.parquet.
+        cache: Read and write the cached catalog (`cache_path`).
     """
 
     runs: tuple[Path, ...]

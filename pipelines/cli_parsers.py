@@ -262,7 +262,7 @@ def _add_analysis(sub: Any) -> None:
     p.add_argument("--where", default=None, help='filter, e.g. "success and reward < 50"')
     p.add_argument("--columns", default=None, help="comma-separated columns to show")
     p.add_argument("--json", action="store_true", help="print JSON rows")
-    p.add_argument("--no-cache", action="store_true", help="neither read nor write catalog.parquet")
+    p.add_argument("--no-cache", action="store_true", help="neither read nor write the cached catalog (~/.cache/rolldeck)")
     columns = lambda ns: tuple(c.strip() for c in ns.columns.split(",")) if ns.columns else None  # noqa: E731
     p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.catalog:LsOptions"), ns, columns=columns(ns), cache=not ns.no_cache),
                                    "analysis.catalog:run_ls"))  # fmt: skip

@@ -1,11 +1,13 @@
-"""Shared pytest setup: headless rendering, no analytics, the repo root."""
+"""Shared pytest setup: headless rendering, no analytics, a private cache, the repo root."""
 
 import os
 import pathlib
+import tempfile
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("RERUN_ANALYTICS", "off")
+os.environ["ROLLDECK_CACHE"] = tempfile.mkdtemp(prefix="rolldeck-test-cache-")  # not the user's ~/.cache
 
 import pytest  # noqa: E402
 

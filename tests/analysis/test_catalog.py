@@ -9,7 +9,7 @@ import pytest
 from perception_helpers import RECORDINGS, copy_plain_run
 
 from analysis import catalog as catalog_mod
-from analysis.catalog import CATALOG_NAME, build_catalog
+from analysis.catalog import build_catalog, cache_path
 from analysis.where import FilterSyntaxError, select
 from pipelines.cli import main
 
@@ -61,6 +61,7 @@ def test_catalog_reads_summaries_only(tmp_path: Path, monkeypatch: pytest.Monkey
     run = copy_plain_run("pour", tmp_path / "pour")
     (run / "episode_0002.mcap.partial").write_bytes(b"\x89MCAP0\r\n half written")
     (run / "episode_0003.mcap").write_bytes(b"not an mcap at all")
+    before = [p.name for p in run.iterdir()]
     rows = {r["file"]: r for r in build_catalog(run)}
     assert rows["episode_0000.mcap"]["status"] == "complete"
     assert (
@@ -68,7 +69,7 @@ def test_catalog_reads_summaries_only(tmp_path: Path, monkeypatch: pytest.Monkey
     )
     assert rows["episode_0002.mcap.partial"]["status"] == "incomplete"
     assert rows["episode_0003.mcap"]["status"] == "damaged" and rows["episode_0003.mcap"]["error"]
-    assert (run / CATALOG_NAME).exists()
+    assert cache_path(run).exists() and sorted(p.name for p in run.iterdir()) == sorted(before), "nothing written into the run"
     # Cached: a second build opens no episode.
     monkeypatch.setattr(catalog_mod, "episode_row", lambda p: pytest.fail(f"re-read {p}"))
     again = {r["file"]: r for r in build_catalog(run)}
@@ -87,4 +88,4 @@ def test_ls_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["ls", str(run.parent), "--columns", "file,extra/spheres_in_target"]) == 0
     assert "3 of 3 episode(s)" in capsys.readouterr().out
     assert main(["ls", str(RECORDINGS / "pour"), "--no-cache", "--where", "reward <"]) == 1
-    assert not (RECORDINGS / "pour" / CATALOG_NAME).exists()
+    assert not cache_path(RECORDINGS / "pour").exists()
