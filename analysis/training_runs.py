@@ -24,7 +24,7 @@ def read_training_run(path: str | os.PathLike[str]) -> tuple[dict[str, Any], lis
     if not path.is_file():
         raise AnalysisError(f"{path}: no such training run file")
     try:
-        with McapIndex.open(path) as index:
+        with McapIndex.open(path, allow_recovery=path.name.endswith(".partial")) as index:
             meta = index.metadata
             if TRAINING_METADATA not in meta:
                 raise AnalysisError(f"{path}: not a rolldeck training run")

@@ -180,7 +180,8 @@ def resume_jobs(writer: RunWriter, episodes: int, seed: int, policy: str, key: s
         console.print(
             f"resuming {writer.run_dir}: {episodes - len(missing)} of {episodes} episode(s) already recorded"
             + (f" ({len(adopted)} adopted from files run.json did not list)" if adopted else "")
-            + (f"; {len(partial)} unfinished .partial file(s) will be recorded again" if partial else ""))
+            + (f"; {len(partial)} unfinished .partial file(s) will be recorded again" if partial else ""),
+            soft_wrap=True)
     return [EpisodeJob(key, i, seed + i, policy) for i in missing]
 
 

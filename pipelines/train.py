@@ -55,6 +55,9 @@ class TrainOptions:
                              f"{self.epochs}, {self.batch_size}, {self.every}")  # fmt: skip
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
+        if self.out.exists() and (self.resume is None or self.resume.resolve() != self.out.resolve()):
+            raise ValueError(f"--out {self.out} exists: pass --resume {self.out} to continue its training, or "
+                             f"choose another --out (a checkpoint is never overwritten unasked)")  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -110,6 +110,7 @@ def train_loop(
     steps_per_epoch = max(1, math.ceil(n_train / cfg.batch_size))
     total = steps_per_epoch * cfg.epochs
     run_path = out.with_name(out.stem + ".train.mcap")
+    _replace_unfinished_log(run_path, start_epoch, quiet=quiet)
     facts = {"model": model_name(model), "config": dataclasses.asdict(model.config),  # type: ignore[arg-type]
              "data_hash": data_hash, "loop": dataclasses.asdict(cfg), **(meta or {})}
     with TrainingRunWriter(run_path, facts) as log, Progress(
@@ -151,3 +152,20 @@ def train_loop(
                     f"{k} {v:.4f}" for k, v in row.items() if k != "epoch"))
         log.finish()
     return history
+
+
+def _replace_unfinished_log(run_path: pathlib.Path, start_epoch: int, *, quiet: bool) -> None:
+    """Says what becomes of a killed run's `.train.mcap.partial`: it is replaced by the new
+    log, which starts with the epochs the checkpoint holds (the ones after it are trained again)."""
+    from analysis.errors import AnalysisError
+    from analysis.training_runs import read_training_run
+
+    partial = run_path.with_name(run_path.name + ".partial")
+    if not partial.exists() or quiet:
+        return
+    try:
+        logged = f"{len(read_training_run(partial)[1])} epoch(s) logged"
+    except AnalysisError:
+        logged = "unreadable"
+    kept = f"the checkpoint's {start_epoch} epoch(s) are logged again" if start_epoch else "training starts over"
+    console.print(f"replacing the unfinished training log {partial} ({logged}): {kept}", soft_wrap=True)

@@ -12,6 +12,7 @@ import pytest
 from analysis.replay import open_episode
 from analysis.training_runs import read_training_run
 from pipelines.models.registry import read_checkpoint
+from recorder.training_run import TrainingRunWriter
 
 
 def _rolldeck(*args: str) -> subprocess.CompletedProcess[str]:
@@ -29,8 +30,15 @@ def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
              "--num-slots", "4", "--slot-dim", "32", "--batch-size", "8", "--warmup", "5"]
     proc = _rolldeck(*slots, "--epochs", "1")
     assert proc.returncode == 0, proc.stderr
+    refused = _rolldeck(*slots, "--epochs", "2")  # the checkpoint exists: never overwritten unasked
+    assert refused.returncode == 2 and "--resume" in refused.stderr and len(refused.stderr.splitlines()) == 1
+    with TrainingRunWriter(root / "slots.train.mcap", {"model": "slots"}) as killed:  # a run killed in epoch 3
+        for epoch in (1, 2):
+            killed.log(epoch, {"train/loss": 1.0})
     proc = _rolldeck(*slots, "--epochs", "2", "--resume", root / "slots.pt")
     assert proc.returncode == 0, proc.stderr
+    assert "replacing the unfinished training log" in proc.stderr and "2 epoch(s) logged" in proc.stderr
+    assert not (root / "slots.train.mcap.partial").exists()
     return root
 
 
