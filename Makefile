@@ -10,7 +10,7 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export RERUN_ANALYTICS ?= off
 
-.PHONY: demo test install lock fixtures bench clean-venv
+.PHONY: demo test install lock fixtures bench fuzz clean-venv
 
 install: $(STAMP)
 
@@ -47,6 +47,12 @@ fixtures: $(STAMP)
 	$(PY) recordings/regenerate.py --force
 	-$(PY) -m pipelines.cli regress recordings/
 	$(PY) -m pipelines.cli regress --update recordings/
+
+# 10,000 seeded mutations of recordings through every reading command (`make test` runs 100).
+FUZZ_CASES ?= 10000
+FUZZ_SEED ?= 0
+fuzz: $(STAMP)
+	$(PY) -m tests.fuzz --cases $(FUZZ_CASES) --seed $(FUZZ_SEED) --json fuzz-results.json
 
 bench: $(STAMP)
 	$(PY) bench/sim_bench.py

@@ -197,9 +197,16 @@ class Episode:
     def _decode(self, topic: str, data: bytes) -> Any:
         """The record of one message's bytes (`recorder.decode`), errors naming the file."""
         try:
-            return decode(topic, data)
+            record = decode(topic, data)
         except CorruptEpisodeError as err:
             raise CorruptEpisodeError(f"{self.path} {err}") from err
+        if topic == schema.STEP_TOPIC:
+            n = len(self.info.joint_names)
+            if record.joint_pos.shape != (n,) or record.joint_vel.shape != (n,) or record.action.size < n:
+                raise CorruptEpisodeError(
+                    f"{self.path} {topic}: step {record.index} holds {record.joint_pos.size} joint positions, "
+                    f"{record.joint_vel.size} velocities and {record.action.size} actions for {n} joints")
+        return record
 
     def _message(self, topic: str, k: int) -> tuple[int, Any]:
         """(log time, record) of the k-th message of `topic` in time order."""
