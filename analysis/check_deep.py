@@ -18,7 +18,15 @@ import numpy as np
 from analysis.replay import Episode, Run, open_episode
 from recorder import schema
 from recorder.errors import RecorderError
-from recorder.records import AFFORDANCES, AffordancePrediction, CameraFrame, Latent, SlotSet, Step
+from recorder.records import (
+    AFFORDANCES,
+    AffordancePrediction,
+    BodyPoses,
+    CameraFrame,
+    Latent,
+    SlotSet,
+    Step,
+)
 from recorder.topics import kind_of
 
 
@@ -48,6 +56,11 @@ def _record_problems(record: Any, ep: Episode, sizes: dict[str, tuple[int, int]]
         values = [record.joint_pos, record.joint_vel, record.action, [record.reward]]
         if not all(np.all(np.isfinite(np.asarray(v, np.float64))) for v in values):
             return [f"step {record.index}: non-finite joint state, action or reward"]
+    elif isinstance(record, BodyPoses):
+        if len(record.position) < len(ep.body_names) or record.position.shape[0] != record.wxyz.shape[0]:
+            return [f"{len(record.position)} poses for {len(ep.body_names)} bodies"]
+        if not (np.all(np.isfinite(record.position)) and np.all(np.isfinite(record.wxyz))):
+            return ["non-finite poses"]
     elif isinstance(record, SlotSet):
         k = record.slots.shape[0]
         hw = sizes.get(record.camera)

@@ -234,6 +234,9 @@ class Episode:
         idx = self._mcap.channel_index(schema.TF_TOPIC)
         frames = self._message(schema.TF_TOPIC, self._nearest(idx, step=step, time_ns=None))[1]
         n = len(self.body_names)  # the bodies come first, then the cameras
+        if len(frames.position) < n or len(frames.wxyz) < n:
+            raise CorruptEpisodeError(f"{self.path} {schema.TF_TOPIC}: step {step} holds {len(frames.position)} "
+                                      f"poses for {n} bodies")  # fmt: skip
         return BodyPoses(position=frames.position[:n], wxyz=frames.wxyz[:n])
 
     def frame(
