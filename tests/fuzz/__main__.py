@@ -1,12 +1,18 @@
-"""`python -m tests.fuzz [--cases N] [--seed S] [--json OUT]`: the long fuzz run (`make fuzz`).
+"""`python -m tests.fuzz [--cases N] [--seed S] [--workers W] [--json OUT]`: the long fuzz
+run (`make fuzz`).
 
-Prints the verdict counts per command and mutation, and every failing case; exits 1 if any
+Cases run in batches on worker processes that are replaced after each batch (a process
+that runs thousands of commands grows: rerun-sdk keeps what every recording stream logged,
+about 3 MB per exported episode); each command still runs in the worker's own process.
+Prints the verdict counts per command and mutation and every failing case; exits 1 if any
 case is a traceback, a hang or a false pass.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as futures
+import multiprocessing
 import os
 import sys
 import tempfile
@@ -16,10 +22,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("RERUN_ANALYTICS", "off")
 os.environ.setdefault("ROLLDECK_CACHE", tempfile.mkdtemp(prefix="rolldeck-fuzz-cache-"))
 
+BATCH = 100
 
 def main() -> int:
     """Runs the cases and prints the counts."""
-    import numpy as np
     from rich.console import Console
     from rich.progress import (
         BarColumn,
@@ -35,34 +41,36 @@ def main() -> int:
         FAILURES,
         VERDICTS,
         dumps,
-        run_case,
+        run_batch,
         sound_outcomes,
         summarize,
     )
-    from tests.fuzz.mutations import pick
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=10_000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--json", type=Path, default=None, help="write the counts and failing cases here")
     args = parser.parse_args()
     root = Path(tempfile.mkdtemp(prefix="rolldeck-fuzz-"))
     corpus = build_corpus(root / "corpus")
     sound = {item.name: sound_outcomes(item, root) for item in corpus}
-    rng = np.random.default_rng(args.seed)
+    batches = [list(range(k, min(k + BATCH, args.cases))) for k in range(0, args.cases, BATCH)]
     results = []
     console = Console(stderr=True)
+    context = multiprocessing.get_context("spawn")
     with Progress(TextColumn("[bold]fuzz"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[bad]} bad"),
-                  TimeRemainingColumn(), console=console) as progress:  # fmt: skip
+                  TimeRemainingColumn(), console=console) as progress, futures.ProcessPoolExecutor(
+                      args.workers, mp_context=context, max_tasks_per_child=1) as pool:  # fmt: skip
         bar = progress.add_task("", total=args.cases, bad=0)
-        for _ in range(args.cases):
-            item = corpus[int(rng.choice(len(corpus), p=[0.6, 0.25, 0.15]))]
-            result = run_case(rng, item, sound[item.name], root / "case", pick(rng))
-            results.append(result)
-            if result.details:
-                progress.console.print(f"[red]{result.mutation}[/] {result.description} ({result.corpus}): "
-                                       f"{result.details}", soft_wrap=True)  # fmt: skip
-            progress.update(bar, advance=1, bad=sum(bool(r.details) for r in results))
+        pending = [pool.submit(run_batch, args.seed, b, corpus, sound, root) for b in batches]
+        for future in futures.as_completed(pending):
+            for result in future.result():
+                results.append(result)
+                if result.details:
+                    progress.console.print(f"[red]{result.mutation}[/] {result.description} ({result.corpus}): "
+                                           f"{result.details}", soft_wrap=True)  # fmt: skip
+            progress.update(bar, completed=len(results), bad=sum(bool(r.details) for r in results))
     summary = summarize(results)
     if args.json:
         args.json.write_text(dumps(summary))

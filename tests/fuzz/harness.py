@@ -240,6 +240,35 @@ def run_case(rng: np.random.Generator, item: CorpusItem, sound: dict[str, dict[s
     return CaseResult(mutation, description, item.name, verdicts, details)
 
 
+CORPUS_WEIGHTS = {"plain": 0.6, "perception": 0.25, "partial": 0.15}
+"""How often each corpus item is damaged (the perception copy is the slowest to report)."""
+
+
+def run_cases(seed: int, numbers: list[int], corpus: list[CorpusItem], sound: dict[str, dict[str, Outcome]],
+              where: Path) -> list[CaseResult]:  # fmt: skip
+    """Runs cases `numbers` of the seeded sequence: case k draws its corpus item and its
+    mutation from its own generator (seed, k), so a case is the same whatever runs it."""
+    from tests.fuzz.mutations import pick
+
+    names = sorted(CORPUS_WEIGHTS)
+    weights = np.array([CORPUS_WEIGHTS[n] for n in names])
+    by_name = {item.name: item for item in corpus}
+    results = []
+    for k in numbers:
+        rng = np.random.default_rng([seed, k])
+        item = by_name[names[int(rng.choice(len(names), p=weights / weights.sum()))]]
+        results.append(run_case(rng, item, sound[item.name], where, pick(rng)))
+    return results
+
+
+def run_batch(seed: int, numbers: list[int], corpus: list[CorpusItem], sound: dict[str, dict[str, Outcome]],
+              root: Path) -> list[CaseResult]:  # fmt: skip
+    """`run_cases` on a worker process, in a case folder of its own."""
+    import os
+
+    return run_cases(seed, numbers, corpus, sound, root / f"case-{os.getpid()}")
+
+
 def summarize(results: list[CaseResult]) -> dict[str, Any]:
     """Counts per verdict, per command, per mutation; and the bad cases."""
     counts = {v: sum(v == r.verdicts[c] for r in results for c in COMMANDS) for v in VERDICTS}

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from tests.fuzz.corpus import build_corpus
-from tests.fuzz.harness import FAILURES, CaseResult, run_case, sound_outcomes, summarize
-from tests.fuzz.mutations import MUTATIONS, pick
+from tests.fuzz.harness import FAILURES, CaseResult, run_case, run_cases, sound_outcomes, summarize
+from tests.fuzz.mutations import MUTATIONS
 
 CASES = int(os.environ.get("ROLLDECK_FUZZ_CASES", "100"))
 SEED = int(os.environ.get("ROLLDECK_FUZZ_SEED", "0"))
@@ -21,10 +21,12 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> list[CaseResult]:
     root = tmp_path_factory.mktemp("fuzz")
     corpus = build_corpus(root / "corpus")
     sound = {item.name: sound_outcomes(item, root) for item in corpus}
-    rng = np.random.default_rng(SEED)
-    names = [pick(rng) for _ in range(CASES - len(MUTATIONS))] + sorted(MUTATIONS)  # every mutation at least once
-    return [run_case(rng, corpus[k % len(corpus)], sound[corpus[k % len(corpus)].name], root / "case", name)
-            for k, name in enumerate(names)]  # fmt: skip
+    out = run_cases(SEED, list(range(CASES - len(MUTATIONS))), corpus, sound, root / "case")
+    rng = np.random.default_rng([SEED, -1])
+    for k, name in enumerate(sorted(MUTATIONS)):  # every mutation at least once, on every corpus item
+        item = corpus[k % len(corpus)]
+        out.append(run_case(rng, item, sound[item.name], root / "case", name))
+    return out
 
 
 def test_no_traceback_no_hang_no_false_pass(results: list[CaseResult]) -> None:
