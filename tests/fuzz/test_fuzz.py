@@ -22,7 +22,7 @@ def results(tmp_path_factory: pytest.TempPathFactory) -> list[CaseResult]:
     corpus = build_corpus(root / "corpus")
     sound = {item.name: sound_outcomes(item, root) for item in corpus}
     out = run_cases(SEED, list(range(CASES - len(MUTATIONS))), corpus, sound, root / "case")
-    rng = np.random.default_rng([SEED, -1])
+    rng = np.random.default_rng([SEED, 2**32 - 1])
     for k, name in enumerate(sorted(MUTATIONS)):  # every mutation at least once, on every corpus item
         item = corpus[k % len(corpus)]
         out.append(run_case(rng, item, sound[item.name], root / "case", name))
