@@ -5,6 +5,9 @@ report's `metrics.json` (or the report folder holding it). A difference is flagg
 it exceeds the spread: with several seeds on either side, the larger std across seeds
 (the study's table form); with one seed per side, 1.96 x the combined standard error across
 episodes (only for per-episode figures; others have no spread and are not judged).
+Below that table, every per-episode figure is tested with episodes paired by scene seed
+(`analysis.compare_paired`): exact McNemar on success, paired t on numbers, Holm-adjusted,
+with a verdict each; `--fail-on regressed` makes a regression exit 1 (for CI).
 """
 
 from __future__ import annotations
@@ -39,12 +42,19 @@ class CompareOptions:
         b: The same for the other side.
         json: Print JSON instead of a table.
         batch: How recorded sides are evaluated.
+        fail_on: Exit 1 when a per-episode test's verdict is "regressed" (REGRESSED) or
+            "suspect" (SUSPECT or REGRESSED); None: always exit 0.
     """
 
     a: Path
     b: Path
     json: bool = False
     batch: BatchOptions = BatchOptions()
+    fail_on: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.fail_on not in (None, "regressed", "suspect"):
+            raise ValueError(f"--fail-on must be regressed or suspect, got {self.fail_on!r}")
 
 
 def load_side(path: Path, batch: BatchOptions) -> dict[str, Any]:
@@ -138,12 +148,19 @@ def compare_docs(a: dict[str, Any], b: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def run_compare(args: CompareOptions) -> int:
-    """`rolldeck compare`; returns 0 (the comparison is information, not a test)."""
+    """`rolldeck compare`; returns 0, or 1 when `fail_on` names a verdict some test reached."""
+    from analysis.compare_paired import episode_tests, verdict_table
+
     a, b = load_side(args.a, args.batch), load_side(args.b, args.batch)
     rows = compare_docs(a, b)
+    tests, how = episode_tests(a, b)
+    failing = {"regressed": {"REGRESSED"}, "suspect": {"REGRESSED", "SUSPECT"}}.get(args.fail_on or "", set())
+    code = 1 if any(t.verdict in failing for t in tests) else 0
     if args.json:
-        print(json.dumps(json_safe({"a": str(args.a), "b": str(args.b), "rows": rows}), indent=1))
-        return 0
+        doc = {"a": str(args.a), "b": str(args.b), "rows": rows, "episode_tests": {
+            "matching": how, "tests": [dataclasses.asdict(t) for t in tests]}}  # fmt: skip
+        print(json.dumps(json_safe(doc), indent=1))
+        return code
     width = max(len(r["figure"]) for r in rows)
     print(f"A = {args.a}\nB = {args.b}")
     for side, doc in (("A", a), ("B", b)):
@@ -158,4 +175,8 @@ def run_compare(args: CompareOptions) -> int:
             f"{r['figure']:<{width}}  {esc(r['a']):>10}  {esc(r['b']):>10}  {esc(r['diff']):>10}  "
             f"{esc(r['threshold']):>10}  {mark}  {r['spread'] if r['exceeds'] is not None else ''}"
         )
-    return 0
+    print()
+    print("\n".join(verdict_table(tests, how)))
+    if code:
+        print(f"compare: {sum(t.verdict in failing for t in tests)} figure(s) {' or '.join(sorted(failing))} (--fail-on {args.fail_on})")
+    return code

@@ -248,6 +248,8 @@ def _add_analysis(sub: Any) -> None:
     p.add_argument("a", type=Path, help="run folder, folder of seed runs, or metrics.json")
     p.add_argument("b", type=Path, help="the same for the other side")
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--fail-on", choices=("regressed", "suspect"), default=None,
+                   help="exit 1 if a per-episode test is REGRESSED (or, with suspect, SUSPECT too)")  # fmt: skip
     _batch_flags(p)
     p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.compare:CompareOptions"), ns, batch=_batch(ns)),
                                    "analysis.compare:run_compare"))  # fmt: skip

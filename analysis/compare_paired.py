@@ -1,0 +1,127 @@
+"""`rolldeck compare`'s per-episode tests: episodes of A and B paired by (task, scene seed).
+
+Each side's metrics document lists its episodes with their outcome and per-episode
+figures; where both sides hold each (task, seed) once, the episodes they share are paired
+and compared with `compare_stats`' paired tests; otherwise every episode is used unpaired
+(and the table says so).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from analysis.compare_stats import (
+    Comparison,
+    judge,
+    paired_success,
+    paired_values,
+    unpaired_success,
+    unpaired_values,
+)
+
+BETTER: dict[str, int] = {
+    "reward": 1,
+    "success_rate": 1,
+    "extra/spheres_in_target": 1,
+    "extra/spheres_spilled": -1,
+    "extra/final_distance": -1,
+    "time_to_first_sphere_s": -1,
+    "action_speed_rms": -1,
+    "action_accel_rms": -1,
+    "action_jerk_rms": -1,
+    "segmentation/fg_ari": 1,
+    "segmentation/object_fg_ari": 1,
+    "segmentation/miou": 1,
+}
+"""Figures whose better direction is known (+1 higher, -1 lower); others are only CHANGED."""
+NOT_OUTCOMES = frozenset({"seed", "episode_index", "n_objects", "n_spheres", "duration_s", "length"})
+"""Per-episode numbers that describe the setting, not how the policy did."""
+
+
+def _episodes(doc: dict[str, Any]) -> dict[tuple[str, int], dict[str, float]] | None:
+    """(task, seed) -> that episode's numbers; None if a (task, seed) occurs twice."""
+    out: dict[tuple[str, int], dict[str, float]] = {}
+    for e in doc.get("episodes", []):
+        if e.get("status") != "ok" or not isinstance(e.get("episode"), dict):
+            continue
+        ep = e["episode"]
+        key = (str(ep.get("task")), int(ep.get("seed", -1)))
+        if key in out:
+            return None
+        values = {k: float(v) for k, v in ep.items() if isinstance(v, int | float) and not isinstance(v, bool)
+                  and k not in NOT_OUTCOMES}  # fmt: skip
+        values["success_rate"] = float(bool(ep.get("success")))
+        for k, v in (e.get("segmentation") or {}).items():
+            if isinstance(v, int | float) and not isinstance(v, bool) and not k.endswith("frames"):
+                values[f"segmentation/{k}"] = float(v)
+        out[key] = values
+    return out
+
+
+def _flat(doc: dict[str, Any]) -> list[dict[str, float]]:
+    rows = []
+    for e in doc.get("episodes", []):
+        if e.get("status") == "ok" and isinstance(e.get("episode"), dict):
+            one = _episodes({"episodes": [e]}) or {}
+            rows += list(one.values())
+    return rows
+
+
+def episode_tests(a: dict[str, Any], b: dict[str, Any]) -> tuple[list[Comparison], dict[str, Any]]:
+    """Every per-episode figure of A against B, judged; plus how the episodes were matched."""
+    ea, eb = _episodes(a), _episodes(b)
+    rows: list[Comparison] = []
+    if ea is not None and eb is not None and set(ea) & set(eb):
+        keys = sorted(set(ea) & set(eb))
+        how = {"paired": True, "pairs": len(keys), "only_a": len(set(ea) - set(eb)), "only_b": len(set(eb) - set(ea))}
+        names = sorted(set.intersection(*(set(ea[k]) & set(eb[k]) for k in keys)))
+        for name in names:
+            xa = np.array([ea[k][name] for k in keys])
+            xb = np.array([eb[k][name] for k in keys])
+            ok = np.isfinite(xa) & np.isfinite(xb)
+            if ok.sum() == 0:
+                continue
+            test = paired_success if name == "success_rate" else paired_values
+            rows.append(test(xa[ok], xb[ok], name))
+    else:
+        fa, fb = _flat(a), _flat(b)
+        how = {"paired": False, "a": len(fa), "b": len(fb),
+               "why": "a side holds a scene seed twice" if fa and fb else "a side has no episodes"}  # fmt: skip
+        if fa and fb:
+            for name in sorted(set.intersection(*(set(r) for r in fa + fb))):
+                xa = np.array([r[name] for r in fa])
+                xb = np.array([r[name] for r in fb])
+                xa, xb = xa[np.isfinite(xa)], xb[np.isfinite(xb)]
+                if len(xa) and len(xb):
+                    test = unpaired_success if name == "success_rate" else unpaired_values
+                    rows.append(test(xa, xb, name))
+    for row in rows:
+        row.better = BETTER.get(row.figure, 0)
+    return judge(rows), how
+
+
+def verdict_table(rows: list[Comparison], how: dict[str, Any]) -> list[str]:
+    """The tests as text lines."""
+    if how["paired"]:
+        head = (f"per episode, paired by scene seed: {how['pairs']} pair(s)"
+                + (f" ({how['only_a']} only in A, {how['only_b']} only in B, not used)" if how["only_a"] or how["only_b"]
+                   else ""))  # fmt: skip
+    else:
+        head = f"per episode, UNPAIRED ({how['why']}): {how.get('a', 0)} vs {how.get('b', 0)} episode(s)"
+    if not rows:
+        return [head, "  (no per-episode figure on both sides)"]
+    width = max(len(r.figure) for r in rows)
+    lines = [head, f"  {'figure':<{width}}  {'A':>9}  {'B':>9}  {'B - A':>9}  {'95% interval':>21}  "
+                   f"{'p (Holm)':>9}  {'MDD':>8}  verdict      test"]  # fmt: skip
+    for r in rows:
+        interval = f"[{_g(r.low)}, {_g(r.high)}]"
+        lines.append(f"  {r.figure:<{width}}  {_g(r.a):>9}  {_g(r.b):>9}  {_g(r.diff):>9}  {interval:>21}  "
+                     f"{_g(r.p_holm):>9}  {_g(r.mdd):>8}  {r.verdict:<12} {r.test}")  # fmt: skip
+    return lines
+
+
+def _g(x: float) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.4g}"
