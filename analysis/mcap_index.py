@@ -33,6 +33,7 @@ from mcap.summary import Summary
 from analysis.mcap_integrity import (
     DECODE_ERRORS,
     MAGIC,
+    BoundedReader,
     Verify,
     attachment_crc_ok,
     decompress,
@@ -181,7 +182,7 @@ class McapIndex:
         self._f.seek(0)
         entries: dict[int, list[tuple[int, int, int]]] = {}
         try:
-            for record in StreamReader(self._f, emit_chunks=True).records:
+            for record in StreamReader(BoundedReader(self._f), emit_chunks=True).records:  # type: ignore[arg-type]
                 if isinstance(record, Schema):
                     self.schemas[record.id] = record.name
                 elif isinstance(record, Channel):

@@ -15,6 +15,7 @@ verified at open stays verified.)
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -57,6 +58,26 @@ def _crc_of_range(f: BinaryIO, start: int, stop: int) -> int:
         crc = zlib.crc32(block, crc)
         remaining -= len(block)
     return crc
+
+
+class BoundedReader:
+    """A read-only view of a file whose reads never ask for more than the file holds: a
+    damaged length field then gives a short read (an error in the mcap reader) instead of a
+    many-gigabyte allocation or an overflow."""
+
+    def __init__(self, f: BinaryIO) -> None:
+        self._f = f
+        self._size = os.fstat(f.fileno()).st_size
+
+    def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def read(self, n: int | None = -1) -> bytes:
+        left = max(0, self._size - self._f.tell())
+        return self._f.read(left if n is None or n < 0 else min(n, left))
 
 
 def verify_file_crcs(f: BinaryIO, size: int, path: Path, *, data_section: bool) -> bool:
@@ -151,7 +172,7 @@ def scan_records(path: Path) -> RecordScan:
     scan = RecordScan()
     last_time: dict[int, int] = {}
     with open(path, "rb") as f:
-        for record in StreamReader(f, validate_crcs=True).records:
+        for record in StreamReader(BoundedReader(f), validate_crcs=True).records:  # type: ignore[arg-type]
             if isinstance(record, Channel):
                 scan.channels[record.id] = record.topic
             elif isinstance(record, Message):

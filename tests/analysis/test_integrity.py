@@ -59,3 +59,28 @@ def test_the_viewers_quick_open_checks_chunks_and_summary_but_not_the_whole_file
         open_episode(tmp_path / "x.mcap").close()
     with open_episode(tmp_path / "x.mcap", verify="chunks") as ep:
         assert ep.summary is not None  # metadata has no CRC of its own: only the full pass sees it
+
+
+@pytest.mark.parametrize("partial", [False, True], ids=["finished", "partial"])
+def test_an_absurd_length_field_is_damage_not_a_memory_error(tmp_path: Path, partial: bool) -> None:
+    """Found by the fuzzer: a damaged attachment length made the record readers allocate it."""
+    import struct  # noqa: PLC0415
+
+    from analysis.check import check_episode  # noqa: PLC0415
+
+    data = bytearray(EPISODE.read_bytes())
+    name = data.find(b"scene.xml")
+    media = struct.unpack_from("<I", data, name + 9)[0]
+    data[name + 13 + media : name + 21 + media] = b"\xff" * 8  # the attachment's data length
+    if partial:
+        data = data[: len(data) // 2]
+    bad = tmp_path / ("x.mcap.partial" if partial else "x.mcap")
+    bad.write_bytes(bytes(data))
+    problems = check_episode(bad)
+    assert problems and ("incomplete" in problems[0] if partial else "damaged" in problems[0])
+    if partial:
+        with open_episode(bad) as ep:
+            assert ep.recovered and ep.num_steps == 0
+    else:
+        with pytest.raises(CorruptEpisodeError):
+            open_episode(bad)

@@ -127,6 +127,10 @@ def _replay(case: Case) -> Outcome:
         return Outcome("replay", 0, replay_everything(case.episode), "")
     except (RecorderError, AnalysisError) as err:
         return Outcome("replay", 1, "", f"{err}\n")
+    except Hang:
+        raise
+    except BaseException as err:  # noqa: BLE001 (anything else out of replay is a bug)
+        return Outcome("replay", BUG_EXIT, "", f"Traceback (escaped replay): {err!r}\n")
 
 
 def run_command(command: str, case: Case, out: Path) -> Outcome:
