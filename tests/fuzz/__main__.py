@@ -57,6 +57,7 @@ def main() -> int:
     sound = {item.name: sound_outcomes(item, root) for item in corpus}
     batches = [list(range(k, min(k + BATCH, args.cases))) for k in range(0, args.cases, BATCH)]
     results = []
+    died: list[str] = []
     console = Console(stderr=True)
     context = multiprocessing.get_context("spawn")
     with Progress(TextColumn("[bold]fuzz"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[bad]} bad"),
@@ -65,7 +66,13 @@ def main() -> int:
         bar = progress.add_task("", total=args.cases, bad=0)
         pending = [pool.submit(run_batch, args.seed, b, corpus, sound, root) for b in batches]
         for future in futures.as_completed(pending):
-            for result in future.result():
+            try:
+                batch = future.result()
+            except Exception as err:  # noqa: BLE001 (a worker died: say so and go on)
+                progress.console.print(f"[red]a worker died[/]: {err!r}", soft_wrap=True)
+                died.append(repr(err))
+                continue
+            for result in batch:
                 results.append(result)
                 if result.details:
                     progress.console.print(f"[red]{result.mutation}[/] {result.description} ({result.corpus}): "
@@ -79,7 +86,9 @@ def main() -> int:
     for command, counts in summary["per_command"].items():
         print(f"  {command:<11} " + "  ".join(f"{v} {n}" for v, n in counts.items() if n))
     print("mutations: " + ", ".join(f"{m} {n}" for m, n in summary["per_mutation"].items()))
-    return 1 if any(summary["verdicts"][v] for v in FAILURES) else 0
+    if died:
+        print(f"{len(died)} batch(es) of {BATCH} cases lost to a dying worker: {died[0]}")
+    return 1 if died or any(summary["verdicts"][v] for v in FAILURES) else 0
 
 
 if __name__ == "__main__":
