@@ -284,6 +284,16 @@ def _add_viewer(sub: Any) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, help="the .rrd file to write")
     p.add_argument("--episode", help="with a run folder: which episode (default: all)")
     p.set_defaults(command=Command(lambda ns: _fields(_cls("viewer.commands:ExportOptions"), ns), "viewer.commands:run_export"))
+    p = sub.add_parser("export-video", help="one camera of an episode as a video (.mp4 or .avi)")
+    p.add_argument("path", type=Path, metavar="EPISODE")
+    p.add_argument("-o", "--output", type=Path, required=True, help="the video to write (.mp4 or .avi)")
+    p.add_argument("--camera", default=None, help="which camera (default: the first recorded)")
+    p.add_argument("--overlay", choices=("segmentation", "slots", "affordances"), default=None,
+                   help="draw segmentation, slot masks, or slot masks with their affordances")  # fmt: skip
+    p.add_argument("--scale", type=_positive, default=None,
+                   help="enlarge frames by this factor (default: to at least 256 px wide)")  # fmt: skip
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("viewer.export_video:VideoOptions"), ns),
+                                   "viewer.commands:run_export_video"))  # fmt: skip
 
 
 def add_subcommands(subparsers: Any) -> None:

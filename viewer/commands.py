@@ -1,4 +1,4 @@
-"""The `rolldeck view` and `rolldeck export-rrd` subcommands.
+"""The `rolldeck view`, `rolldeck export-rrd` and `rolldeck export-video` subcommands.
 
 viser and rerun are imported inside the entry points, so other subcommands don't pay for them.
 """
@@ -9,6 +9,10 @@ import dataclasses
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from viewer.export_video import VideoOptions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,4 +90,15 @@ def run_export(args: ExportOptions) -> int:
         f"{args.output} ({args.output.stat().st_size / 1e6:.1f} MB, "
         f"{time.perf_counter() - t0:.1f} s)"
     )
+    return 0
+
+
+def run_export_video(args: VideoOptions) -> int:
+    """Writes one camera of an episode as a video."""
+    from viewer.export_video import export_video
+
+    t0 = time.perf_counter()
+    frames, path = export_video(args)
+    print(f"rolldeck export-video: {frames} frames -> {path} ({path.stat().st_size / 1e6:.2f} MB, "
+          f"{time.perf_counter() - t0:.1f} s)")  # fmt: skip
     return 0
