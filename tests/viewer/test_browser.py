@@ -89,7 +89,8 @@ def test_slider_moves_robot_and_camera_image(app: ViewerApp, page: Any) -> None:
     thumb.press("End")
     last = app.a.num_steps - 1
     assert _until(lambda: app.current_step == last), app.current_step
-    assert not np.allclose(app.a.body_position("panda0_link7"), before_pose)
+    # The slider's value lands before its callback has posed the scene: wait for the pose.
+    assert _until(lambda: not np.allclose(app.a.body_position("panda0_link7"), before_pose))
     assert _until(
         lambda: (
             np.abs(browser.canvas_pixels(page).astype(int) - before_canvas.astype(int)).mean() > 0.5
