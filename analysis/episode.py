@@ -20,6 +20,7 @@ from analysis.mcap_index import ChannelIndex, McapIndex
 from recorder import convert, schema
 from recorder.decode import decode
 from recorder.errors import CorruptEpisodeError, NotAnEpisodeError, RecorderError
+from recorder.metadata import check_schema_version
 from recorder.records import (
     AffordancePrediction,
     BodyPoses,
@@ -105,7 +106,7 @@ class Episode:
     @property
     def schema_version(self) -> int:
         """The episode format version the file was written with (1 or 2)."""
-        return int(self._mcap.metadata[schema.EPISODE_METADATA]["schema_version"])
+        return check_schema_version(self._mcap.metadata[schema.EPISODE_METADATA], str(self.path))
 
     @property
     def provenance(self) -> dict[str, str] | None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -40,7 +41,7 @@ def check_schema_version(meta: Mapping[str, str], where: str) -> int:
         SchemaVersionError: The version is missing, malformed or not known.
     """
     raw = meta.get("schema_version", "")
-    if not raw.isdigit():
+    if not (raw.isascii() and raw.isdigit() and len(raw) <= 9):
         raise SchemaVersionError(f"{where}: schema_version {raw!r} is not a version number")
     version = int(raw)
     if version not in schema.KNOWN_SCHEMA_VERSIONS:
@@ -62,12 +63,15 @@ def info_from_metadata(meta: Mapping[str, str], where: str = "episode") -> Episo
     """
     check_schema_version(meta, where)
     try:
+        control_hz = float(meta["control_hz"])
+        if not (math.isfinite(control_hz) and control_hz > 0):
+            raise ValueError(f"control_hz {meta['control_hz'][:20]!r} is not a positive rate")
         return EpisodeInfo(
             task=meta["task"],
             seed=int(meta["seed"]),
             policy=meta["policy"],
             episode_index=int(meta["episode_index"]),
-            control_hz=float(meta["control_hz"]),
+            control_hz=control_hz,
             config=json.loads(meta["config"]),
             objects=tuple(_object(o) for o in json.loads(meta["objects"])),
             cameras=tuple(_camera(c) for c in json.loads(meta["cameras"])),

@@ -59,7 +59,7 @@ def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
         raise ManifestError(f"{path}: unreadable run manifest ({what})") from err
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         raise ManifestError(f"{path}: not a rolldeck run manifest")
-    if data.get("version") not in KNOWN_MANIFEST_VERSIONS:
+    if type(data.get("version")) is not int or data["version"] not in KNOWN_MANIFEST_VERSIONS:
         raise ManifestError(
             f"{path}: run manifest version {data.get('version')!r}, this rolldeck reads "
             f"versions up to {max(KNOWN_MANIFEST_VERSIONS)}"

@@ -84,3 +84,21 @@ def test_an_absurd_length_field_is_damage_not_a_memory_error(tmp_path: Path, par
     else:
         with pytest.raises(CorruptEpisodeError):
             open_episode(bad)
+
+
+@pytest.mark.parametrize("key, value", [("schema_version", "1" * 5000), ("control_hz", "1" * 5000),
+                                        ("control_hz", "0"), ("seed", "1" * 5000)])  # fmt: skip
+def test_absurd_metadata_values_are_damage_not_tracebacks(
+    tmp_path: Path, key: str, value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Found by the fuzzer: a 5,000-digit schema version passed isdigit() and broke int();
+    an infinite control rate made report's time step 0."""
+    from tests.fakes.mutants import rewrite  # noqa: PLC0415
+
+    bad = tmp_path / "run" / "episode_0000.mcap"
+    bad.parent.mkdir()
+    rewrite(EPISODE, bad, metadata=lambda name, meta: {**meta, key: value} if name == "rolldeck.episode" else meta)
+    for argv in (["info", str(bad)], ["check", str(bad), "--deep"], ["report", str(bad.parent), "-o", str(tmp_path / "r")]):
+        assert main(argv) == 1, argv
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and "internal error" not in err, err

@@ -71,7 +71,7 @@ class Outcome:
 
 
 def _argv(command: str, case: Case, out: Path) -> list[str]:
-    target = str(case.episode)
+    target = str(case.target or case.episode)
     return {
         "info": ["info", target],
         "info-json": ["info", target, "--json"],

@@ -31,6 +31,7 @@ class Case:
         payload_garbage: A message's payload replaced (valid CRCs; `check --deep` must refuse it).
         rewritten: Copied through the mcap writer (valid-CRC mutations): compare its outputs
             with a sound copy that went through it too.
+        target: What the commands are given (None: the episode; the run for run.json damage).
     """
 
     run: Path
@@ -39,6 +40,7 @@ class Case:
     byte_level: bool = False
     payload_garbage: bool = False
     rewritten: bool = False
+    target: Path | None = None
 
 
 Rng = np.random.Generator
@@ -195,6 +197,7 @@ def metadata(rng: Rng, case: Case) -> str:
 def manifest(rng: Rng, case: Case) -> str:
     """Damages run.json: cut, wrong types, deep nesting, absurd or wrong episode entries."""
     path = case.run / "run.json"
+    case.target = case.run
     doc = json.loads(path.read_text())
     how = str(rng.choice(["cut", "type", "deep", "entries", "file", "index", "version", "bytes"]))
     if how == "cut":

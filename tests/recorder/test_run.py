@@ -104,6 +104,10 @@ def test_bad_manifests_are_refused(tmp_path: Path) -> None:
     run.manifest_path.write_text(json.dumps({**data, "version": 99}))
     with pytest.raises(ManifestError, match="version 99"):
         read_manifest(run.run_dir)
+    for version in ({}, [1], "1", True):  # found by the fuzzer: a dict was a TypeError
+        run.manifest_path.write_text(json.dumps({**data, "version": version}))
+        with pytest.raises(ManifestError, match="run manifest version"):
+            read_manifest(run.run_dir)
     run.manifest_path.write_text("{not json")
     with pytest.raises(ManifestError, match="unreadable"):
         read_manifest(run.run_dir)
