@@ -43,7 +43,7 @@ def check_structure(path: Path) -> list[str]:
     counts, channels = scan.message_counts, scan.channels
     problems += _check_summary_crc(path)
     try:
-        with McapIndex.open(path) as index:
+        with McapIndex.open(path, verify="none") as index:  # the scan above checked every CRC
             summary = index.summary
             if summary is None or summary.statistics is None:
                 problems.append("no summary statistics")
@@ -146,7 +146,9 @@ def check_episode(path: str | os.PathLike[str], *, deep: bool = False) -> list[s
         if problems:
             return problems
     try:
-        with open_episode(path) as ep:
+        # A finished file got here with every CRC checked by `check_structure`; a partial one
+        # is rebuilt from its chunks, each CRC-checked.
+        with open_episode(path, verify="none") as ep:
             if path.name.endswith(schema.PARTIAL_SUFFIX):
                 # Its tail is cut by definition; only say how much of it is readable.
                 problems[0] += f" ({ep.num_steps} steps readable)"
@@ -174,7 +176,7 @@ def check_run(path: str | os.PathLike[str], *, deep: bool = False) -> dict[Path,
         problems = check_episode(p, deep=deep)
         if problems:
             out[p] = problems
-    run_problems = check_manifest(run)
+    run_problems = check_manifest(run, skip={p.name for p in out})
     if run_problems:
         out[run.path] = run_problems
     return out

@@ -11,6 +11,7 @@ metadata; it is cheap and runs in every `check`.
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -122,9 +123,15 @@ def check_payloads(ep: Episode) -> list[str]:
     return problems
 
 
-def check_manifest(run: Run) -> list[str]:
+def check_manifest(run: Run, *, skip: Collection[str] = ()) -> list[str]:
     """What `run.json` says against the files: listed files present and unlisted ones
-    absent, and for each listed episode its index, seed, outcome and task config."""
+    absent, and for each listed episode its index, seed, outcome and task config.
+
+    Args:
+        run: The run.
+        skip: Names of episode files already found damaged (and verified by `check_episode`
+            otherwise): their content is not compared, and the others are read unverified.
+    """
     if run.manifest is None:
         return []
     entries = {str(e["file"]): e for e in run.manifest["episodes"]}
@@ -133,10 +140,10 @@ def check_manifest(run: Run) -> list[str]:
     problems += [f"{name} is finished but not in run.json" for name in sorted(set(present) - set(entries))]
     config = run.manifest.get("config")
     task_config = config.get("task_config") if isinstance(config, dict) else None
-    for name in sorted(set(entries) & set(present)):
+    for name in sorted(set(entries) & set(present) - set(skip)):
         entry = entries[name]
         try:
-            with open_episode(present[name]) as ep:
+            with open_episode(present[name], verify="none") as ep:
                 said = {"index": ep.info.episode_index, "seed": ep.info.seed}
                 if ep.summary is not None:
                     said |= {"success": ep.summary.success, "length": ep.summary.length,

@@ -41,33 +41,36 @@ NOT_OUTCOMES = frozenset({"seed", "episode_index", "n_objects", "n_spheres", "du
 """Per-episode numbers that describe the setting, not how the policy did."""
 
 
+def _numbers(e: dict[str, Any]) -> dict[str, float] | None:
+    """One metrics-document episode's outcome numbers (None unless it was evaluated)."""
+    if e.get("status") != "ok" or not isinstance(e.get("episode"), dict):
+        return None
+    ep = e["episode"]
+    values = {k: float(v) for k, v in ep.items() if isinstance(v, int | float) and not isinstance(v, bool)
+              and k not in NOT_OUTCOMES}  # fmt: skip
+    values["success_rate"] = float(bool(ep.get("success")))
+    for k, v in (e.get("segmentation") or {}).items():
+        if isinstance(v, int | float) and not isinstance(v, bool) and not k.endswith("frames"):
+            values[f"segmentation/{k}"] = float(v)
+    return values
+
+
 def _episodes(doc: dict[str, Any]) -> dict[tuple[str, int], dict[str, float]] | None:
     """(task, seed) -> that episode's numbers; None if a (task, seed) occurs twice."""
     out: dict[tuple[str, int], dict[str, float]] = {}
     for e in doc.get("episodes", []):
-        if e.get("status") != "ok" or not isinstance(e.get("episode"), dict):
+        values = _numbers(e)
+        if values is None:
             continue
-        ep = e["episode"]
-        key = (str(ep.get("task")), int(ep.get("seed", -1)))
+        key = (str(e["episode"].get("task")), int(e["episode"].get("seed", -1)))
         if key in out:
             return None
-        values = {k: float(v) for k, v in ep.items() if isinstance(v, int | float) and not isinstance(v, bool)
-                  and k not in NOT_OUTCOMES}  # fmt: skip
-        values["success_rate"] = float(bool(ep.get("success")))
-        for k, v in (e.get("segmentation") or {}).items():
-            if isinstance(v, int | float) and not isinstance(v, bool) and not k.endswith("frames"):
-                values[f"segmentation/{k}"] = float(v)
         out[key] = values
     return out
 
 
 def _flat(doc: dict[str, Any]) -> list[dict[str, float]]:
-    rows = []
-    for e in doc.get("episodes", []):
-        if e.get("status") == "ok" and isinstance(e.get("episode"), dict):
-            one = _episodes({"episodes": [e]}) or {}
-            rows += list(one.values())
-    return rows
+    return [v for v in map(_numbers, doc.get("episodes", [])) if v is not None]
 
 
 def episode_tests(a: dict[str, Any], b: dict[str, Any]) -> tuple[list[Comparison], dict[str, Any]]:
