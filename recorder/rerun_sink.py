@@ -43,7 +43,7 @@ from recorder.records import (
 from recorder.rerun_static import SLOT_CLASS_BASE as SLOT_CLASS_BASE
 from recorder.rerun_static import MeshLike, blueprint, log_static, xyzw
 
-Mode = Literal["spawn", "connect", "save"]
+Mode = Literal["spawn", "connect", "save", "stdout"]
 
 
 class RerunSink(Closing):
@@ -58,12 +58,14 @@ class RerunSink(Closing):
     Args:
         info: The episode's facts.
         scene: The scene (its `body_names` order the poses).
-        mode: "save" (write `path`), "spawn" (start a viewer) or "connect" (to `url`).
+        mode: "save" (write `path`), "spawn" (start a viewer), "connect" (to `url`) or
+            "stdout" (a Rerun data loader's output, read by the viewer that ran it).
         path: The .rrd file for mode "save".
         url: gRPC URL of a running viewer for mode "connect" (None: Rerun's default).
         meshes: Meshes to draw, attached to recorded bodies (static if `body` is None).
         recording_id: Rerun recording id (default: task, seed and episode index).
         flush_every: Steps buffered before a columnar send (default 200 saving, 1 live).
+        application_id: Rerun application id (a loader is given the viewer's).
 
     Raises:
         ValueError: Bad mode, or mode "save" without a path.
@@ -81,11 +83,12 @@ class RerunSink(Closing):
         meshes: Sequence[MeshLike] | None = None,
         recording_id: str | None = None,
         flush_every: int | None = None,
+        application_id: str = "rolldeck",
     ) -> None:
         import rerun as rr
 
-        if mode not in ("spawn", "connect", "save"):
-            raise ValueError(f"mode must be spawn, connect or save, got {mode!r}")
+        if mode not in ("spawn", "connect", "save", "stdout"):
+            raise ValueError(f"mode must be spawn, connect, save or stdout, got {mode!r}")
         if mode == "save" and path is None:
             raise ValueError("mode 'save' needs a path")
         if flush_every is not None and flush_every < 1:
@@ -94,15 +97,17 @@ class RerunSink(Closing):
         self.info = info
         self.scene = scene
         self.path = None if path is None else Path(path)
-        self._flush_every = flush_every or (200 if mode == "save" else 1)
+        self._flush_every = flush_every or (200 if mode in ("save", "stdout") else 1)
         self._closed = False
         self._finished = False
         rid = recording_id or f"{info.task}-seed{info.seed}-ep{info.episode_index}"
-        self.rec = rr.RecordingStream("rolldeck", recording_id=rid)
+        self.rec = rr.RecordingStream(application_id, recording_id=rid)
         layout = blueprint(info)
         if mode == "save":
             assert self.path is not None
             self.rec.save(self.path, default_blueprint=layout)
+        elif mode == "stdout":
+            self.rec.stdout(default_blueprint=layout)
         elif mode == "spawn":
             self.rec.spawn(default_blueprint=layout)
         else:

@@ -48,7 +48,12 @@ def test_modules_stay_small() -> None:
 
 def test_only_the_cli_speaks_argparse() -> None:
     """Library entry points take typed options; argparse lives in the CLI (and scripts)."""
-    allowed = {"pipelines/cli.py", "pipelines/cli_parsers.py", "pipelines/demo.py"}
+    allowed = {
+        "pipelines/cli.py",
+        "pipelines/cli_parsers.py",
+        "pipelines/demo.py",
+        "pipelines/rerun_importer.py",
+    }
     speaking = set()
     for package in ("recorder", "analysis", "viewer", "pipelines"):
         for path in (ROOT / package).rglob("*.py"):

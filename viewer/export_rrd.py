@@ -15,6 +15,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from analysis.replay import Episode, open_episode, open_run
 from recorder import schema
@@ -37,6 +38,17 @@ class ExportResult:
 
 def export_episode(ep: Episode, output: str | os.PathLike[str]) -> int:
     """Writes one episode to `output` (.rrd) and returns its number of steps."""
+    rid = f"{ep.path.parent.name}/{ep.path.name.split('.')[0]}"
+    return log_episode(ep, mode="save", path=output, recording_id=rid)
+
+
+def log_episode(ep: Episode, **sink_options: Any) -> int:
+    """Logs one episode through a `RerunSink` made with `sink_options`; returns its steps.
+
+    Raises:
+        ExportError: A camera has fewer frames than the episode has steps.
+        SceneBuildError: The recorded MJCF does not compile.
+    """
     from recorder.rerun_sink import RerunSink
 
     cams = [c.name for c in ep.info.cameras]
@@ -48,11 +60,8 @@ def export_episode(ep: Episode, output: str | os.PathLike[str]) -> int:
             raise ExportError(f"{ep.path}: camera {cam!r} has {frames} frames for {ep.num_steps} steps "
                               "(an unfinished or inconsistent recording); nothing exported")  # fmt: skip
     parts = extract_meshes(ep.scene).parts
-    rid = f"{ep.path.parent.name}/{ep.path.name.split('.')[0]}"
     n = 0
-    with RerunSink(
-        ep.info, ep.scene, mode="save", path=output, meshes=parts, recording_id=rid, flush_every=250
-    ) as sink:
+    with RerunSink(ep.info, ep.scene, meshes=parts, flush_every=250, **sink_options) as sink:
         frame_iters = [ep.iter_frames(c) for c in cams]
         for i, step in enumerate(ep.steps()):
             frames = tuple(next(it)[1] for it in frame_iters)
