@@ -58,7 +58,8 @@ def run(args: AnnotateOptions) -> int:
                 raise PipelineError(f"{path}: no {perception.camera!r} camera to encode")
             info = dataclasses.replace(ep.info, encoder=perception.name)
             cameras = [c.name for c in ep.info.cameras]
-            with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png") as out:
+            with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png",
+                               meshes=rollout.scene_parts(ep.scene)) as out:
                 for i, step in enumerate(ep.steps()):
                     frames = [ep.frame(cam, step=i) for cam in cameras]
                     rollout.record_step([out], step, ep.poses(i), frames, perception)

@@ -88,8 +88,9 @@ def record_step(sinks: Sequence[Sink], step: Step, poses: BodyPoses, frames: Seq
             sink.write_latent(step.sim_time_ns, out.latent)
 
 
-def _scene_meshes(scene: SceneBundle) -> tuple[MeshPart, ...]:
-    """The recorded scene's meshes for a Rerun sink: its MJCF compiled as a reader would."""
+def scene_parts(scene: SceneBundle) -> tuple[MeshPart, ...]:
+    """The recorded scene's meshes (for the episode's `/scene` and a Rerun sink): its MJCF
+    compiled from the bundle, as a reader would."""
     import mujoco
 
     from recorder.scene_meshes import scene_meshes
@@ -111,7 +112,7 @@ def rerun_sink_factory(mode: str, target: str | None) -> SinkFactory:
         if mode == "save":
             path = pathlib.Path(target) if target else (mcap_path or pathlib.Path("episode.mcap")).with_suffix(".rrd")
         return RerunSink(info, scene, mode=mode, path=path, url=target if mode == "connect" else None,  # type: ignore[arg-type]
-                         meshes=_scene_meshes(scene))
+                         meshes=scene_parts(scene))
 
     return make
 
@@ -165,7 +166,8 @@ def run_episode(
         )
         scene = env.scene_bundle()
         if path is not None:
-            writer = EpisodeWriter(path, episode, scene, image_format=image_format, background=True)
+            writer = EpisodeWriter(path, episode, scene, image_format=image_format,
+                                   meshes=scene_parts(scene), background=True)
             sinks.append(writer)
         sinks.extend(factory(episode, scene, path) for factory in extra_sinks)
     try:

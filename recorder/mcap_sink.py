@@ -11,13 +11,13 @@ import json
 import os
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
-from recorder import convert, schema, topics
+from recorder import convert, foxglove_scene, schema, topics
 from recorder.closing import Closing
 from recorder.conventions import conventions
 from recorder.errors import RunDirError, WriterStateError
@@ -35,6 +35,7 @@ from recorder.records import (
     SlotSet,
     Step,
 )
+from recorder.rerun_static import MeshLike
 
 
 def partial_path(path: str | os.PathLike[str]) -> Path:
@@ -63,6 +64,8 @@ class EpisodeWriter(Closing):
         image_format: RGB encoding, "png" (lossless) or "jpeg".
         jpeg_quality: JPEG quality 1-100 when `image_format == "jpeg"`.
         chunk_size: Target uncompressed chunk size in bytes; seek cost follows it.
+        meshes: The scene's meshes (`recorder.scene_meshes` parts): written once as
+            `/scene`, a `foxglove.SceneUpdate` Foxglove's 3D panel draws from the file alone.
         background: Encode and write on a background thread, so image encoding and
             compression overlap the producer's physics and rendering (both release the
             GIL). Arrays handed to `write_*` then belong to the writer: don't modify them.
@@ -83,6 +86,7 @@ class EpisodeWriter(Closing):
         image_format: str = "png",
         jpeg_quality: int = 90,
         chunk_size: int = 1 << 20,
+        meshes: Sequence[MeshLike] | None = None,
         background: bool = False,
     ) -> None:
         if image_format not in schema.IMAGE_FORMATS:
@@ -114,6 +118,8 @@ class EpisodeWriter(Closing):
         self._thread: threading.Thread | None = None
         self._thread_error: BaseException | None = None
         self._sources: dict[str, set[tuple[str, ModelSource | None]]] = {}
+        self._meshes = tuple(meshes or ())
+        self._last_slots: dict[str, tuple[int, SlotSet]] = {}
         self.begin()
         if background:
             self._queue = queue.Queue(maxsize=64)
@@ -148,6 +154,8 @@ class EpisodeWriter(Closing):
         self._channels.register(topics.episode_topics([cam.name for cam in self.info.cameras]))
         for cam in self.info.cameras:
             self._calibrations[cam.name] = convert.calibration_to_proto(cam, 0)
+        if self._meshes:
+            self._write_now(schema.SCENE_TOPIC, 0, foxglove_scene.scene_update(self._meshes))
 
     def finish(self, summary: EpisodeSummary) -> Path:
         """Writes the summary, closes the file and renames it to its final name.
@@ -287,11 +295,20 @@ class EpisodeWriter(Closing):
         """Writes a SlotSet on `/perception/slots`."""
         self._note_source(schema.SLOTS_TOPIC, record.camera, record.source)
         self._write(schema.SLOTS_TOPIC, sim_time_ns, convert.slots_to_proto(record))
+        self._last_slots[record.camera] = (int(sim_time_ns), record)
 
     def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
-        """Writes an AffordancePrediction on `/perception/affordances`."""
+        """Writes an AffordancePrediction on `/perception/affordances`, and, when the slot
+        set it scores was written at the same time, its labels on `/camera/<cam>/annotations`."""
         self._note_source(schema.AFFORDANCES_TOPIC, record.camera, record.source)
         self._write(schema.AFFORDANCES_TOPIC, sim_time_ns, convert.affordances_to_proto(record))
+        t, slots = self._last_slots.get(record.camera, (None, None))
+        if slots is not None and t == int(sim_time_ns):
+            self._submit(self._write_annotations, slots, record, t)
+
+    def _write_annotations(self, slots: SlotSet, record: AffordancePrediction, t: int) -> None:
+        msg = foxglove_scene.affordance_annotations(slots, record, t)
+        self._write_now(schema.camera_topic(record.camera, schema.ANNOTATIONS), t, msg)
 
     def write_latent(self, sim_time_ns: int, record: Latent) -> None:
         """Writes a Latent on `/perception/latent/<record.name>`."""

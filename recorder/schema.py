@@ -34,6 +34,9 @@ AFFORDANCES_TOPIC = "/perception/affordances"
 """`rolldeck.AffordancePrediction`."""
 LATENT_TOPIC_PREFIX = "/perception/latent/"
 """`rolldeck.Latent`, one topic per latent name."""
+SCENE_TOPIC = "/scene"
+"""`foxglove.SceneUpdate`, once at time 0 when the writer was given meshes: every recorded
+body an entity frame-locked to its `/tf` frame, meshes embedded (`recorder.foxglove_scene`)."""
 
 WORLD_FRAME = "world"
 """Parent frame of every transform."""
@@ -43,7 +46,10 @@ DEPTH = "depth"
 SEGMENTATION = "segmentation"
 CALIBRATION = "calibration"
 CAMERA_STREAMS: tuple[str, ...] = (RGB, DEPTH, SEGMENTATION, CALIBRATION)
-"""The per-camera topics, `/camera/<name>/<stream>`."""
+"""The per-camera topics every episode has, `/camera/<name>/<stream>`."""
+ANNOTATIONS = "annotations"
+"""`/camera/<name>/annotations`: `foxglove.ImageAnnotations` (slot outlines, affordance
+labels), written beside affordance predictions; not every episode has them."""
 
 EPISODE_METADATA = "rolldeck.episode"
 """Metadata written at open: EpisodeInfo (objects, cameras, config as JSON)."""

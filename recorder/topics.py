@@ -16,7 +16,9 @@ import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.message import Message
 
 from recorder import convert, schema
@@ -94,16 +96,27 @@ LATENT: TopicKind[Latent] = TopicKind(
     "latent", schema.latent_topic("<name>"), pb.Latent, Latent, convert.latent_from_proto
 )
 
+SCENE: TopicKind[SceneUpdate] = TopicKind(
+    "scene", schema.SCENE_TOPIC, SceneUpdate, SceneUpdate, lambda msg: msg
+)
+"""Decodes to the `foxglove.SceneUpdate` message itself (Foxglove's 3D panel reads it)."""
+ANNOTATIONS: TopicKind[ImageAnnotations] = TopicKind(
+    schema.ANNOTATIONS, _camera_pattern(schema.ANNOTATIONS), ImageAnnotations,
+    ImageAnnotations, lambda msg: msg,
+)  # fmt: skip
+"""Decodes to the `foxglove.ImageAnnotations` message itself."""
+
 KINDS: tuple[TopicKind[Any], ...] = (
-    STEP, TF, RGB, DEPTH, SEGMENTATION, CALIBRATION, SLOTS, AFFORDANCES, LATENT
+    STEP, TF, RGB, DEPTH, SEGMENTATION, CALIBRATION, SLOTS, AFFORDANCES, LATENT, SCENE,
+    ANNOTATIONS,
 )  # fmt: skip
 """Every kind of topic of the episode format."""
 
-_FIXED: dict[str, TopicKind[Any]] = {k.pattern: k for k in (STEP, TF, SLOTS, AFFORDANCES)}
+_FIXED: dict[str, TopicKind[Any]] = {k.pattern: k for k in (STEP, TF, SLOTS, AFFORDANCES, SCENE)}
 CAMERA_KINDS: dict[str, TopicKind[Any]] = {
-    k.name: k for k in (RGB, DEPTH, SEGMENTATION, CALIBRATION)
+    k.name: k for k in (RGB, DEPTH, SEGMENTATION, CALIBRATION, ANNOTATIONS)
 }
-"""Camera stream (`schema.CAMERA_STREAMS`) -> its kind."""
+"""Camera stream (`schema.CAMERA_STREAMS`, then `schema.ANNOTATIONS`) -> its kind."""
 
 
 @functools.lru_cache(maxsize=1024)

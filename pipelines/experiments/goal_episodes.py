@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from analysis.studies.manifest import VAE_OBJECTS
+from pipelines.rollout import scene_parts
 from pipelines.sim.cameras import CameraRig
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.env import PandaTaskEnv
@@ -54,7 +55,9 @@ def record_goals(out: pathlib.Path, config: TaskConfig, *, episodes: int, seed: 
                         reward=float(evaluation.reward), reward_terms=dict(evaluation.terms))
             summary = EpisodeSummary(success=evaluation.success, reward=float(evaluation.reward), length=1,
                                      terminated=True)
-            with EpisodeWriter(writer.episode_path(i), episode, env.scene_bundle(), image_format="png") as w:
+            scene = env.scene_bundle()
+            with EpisodeWriter(writer.episode_path(i), episode, scene, image_format="png",
+                               meshes=scene_parts(scene)) as w:
                 w.write_step(step, env.body_poses(), rig.render_all(env.data))
                 w.finish(summary)
             writer.add_episode(i, summary, seed + i)

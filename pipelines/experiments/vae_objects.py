@@ -43,6 +43,7 @@ from pipelines.experiments.common import ExperimentDir, ExperimentOptions, conso
 from pipelines.experiments.goal_episodes import record_goals
 from pipelines.jobs import record_run
 from pipelines.models.registry import file_hash, load_checkpoint, read_checkpoint
+from pipelines.rollout import scene_parts
 from pipelines.sim.config import TaskConfig, default_config
 from pipelines.training.common import LoopConfig
 from pipelines.training.slots import to_tensors
@@ -304,7 +305,7 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str,
             info = dataclasses.replace(ep.info, encoder="+".join(name for name, _ in models.values()))
             index = ep.info.episode_index
             with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png",
-                               background=True) as w:
+                               meshes=scene_parts(ep.scene), background=True) as w:
                 for i, step in enumerate(steps):
                     w.write_step(step, ep.poses(i), [frames[i]])
                     for latent in latents[i]:

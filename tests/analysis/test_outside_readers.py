@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 pytestmark = pytest.mark.skipif(
@@ -53,5 +54,7 @@ def test_rerun_mcap_check_reports_no_problems(any_episode_path: Path) -> None:
         for line in result.stdout.splitlines()
         if line.strip().startswith(("ok", "warn", "err"))
     ]
-    assert len(rows) == 2 + 4 * 2  # step, tf, 4 streams x 2 cameras
+    with open(episode_path, "rb") as f:
+        channels = make_reader(f).get_summary().channels
+    assert len(rows) == len(channels) >= 2 + 4 * 2  # step, tf, 4 streams x 2 cameras (+ /scene)
     assert all(r[0] == "ok" and r[-1] == "—" for r in rows), result.stdout

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from recorder import convert, schema, topics
+from recorder import convert, foxglove_scene, schema, topics
 from recorder.decode import decode
 from recorder.errors import CorruptEpisodeError, UnknownTopicError
 from recorder.mcap_sink import EpisodeWriter
 from recorder.records import AffordancePrediction, Latent, ModelSource, SlotSet
+from recorder.scene_meshes import MeshPart
 from tests.fakes.episodes import make_info, make_records, make_scene, summary_for
 
 INFO, SCENE = make_info(), make_scene()
@@ -28,6 +29,12 @@ AFFORDANCES = AffordancePrediction(CAM.name, np.arange(4, dtype=np.int32),
                                    np.full((4, 5), 0.2, np.float32), SOURCE)  # fmt: skip
 LATENT = Latent("mlp_vae", np.arange(7, dtype=np.float32), -np.ones(7, np.float32),
                 np.zeros((4, 4, 3), np.uint8), camera=CAM.name, source=SOURCE)  # fmt: skip
+
+
+MESH = MeshPart("link0", "link0/0", np.eye(3, dtype=np.float32), np.array([[0, 1, 2]], np.uint32),
+                (1.0, 0.0, 0.0, 1.0))  # fmt: skip
+SCENE_UPDATE = foxglove_scene.scene_update([MESH])
+ANNOTATIONS = foxglove_scene.affordance_annotations(SLOTS, AFFORDANCES, 0)
 
 
 def _arrays_equal(a: Any, b: Any, *names: str) -> bool:
@@ -71,12 +78,17 @@ SAMPLES: dict[str, tuple[str, bytes, Callable[[Any], bool]]] = {
     "latent": (schema.latent_topic(LATENT.name), convert.latent_to_proto(LATENT).SerializeToString(),
                lambda r: (r.name, r.camera) == (LATENT.name, CAM.name)
                and _arrays_equal(r, LATENT, "mean", "logvar", "reconstruction")),
+    "scene": (schema.SCENE_TOPIC, SCENE_UPDATE.SerializeToString(),
+              lambda r: [e.frame_id for e in r.entities] == ["link0"] and r.entities[0].frame_locked),
+    schema.ANNOTATIONS: (schema.camera_topic(CAM.name, schema.ANNOTATIONS),
+                         ANNOTATIONS.SerializeToString(),
+                         lambda r: len(r.texts) >= 1 and all(t.text.startswith("slot ") for t in r.texts)),
 }  # fmt: skip
 
 
 def test_samples_cover_every_kind() -> None:
     assert set(SAMPLES) == {kind.name for kind in topics.KINDS}
-    assert tuple(topics.CAMERA_KINDS) == schema.CAMERA_STREAMS
+    assert tuple(topics.CAMERA_KINDS) == (*schema.CAMERA_STREAMS, schema.ANNOTATIONS)
 
 
 @pytest.mark.parametrize("kind", topics.KINDS, ids=lambda k: k.name)
@@ -111,7 +123,7 @@ def test_decode_errors_are_one_line() -> None:
 
 def test_writer_channels_follow_the_registry(tmp_path) -> None:
     path = tmp_path / "episode_0000.mcap"
-    with EpisodeWriter(path, INFO, SCENE) as writer:
+    with EpisodeWriter(path, INFO, SCENE, meshes=[MESH]) as writer:
         writer.write_step(STEP, POSES, FRAMES)
         writer.write_slots(STEP.sim_time_ns, SLOTS)
         writer.write_affordances(STEP.sim_time_ns, AFFORDANCES)
