@@ -294,6 +294,15 @@ def _add_viewer(sub: Any) -> None:
                    help="enlarge frames by this factor (default: to at least 256 px wide)")  # fmt: skip
     p.set_defaults(command=Command(lambda ns: _fields(_cls("viewer.export_video:VideoOptions"), ns),
                                    "viewer.commands:run_export_video"))  # fmt: skip
+    p = sub.add_parser("layout", help="a Foxglove layout or a Rerun blueprint for a task's episodes")
+    kind = p.add_mutually_exclusive_group(required=True)
+    kind.add_argument("--foxglove", dest="kind", action="store_const", const="foxglove", help="a Foxglove layout (.json)")
+    kind.add_argument("--rerun", dest="kind", action="store_const", const="rerun", help="a Rerun blueprint (.rbl)")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--task", choices=TASK_NAMES, help="the task's default cameras")
+    source.add_argument("--from", dest="source", type=Path, metavar="EPISODE_OR_RUN", help="the cameras of a recording")
+    p.add_argument("-o", "--output", type=Path, required=True, help="the file to write (.json or .rbl)")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("viewer.layouts:LayoutOptions"), ns), "viewer.layouts:run_layout"))
 
 
 def add_subcommands(subparsers: Any) -> None:

@@ -105,7 +105,11 @@ def affordance_annotations(
         ys, xs = np.nonzero(owner == sid)
         if len(xs) == 0:
             continue
-        names = [f"{a} {p:.2f}" for a, p in zip(AFFORDANCES, probs[row]) if p >= LABEL_THRESHOLD]
+        names = [
+            f"{a} {p:.2f}"
+            for a, p in zip(AFFORDANCES, probs[row], strict=True)
+            if p >= LABEL_THRESHOLD
+        ]
         x0, x1, y0, y1 = float(xs.min()), float(xs.max() + 1), float(ys.min()), float(ys.max() + 1)
         box = out.points.add(
             timestamp=stamp,

@@ -44,10 +44,14 @@ def xyzw(wxyz: np.ndarray) -> np.ndarray:
 
 
 def blueprint(info: EpisodeInfo) -> object:
+    """The default layout of an episode (`blueprint_for` its cameras)."""
+    return blueprint_for([c.name for c in info.cameras])
+
+
+def blueprint_for(cams: Sequence[str]) -> object:
     """The default layout: 3D scene left; camera images, reward and perception right."""
     import rerun.blueprint as rrb
 
-    cams = [c.name for c in info.cameras]
     images = [
         rrb.Spatial2DView(
             origin=f"world/cameras/{c}",

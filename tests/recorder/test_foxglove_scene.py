@@ -114,6 +114,6 @@ def test_recorded_annotations_follow_the_recorded_predictions() -> None:
         assert len(msg.texts) == len(owners & set(pred.slot_ids.tolist()))
         for text in msg.texts:
             sid = int(text.text.split(":")[0].removeprefix("slot "))
-            named = [a for a, q in zip(AFFORDANCES, pred.probabilities[sid]) if q >= 0.5]
+            named = [a for a, q in zip(AFFORDANCES, pred.probabilities[sid], strict=True) if q >= 0.5]
             assert text.text.split(": ")[1].startswith(named[0] if named else "none")
             assert 0 <= text.position.x <= width and 0 <= text.position.y <= width
