@@ -92,7 +92,7 @@ def test_the_rollout_draws_the_viewers_meshes_without_importing_it() -> None:
     modules |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert not {m for m in modules if m.split(".")[0] == "viewer"}
     with open_episode(POUR / "episode_0000.mcap") as ep:
-        ours = rollout._scene_meshes(ep.scene)
+        ours = rollout.scene_parts(ep.scene)
         theirs = extract_meshes(ep.scene).parts
     assert [p.name for p in ours] == [p.name for p in theirs]
     for a, b in zip(ours, theirs, strict=True):
