@@ -46,6 +46,18 @@ from recorder.rerun_static import MeshLike, blueprint, log_static, xyzw
 Mode = Literal["spawn", "connect", "save", "stdout"]
 
 
+def _bytes(images: np.ndarray, n: int) -> np.ndarray:
+    """(n, ...) images as n rows of their raw little-endian bytes: an image buffer column
+    is bytes, and handing it uint16/float32 elements would narrow each one to a byte
+    (a 64x64 uint16 segmentation arrived as 4,096 bytes of the 8,192 its format says)."""
+    return (
+        np.ascontiguousarray(images)
+        .astype(images.dtype.newbyteorder("<"))
+        .reshape(n, -1)
+        .view(np.uint8)
+    )
+
+
 class RerunSink(Closing):
     """Logs one episode to Rerun: a file, a spawned viewer, or a running one.
 
@@ -250,7 +262,7 @@ class RerunSink(Closing):
                     static=True,
                     recording=self.rec,
                 )
-                self._send(f"{base}/depth", idx, rr.DepthImage.columns(buffer=depth.reshape(n, -1)))
+                self._send(f"{base}/depth", idx, rr.DepthImage.columns(buffer=_bytes(depth, n)))
             if all(f[c].segmentation is not None for f in frames):
                 seg = np.stack([f[c].segmentation for f in frames]).astype(np.uint16)
                 rr.log(
@@ -264,7 +276,7 @@ class RerunSink(Closing):
                 self._send(
                     f"{base}/segmentation",
                     idx,
-                    rr.SegmentationImage.columns(buffer=seg.reshape(n, -1)),
+                    rr.SegmentationImage.columns(buffer=_bytes(seg, n)),
                 )
         events = [(s.index, s.sim_time_ns, "; ".join(s.events)) for s in steps if s.events]
         if events:
@@ -314,7 +326,7 @@ class RerunSink(Closing):
                     static=True,
                     recording=self.rec,
                 )
-                self._send(entity, idx, rr.SegmentationImage.columns(buffer=data.reshape(n, -1)))
+                self._send(entity, idx, rr.SegmentationImage.columns(buffer=_bytes(data, n)))
             elif entity.endswith("/reconstruction"):
                 h, w = data.shape[1:3]
                 model = "RGB" if data.ndim == 4 and data.shape[-1] == 3 else "L"

@@ -60,8 +60,12 @@ def blueprint_for(cams: Sequence[str]) -> object:
         )
         for c in cams
     ]
-    segs = [
-        rrb.Spatial2DView(origin=f"world/cameras/{c}/segmentation", name=f"{c} segmentation")
+    segs = [  # the pinhole's space as origin (an image as origin draws nothing)
+        rrb.Spatial2DView(
+            origin=f"world/cameras/{c}",
+            name=f"{c} segmentation",
+            contents=[f"world/cameras/{c}/segmentation"],
+        )
         for c in cams
     ]
     return rrb.Blueprint(

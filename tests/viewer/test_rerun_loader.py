@@ -64,6 +64,16 @@ def test_rerun_opens_an_episode_fully_through_the_importer(tmp_path: Path) -> No
         "/viewport - data columns: [ViewportBlueprint:",
     ):
         assert expected in text, expected
+    # image buffers hold every byte of their format: 61 steps x 64 x 64 x (2 for uint16
+    # ids, 4 for float32 depth); sending uint16/float32 elements as the byte buffer once
+    # narrowed each to one byte, which `rrd verify` accepts and the viewer refuses to draw
+    for entity, archetype, item in (("segmentation", "SegmentationImage", 2),
+                                    ("slots", "SegmentationImage", 2), ("depth", "DepthImage", 4)):
+        line = next(ln for ln in text.splitlines()
+                    if f"/world/cameras/close/{entity} - data columns: [{archetype}:buffer]" in ln)
+        size = line.split(" rows (")[1].split(")")[0]
+        kib = float(size.split()[0]) * (1024 if size.endswith("MiB") else 1)
+        assert kib * 1024 >= 61 * 64 * 64 * item, line  # fmt: skip
     timelines = _rerun("rrd", "print", "-vv", "--entity", "/reward", str(tmp_path / "opened.rrd"))
     assert "index_name: sim_time" in timelines.stdout and "index_name: step" in timelines.stdout
 
