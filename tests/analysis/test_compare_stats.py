@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+import analysis.compare_stats as cs
 from analysis.compare_stats import (
     holm,
     judge,
@@ -111,3 +112,50 @@ def test_compare_pairs_by_seed_and_fails_on_a_regression(tmp_path: Path, capsys:
     twice = _metrics(tmp_path / "c.json", [True] * 30, [0] * 30)  # one seed thirty times: nothing to pair
     assert main(["compare", str(a), str(twice)]) == 0
     assert "UNPAIRED (a side holds a scene seed twice)" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------- statsmodels on the same arrays
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_success_figures_agree_with_statsmodels(seed: int) -> None:
+    from statsmodels.stats.contingency_tables import mcnemar
+    from statsmodels.stats.proportion import confint_proportions_2indep, proportion_confint
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(12, 80))
+    a = rng.random(n) < rng.uniform(0.2, 0.8)
+    b = np.where(rng.random(n) < 0.7, a, rng.random(n) < rng.uniform(0.2, 0.8))
+    k = int(a.sum())
+    assert np.allclose(cs.wilson(k, n), proportion_confint(k, n, method="wilson"), atol=1e-12)
+    paired = cs.paired_success(a, b)
+    table = [[int(np.sum(a & b)), int(np.sum(a & ~b))], [int(np.sum(~a & b)), int(np.sum(~a & ~b))]]
+    assert paired.p == pytest.approx(mcnemar(table, exact=True).pvalue, abs=1e-12)
+    b2 = rng.random(n + 7) < rng.uniform(0.2, 0.8)  # another size: an independent sample
+    unpaired = cs.unpaired_success(a, b2)
+    low, high = confint_proportions_2indep(int(b2.sum()), len(b2), k, n, method="newcomb")
+    assert (unpaired.low, unpaired.high) == (pytest.approx(low, abs=1e-12), pytest.approx(high, abs=1e-12))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_value_figures_and_holm_agree_with_statsmodels(seed: int) -> None:
+    from statsmodels.stats.multitest import multipletests
+    from statsmodels.stats.weightstats import CompareMeans, DescrStatsW
+
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(10, 60))
+    a = rng.normal(50, 15, n)
+    b = a + rng.normal(rng.uniform(-5, 5), 8, n)
+    paired = cs.paired_values(a, b, "reward")
+    stats_d = DescrStatsW(b - a)
+    assert (paired.low, paired.high) == tuple(pytest.approx(v, rel=1e-10) for v in stats_d.tconfint_mean())
+    assert paired.p == pytest.approx(stats_d.ttest_mean()[1], rel=1e-10)
+    c = rng.normal(55, 25, n + 5)
+    unpaired = cs.unpaired_values(a, c, "reward")
+    compare = CompareMeans(DescrStatsW(c), DescrStatsW(a))
+    assert (unpaired.low, unpaired.high) == tuple(
+        pytest.approx(v, rel=1e-10) for v in compare.tconfint_diff(usevar="unequal")
+    )
+    assert unpaired.p == pytest.approx(compare.ttest_ind(usevar="unequal")[1], rel=1e-10)
+    p = list(rng.uniform(0, 0.2, 6))
+    assert np.allclose(cs.holm(p), multipletests(p, method="holm")[1], atol=1e-12)
