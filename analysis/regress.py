@@ -3,7 +3,9 @@
 Each run folder holds `golden_metrics.json`: the scalar figures of every episode (as
 `analysis.aggregate.flat_metrics` names them) and optional per-metric tolerance overrides.
 `--update` rewrites the golden files from the current code; without it, any figure outside
-its tolerance, a missing episode or figure, or a damaged fixture fails (exit 1).
+its tolerance, a missing episode or figure, or a damaged fixture fails (exit 1). A
+policy fixture (`policy_reference.json`, `analysis.regress_policy`) is also held to
+compare's verdicts against a stored reference evaluation, paired by scene seed.
 
 A golden file records the provenance (`recorder.provenance`) of the environment that
 computed it. When the Python or package versions of this environment differ from it, a
@@ -25,6 +27,7 @@ from analysis.batch import evaluate_runs, find_runs
 from analysis.episode_eval import EvalOptions
 from analysis.errors import AnalysisError
 from analysis.formatting import json_safe
+from analysis.regress_policy import judge_fixture, read_reference
 from recorder.provenance import differences as provenance_differences
 from recorder.provenance import provenance
 
@@ -212,6 +215,11 @@ def run_regress(args: RegressOptions) -> int:
         for p in problems:
             print(f"FAIL {p}")
             failures += 1
+        reference = read_reference(run_dir)
+        if reference is not None:
+            failures += judge_fixture(run_dir, reference, update=args.update)
+            if not golden_path.exists() and not args.update:
+                continue  # a policy fixture needs no golden figures of its own
         if args.update:
             old = _load_golden(golden_path) if golden_path.exists() else {}
             doc = {"format": GOLDEN_FORMAT, "version": GOLDEN_VERSION, "provenance": provenance(),

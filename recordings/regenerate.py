@@ -65,7 +65,19 @@ FIXTURES: dict[str, list[str]] = {
         "--image-format",
         "jpeg",
     ],
+    "push_policy": ["--task", "push", "--objects", "1", "--episodes", "12", "--seed", "20",
+                    "--resolution", "32", "--camera", "top", "--seconds", "4",
+                    "--image-format", "jpeg"],
 }
+"""Fixture folder -> `rolldeck record` flags. `push_policy` is a policy fixture: 12 paired
+scene seeds, enough for compare's verdicts (fewer than 10 pairs is UNDERPOWERED)."""
+
+POLICY_REFERENCES = {
+    "push_policy": {"format": "rolldeck.policy_reference", "version": 1,
+                    "reference": "reference_metrics.json", "fail_on": "regressed"},
+}
+"""Policy fixtures' `policy_reference.json` (`analysis.regress_policy`); `make fixtures`
+rewrites their reference from the new recordings (`regress --update`)."""
 
 
 def main() -> int:
@@ -83,6 +95,8 @@ def main() -> int:
         code = cli.main(["record", *flags, "--out", str(out)])
         if code != 0:
             return code
+        if name in POLICY_REFERENCES:
+            (out / "policy_reference.json").write_text(json.dumps(POLICY_REFERENCES[name]) + "\n")
         manifest = json.loads((out / "run.json").read_text())
         for entry in manifest["episodes"]:
             expected[f"{name}/{entry['file']}"] = {
