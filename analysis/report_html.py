@@ -11,6 +11,7 @@ import numpy as np
 from analysis import plots
 from analysis.batch import RunResults
 from analysis.formatting import esc
+from analysis.report_clips import clips_html
 from analysis.thumbnails import thumbnail, worst_frames
 from recorder.records import AFFORDANCES
 
@@ -214,7 +215,7 @@ def render_html(
     worst: int = 8,
     logs: dict[str, list[dict[str, Any]]] | None = None,
 ) -> str:
-    """The whole report page (self-contained: every image is a data: URI)."""
+    """The whole report page (self-contained: every image and clip is a data: URI)."""
     body = [
         "<h1>rolldeck report</h1>",
         f'<p class="note">generated {datetime.datetime.now().isoformat(timespec="seconds")} '
@@ -230,6 +231,7 @@ def render_html(
     if logs:
         body.append("<h2>Training curves</h2>" + _img(plots.training_curves(logs), "training"))
     body.append(_worst_section(doc, results, worst))
+    body.append(clips_html(doc))
     body.append(_episodes_section(doc))
     return (
         '<!DOCTYPE html><html><head><meta charset="utf-8"><title>rolldeck report</title>'

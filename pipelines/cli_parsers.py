@@ -284,9 +284,9 @@ def _add_viewer(sub: Any) -> None:
     p.add_argument("-o", "--output", type=Path, required=True, help="the .rrd file to write")
     p.add_argument("--episode", help="with a run folder: which episode (default: all)")
     p.set_defaults(command=Command(lambda ns: _fields(_cls("viewer.commands:ExportOptions"), ns), "viewer.commands:run_export"))
-    p = sub.add_parser("export-video", help="one camera of an episode as a video (.mp4 or .avi)")
+    p = sub.add_parser("export-video", help="one camera of an episode as a video (.mp4, .avi or .webm)")
     p.add_argument("path", type=Path, metavar="EPISODE")
-    p.add_argument("-o", "--output", type=Path, required=True, help="the video to write (.mp4 or .avi)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="the video to write (.mp4, .avi or .webm: VP8, plays in browsers)")
     p.add_argument("--camera", default=None, help="which camera (default: the first recorded)")
     p.add_argument("--overlay", choices=("segmentation", "slots", "affordances"), default=None,
                    help="draw segmentation, slot masks, or slot masks with their affordances")  # fmt: skip

@@ -19,7 +19,7 @@ from analysis.replay import Episode, open_episode
 from viewer.errors import ExportError
 
 OVERLAYS = ("segmentation", "slots", "affordances")
-CODECS = {".mp4": "mp4v", ".avi": "MJPG"}
+CODECS = {".mp4": "mp4v", ".avi": "MJPG", ".webm": "VP80"}
 SEGMENTATION_ALPHA = 0.5
 MIN_WIDTH = 256
 """Frames are enlarged to at least this width unless a scale is given."""
@@ -31,7 +31,7 @@ class VideoOptions:
 
     Attributes:
         path: The episode file.
-        output: The video to write (.mp4 or .avi).
+        output: The video to write (.mp4 mp4v, .avi MJPG, or .webm VP8 which browsers play).
         camera: Which camera (default: the first recorded).
         overlay: Draw "segmentation", "slots" or "affordances" over the frames (None: plain).
         scale: Enlarge every frame by this integer factor (nearest), so small frames and

@@ -25,11 +25,15 @@ def _decode(path: Path) -> list[np.ndarray]:
         frames.append(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
 
 
-def test_every_step_is_a_frame_showing_the_recorded_image(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("suffix", [".mp4", ".webm"])
+def test_every_step_is_a_frame_showing_the_recorded_image(
+    suffix: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     episode = RECORDINGS / "pour" / "episode_0000.mcap"
-    assert main(["export-video", str(episode), "-o", str(tmp_path / "top.mp4"), "--camera", "top", "--scale", "4"]) == 0
+    out = tmp_path / f"top{suffix}"
+    assert main(["export-video", str(episode), "-o", str(out), "--camera", "top", "--scale", "4"]) == 0
     assert "101 frames" in capsys.readouterr().out
-    frames = _decode(tmp_path / "top.mp4")
+    frames = _decode(out)
     with open_episode(episode) as ep:
         assert len(frames) == ep.num_steps == 101
         for step in (0, 50, 100):
@@ -38,7 +42,7 @@ def test_every_step_is_a_frame_showing_the_recorded_image(tmp_path: Path, capsys
             error = np.abs(frames[step] - want).mean()
             other = np.abs(frames[step] - imaging.upscale(ep.frame("top", step=100 - step if step != 50 else 0).rgb,
                                                             4)).mean()  # fmt: skip
-            assert error < 12 and error < other, (step, error, other)  # mp4v is lossy; the step's own image
+            assert error < 12 and error < other, (step, error, other)  # mp4v/VP8 are lossy; the step's own image
 
 
 def test_overlays_change_the_frames_and_missing_sources_are_one_line(tmp_path: Path, capsys) -> None:
