@@ -2,7 +2,8 @@
 
 `ViewerApp` is a context manager; `close()` is safe to call twice. It binds 127.0.0.1
 unless told otherwise and only ever opens the episode files of the runs it was given.
-The parts: episode panes (`viewer.pane`, A and the optional B), the GUI controls and
+The parts: episode panes (`viewer.pane`: A, and up to three compared with it on one
+timeline, `viewer.compared`), the GUI controls and
 their wiring (`viewer.controls`), the charts (`viewer.plots.PlotPanel`), the connected
 browsers (`viewer.clients`) and report links (`viewer.links`). Episode state is shared
 by every connected browser (one researcher, one screen).
@@ -23,8 +24,9 @@ import viser
 from recorder.closing import Closing
 from viewer.catalog import Catalog, markdown_table
 from viewer.clients import Clients
+from viewer.compared import STEP_ALIGN, ComparedPanes
 from viewer.controls import NONE, SPEEDS, ViewerControls
-from viewer.episode_view import IMAGE_MODES, EpisodeView
+from viewer.episode_view import GHOST_NAMES, IMAGE_MODES, EpisodeView
 from viewer.errors import EpisodeSelectionError, PortInUseError
 from viewer.links import link_target
 from viewer.pane import EpisodePane
@@ -86,7 +88,7 @@ class ViewerApp(Closing):
         self._closed = False
         self._playing = False
         self._pane_a: EpisodePane | None = None
-        self._pane_b: EpisodePane | None = None
+        self.compared = ComparedPanes(self._open)
         self.server = viser.ViserServer(host=host, port=port, label="rolldeck", verbose=False)
         if port != 0 and self.server.get_port() != port:
             self.server.stop()
@@ -116,9 +118,20 @@ class ViewerApp(Closing):
         return None if self._pane_a is None else self._pane_a.view
 
     @property
+    def _pane_b(self) -> EpisodePane | None:
+        shown = self.compared.shown()
+        return shown[0][1] if shown else None
+
+    @property
     def b(self) -> EpisodeView | None:
-        """The compared episode's view, or None."""
+        """The first compared episode's view, or None."""
         return None if self._pane_b is None else self._pane_b.view
+
+    @property
+    def views(self) -> list[EpisodeView]:
+        """Every episode on screen: A first, then the compared ones in slot order."""
+        a = [] if self.a is None else [self.a]
+        return a + [p.view for _, p in self.compared.shown()]
 
     @property
     def a_key(self) -> str | None:
@@ -127,7 +140,7 @@ class ViewerApp(Closing):
 
     @property
     def b_key(self) -> str | None:
-        """Catalog key of the compared episode, or None."""
+        """Catalog key of the first compared episode, or None."""
         return None if self._pane_b is None else self._pane_b.key
 
     @property
@@ -137,7 +150,7 @@ class ViewerApp(Closing):
 
     @property
     def series_b(self) -> EpisodeSeries | None:
-        """The compared episode's per-step series, or None."""
+        """The first compared episode's per-step series, or None."""
         return None if self._pane_b is None else self._pane_b.series
 
     @property
@@ -161,17 +174,18 @@ class ViewerApp(Closing):
         if self.a_key is not None and self.a_key not in keys:
             keys = [self.a_key, *keys]
         c.episode_pick.options = tuple(keys) or ("-",)
-        c.compare_pick.options = (NONE, *self._keys())
+        for pick in c.compare_picks:
+            pick.options = (NONE, *self._keys())
 
     def pick(self, key: str) -> None:
         """The episode dropdown chose `key`: opens it as A unless it is already shown."""
         if self._pane_a is not None and key != self.a_key and key in self._keys():
             self.load(key)
 
-    def pick_compare(self, key: str | None) -> None:
-        """The compare dropdown chose `key` (None: no second episode)."""
-        if key != self.b_key:
-            self.compare(key)
+    def pick_compare(self, key: str | None, slot: int = 0) -> None:
+        """A compare dropdown chose `key` (None: empty that slot)."""
+        if key != self.compared.keys()[slot]:
+            self.compare(key, slot=slot)
 
     # ------------------------------------------------------------------ episodes
 
@@ -185,13 +199,14 @@ class ViewerApp(Closing):
             )
         return int(np.argmin(np.abs(times - time_s)))
 
-    def _open(self, key: str, root: str) -> EpisodePane:
+    def _open(self, key: str, root: str, ghost: tuple[int, int, int] | None = None) -> EpisodePane:
         return EpisodePane.open(
             self.server,
             self.catalog,
             self.catalog.get(key),
             folder=self.controls.cameras_folder,
             root=root,
+            ghost=ghost,
         )
 
     def load(self, key: str) -> None:
@@ -208,33 +223,61 @@ class ViewerApp(Closing):
                 self.catalog.set_segmentation(key, pane.series.segmentation)
                 self.refresh_table()
             c.episode_pick.value = key
-            if self._pane_b is not None:
-                self._pane_b.view.place(pane.beside())
+            self.compared.place(pane)
+            self._refresh_align()
             self._rebuild_plots()
             c.slider.value = 0
             c.slider.max = max(pane.num_steps - 1, 1)
             self._frame_camera()
             self._refresh_status()
             pane.view.show(0)
+            self.compared.show(pane, 0)
             self._update_cursor(0)
 
-    def compare(self, key: str | None) -> None:
-        """Shows a second episode beside A, synchronised by step (None removes it)."""
+    def compare(self, key: str | None, *, slot: int = 0) -> None:
+        """Shows an episode with A on A's timeline in compare slot `slot` (None empties it)."""
         with self._lock:
-            pane = None if key is None else self._open(key, "/b")
-            if self._pane_b is not None:
-                self._pane_b.remove()
-            self._pane_b = pane
+            self.compared.set(slot, key, self._pane_a)
             # set after the swap: the dropdown's callback then sees nothing to do
-            self.controls.compare_pick.value = key or NONE
-            if pane is not None:
-                pane.view.set_mode(self.a.mode if self.a is not None else "rgb")
-                if self._pane_a is not None:
-                    pane.view.place(self._pane_a.beside())
-                pane.view.show(self.current_step)
+            self.controls.compare_picks[slot].value = key or NONE
+            self._after_compare_change()
+
+    def set_layout(self, layout: str) -> None:
+        """Draws the compared episodes as ghosts over A or as scenes beside it."""
+        with self._lock:
+            self.compared.set_layout(layout, self._pane_a)
+            self.controls.layout.value = layout
+            self._after_compare_change()
+
+    def set_align(self, align: str) -> None:
+        """Aligns the compared episodes on the same step or on an event's first step."""
+        with self._lock:
+            if align not in (STEP_ALIGN, *self.compared.events(self._pane_a)):
+                raise EpisodeSelectionError(f"align: no event {align!r} in every episode shown")
+            self.compared.align = align
+            self.controls.align.value = align
             self._rebuild_plots()
-            self._frame_camera()
-            self._refresh_status()
+            if self._pane_a is not None:
+                self.compared.show(self._pane_a, self.current_step)
+
+    def _refresh_align(self) -> None:
+        events = self.compared.events(self._pane_a)
+        self.controls.align.options = (STEP_ALIGN, *events)
+        if self.compared.align not in events:
+            self.compared.align = STEP_ALIGN
+        self.controls.align.value = self.compared.align
+
+    def _after_compare_change(self) -> None:
+        mode = self.a.mode if self.a is not None else "rgb"
+        for _, pane in self.compared.shown():
+            if pane.view.mode != mode:
+                pane.view.set_mode(mode)
+        self._refresh_align()
+        if self._pane_a is not None:
+            self.compared.show(self._pane_a, self.current_step)
+        self._rebuild_plots()
+        self._frame_camera()
+        self._refresh_status()
 
     def _modes(self) -> tuple[str, ...]:
         has_slots = self.a is not None and self.a.has_slots
@@ -261,13 +304,20 @@ class ViewerApp(Closing):
             f"**{self.a_key}** — {ep.info.task}, seed {ep.info.seed}, {ep.info.policy}: {outcome}",
             f"perception: {', '.join(perception) if perception else 'none recorded'}",
         ]
-        if self.b is not None:
-            lines.append(f"compared with **{self.b_key}** (placed beside, +y)")
+        for slot, pane in self.compared.shown():
+            where = (f"ghost {list(GHOST_NAMES.values())[slot]}" if self.compared.layout == "ghost"
+                     else "beside, +y")  # fmt: skip
+            shift = self.compared.offset(self._pane_a, pane) if self._pane_a is not None else 0
+            aligned = "" if self.compared.align == STEP_ALIGN else f", aligned on {self.compared.align} ({shift:+d} steps)"
+            lines.append(f"compared with **{pane.key}** ({where}{aligned})")
         self.controls.status.content = "  \n".join(lines)
 
     def _rebuild_plots(self) -> None:
-        assert self._pane_a is not None
-        self.plots.rebuild(self._pane_a.series, self.series_b, b_label=self.b_key or "B")
+        a = self._pane_a
+        assert a is not None
+        others = {f"{pane.key} ({list(GHOST_NAMES.values())[slot]})": self.compared.aligned(a, pane, pane.series.reward)
+                  for slot, pane in self.compared.shown()}  # fmt: skip
+        self.plots.rebuild(a.series, others)
 
     def _frame_camera(self) -> None:
         """Points the view at the robot and objects (of both episodes when comparing)."""
@@ -275,10 +325,9 @@ class ViewerApp(Closing):
         lo, hi = self._pane_a.view.meshes.focus
         center = (lo + hi) / 2
         extent = float(np.linalg.norm(hi - lo))
-        if self._pane_b is not None:
-            shift = self._pane_a.beside()[1]
-            center[1] += shift / 2
-            extent += shift
+        shift = self.compared.extent_y(self._pane_a)
+        center[1] += shift / 2
+        extent += shift
         position = center + np.array([0.7, -0.55, 0.45]) * max(extent, 0.3)
         self.clients.point_cameras(center, position)
 
@@ -294,8 +343,8 @@ class ViewerApp(Closing):
                 self.controls.slider.value = step  # re-enters through the slider callback
                 return
             self.a.show(step)
-            if self.b is not None:
-                self.b.show(step)
+            if self._pane_a is not None:
+                self.compared.show(self._pane_a, step)
             self._update_cursor(step)
 
     def step_by(self, delta: int) -> None:
@@ -314,9 +363,8 @@ class ViewerApp(Closing):
     def set_mode(self, mode: str) -> None:
         """Switches the camera panels between rgb, segmentation, depth and slots."""
         with self._lock:
-            for view in (self.a, self.b):
-                if view is not None:
-                    view.set_mode(mode)
+            for view in self.views:
+                view.set_mode(mode)
 
     def _play_loop(self) -> None:
         while not self._closed:
@@ -357,8 +405,8 @@ class ViewerApp(Closing):
         if self._closed:
             return
         self._closed = True
-        for pane in (self._pane_b, self._pane_a):
-            if pane is not None:
-                pane.close()
+        self.compared.close()
+        if self._pane_a is not None:
+            self._pane_a.close()
         self.server.stop()
 

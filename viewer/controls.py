@@ -11,7 +11,8 @@ from typing import Protocol
 import viser
 
 from viewer.catalog import SORT_KEYS
-from viewer.episode_view import IMAGE_MODES
+from viewer.compared import LAYOUTS, STEP_ALIGN
+from viewer.episode_view import GHOST_NAMES, IMAGE_MODES
 
 SPEEDS: tuple[str, ...] = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
 """Playback speeds, multiples of the episode's control rate."""
@@ -27,7 +28,9 @@ class ViewerActions(Protocol):
     def set_playing(self, playing: bool) -> None: ...
     def refresh_table(self) -> None: ...
     def pick(self, key: str) -> None: ...
-    def pick_compare(self, key: str | None) -> None: ...
+    def pick_compare(self, key: str | None, slot: int = 0) -> None: ...
+    def set_layout(self, layout: str) -> None: ...
+    def set_align(self, align: str) -> None: ...
     def set_mode(self, mode: str) -> None: ...
 
 
@@ -52,7 +55,13 @@ class ViewerControls:
             self.sort = gui.add_dropdown("sort by", SORT_KEYS, initial_value="episode")
             self.descending = gui.add_checkbox("descending", initial_value=False)
             self.episode_pick = gui.add_dropdown("episode", ("-",))
-            self.compare_pick = gui.add_dropdown("compare with", (NONE,))
+            self.compare_picks = [
+                gui.add_dropdown(f"compare {k + 1} ({name})", (NONE,))
+                for k, name in enumerate(GHOST_NAMES.values())
+            ]
+            self.compare_pick = self.compare_picks[0]
+            self.layout = gui.add_dropdown("compared", LAYOUTS, initial_value=LAYOUTS[0])
+            self.align = gui.add_dropdown("align on", (STEP_ALIGN,), initial_value=STEP_ALIGN)
             self.table = gui.add_markdown("")
         with gui.add_folder("Images"):
             self.mode = gui.add_button_group("image", IMAGE_MODES)
@@ -88,10 +97,14 @@ class ViewerControls:
         def _(_: viser.GuiEvent) -> None:
             actions.pick(self.episode_pick.value)
 
-        @self.compare_pick.on_update
-        def _(_: viser.GuiEvent) -> None:
-            value = self.compare_pick.value
-            actions.pick_compare(None if value == NONE else value)
+        for slot, pick in enumerate(self.compare_picks):
+
+            def changed(_: viser.GuiEvent, slot: int = slot, pick: viser.GuiDropdownHandle[str] = pick) -> None:
+                actions.pick_compare(None if pick.value == NONE else pick.value, slot)
+
+            pick.on_update(changed)
+        self.layout.on_update(lambda _: actions.set_layout(self.layout.value))
+        self.align.on_update(lambda _: actions.set_align(self.align.value))
 
         @self.mode.on_click
         def _(_: viser.GuiEvent) -> None:

@@ -22,6 +22,10 @@ from viewer.meshes import extract_meshes
 ImageMode = Literal["rgb", "segmentation", "depth", "slots"]
 IMAGE_MODES: tuple[str, ...] = ("rgb", "segmentation", "depth", "slots")
 """What the camera panels show."""
+GHOST_COLOURS: tuple[tuple[int, int, int], ...] = ((235, 120, 20), (30, 130, 230), (160, 60, 210))
+"""One colour per compared episode drawn over the first (orange, blue, purple)."""
+GHOST_NAMES = dict(zip(GHOST_COLOURS, ("orange", "blue", "purple"), strict=True))
+GHOST_OPACITY = 0.35
 
 
 def _rgb255(rgba: tuple[float, float, float, float]) -> tuple[int, int, int]:
@@ -38,6 +42,9 @@ class EpisodeView:
         root: Scene-tree prefix of this episode's nodes, e.g. "/a".
         offset: (3,) world translation of the whole episode (to place a second one beside).
         meshes: The scene's meshes, if already extracted.
+        ghost: Draw the episode as a ghost over another one: its robot and objects in this
+            one colour, semi-transparent (`GHOST_OPACITY`), no table, floor or camera
+            frustums (the first episode draws those). None: a whole scene.
     """
 
     def __init__(
@@ -49,8 +56,10 @@ class EpisodeView:
         root: str,
         offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
         meshes: SceneMeshes | None = None,
+        ghost: tuple[int, int, int] | None = None,
     ) -> None:
         self.server = server
+        self.ghost = ghost
         self.ep = ep
         self.root = root
         self.meshes = meshes if meshes is not None else extract_meshes(ep.scene)
@@ -65,18 +74,12 @@ class EpisodeView:
         self._root = scene.add_frame(root, show_axes=False, position=offset)
         self._nodes: list[viser.SceneNodeHandle] = [self._root]
         lo, hi = self.meshes.bounds
-        self._nodes.append(
-            scene.add_grid(
-                f"{root}/floor",
-                width=float(hi[0] - lo[0]) + 1.0,
-                height=float(hi[1] - lo[1]) + 1.0,
-                position=((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, self.meshes.floor_z),
-                cell_size=0.1,
-                section_size=0.5,
-            )
-        )
+        if ghost is None:
+            self._add_floor(lo, hi)
         self._bodies: dict[str, viser.FrameHandle] = {}
         for part in self.meshes.parts:
+            if part.body is None and ghost is not None:
+                continue  # one table is enough
             if part.body is None:
                 parent = f"{root}/static"
             else:
@@ -85,17 +88,18 @@ class EpisodeView:
                     frame = scene.add_frame(parent, show_axes=False)
                     self._bodies[part.body] = frame
                     self._nodes.append(frame)
+            opacity = GHOST_OPACITY if ghost is not None else (None if part.rgba[3] >= 1 else part.rgba[3])
             self._nodes.append(
                 scene.add_mesh_simple(
                     f"{parent}/{part.name.rsplit('/', 1)[-1]}",
                     part.vertices,
                     part.faces,
-                    color=_rgb255(part.rgba),
-                    opacity=None if part.rgba[3] >= 1 else part.rgba[3],
+                    color=ghost if ghost is not None else _rgb255(part.rgba),
+                    opacity=opacity,
                 )
             )
         self._frustums: dict[str, viser.CameraFrustumHandle] = {}
-        for cam in ep.info.cameras:
+        for cam in ep.info.cameras if ghost is None else ():
             fov = 2 * math.atan2(cam.height / 2, cam.fy)
             self._frustums[cam.name] = scene.add_camera_frustum(
                 f"{root}/cameras/{cam.name}",
@@ -109,9 +113,29 @@ class EpisodeView:
                 position=cam.position,
             )
             self._nodes.append(self._frustums[cam.name])
+        self._add_panels(gui, ep)
+        self.mode: str = "rgb"
+
+    def _add_floor(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        self._nodes.append(
+            self.server.scene.add_grid(
+                f"{self.root}/floor",
+                width=float(hi[0] - lo[0]) + 1.0,
+                height=float(hi[1] - lo[1]) + 1.0,
+                position=((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, self.meshes.floor_z),
+                cell_size=0.1,
+                section_size=0.5,
+            )
+        )
+
+    def _add_panels(self, gui: viser.GuiApi, ep: Episode) -> None:
+        server = self.server
         self._panels: dict[str, viser.GuiImageHandle] = {}
         self._recon: dict[str, viser.GuiImageHandle] = {}
-        with gui.add_folder(f"Cameras {ep.path.name}", expand_by_default=True) as folder:
+        label = f"Cameras {ep.path.parent.name}/{ep.path.name}"
+        if self.ghost is not None:
+            label += f" (ghost {GHOST_NAMES.get(self.ghost, 'colour')})"
+        with gui.add_folder(label, expand_by_default=True) as folder:
             self._folder = folder
             for cam in ep.info.cameras:
                 self._panels[cam.name] = server.gui.add_image(
@@ -127,7 +151,6 @@ class EpisodeView:
                     format="png",
                     visible=False,
                 )
-        self.mode: str = "rgb"
 
     # ------------------------------------------------------------------ per step
 
@@ -157,7 +180,8 @@ class EpisodeView:
                 handle.position = poses.position[i]
                 handle.wxyz = poses.wxyz[i]
             for name, frame in frames.items():
-                self._frustums[name].image = frame.rgb
+                if name in self._frustums:
+                    self._frustums[name].image = frame.rgb
                 self._panels[name].image = overlay.upscale(self._panel_image(frame, step))
             for name, handle in self._recon.items():
                 lat = self.ep.latent(name, step=step, latest=True)

@@ -1,6 +1,6 @@
 """One episode pane: an open episode's scene and panels (`EpisodeView`) with its series.
 
-The viewer shows one pane (A) and, when comparing, a second (B) placed beside it. A pane
+The viewer shows one pane (A) and, when comparing, up to three more (`viewer.compared`). A pane
 is opened whole (file, scene, panels, the report's per-frame figures) or not at all.
 """
 
@@ -41,8 +41,10 @@ class EpisodePane:
         *,
         folder: viser.GuiFolderHandle,
         root: str,
+        ghost: tuple[int, int, int] | None = None,
     ) -> EpisodePane:
-        """Opens a catalog entry's episode under scene root `root`, panels in `folder`.
+        """Opens a catalog entry's episode under scene root `root`, panels in `folder`
+        (drawn as a ghost of colour `ghost` over another episode, if given).
 
         Raises:
             EpisodeSelectionError: The file is not one of the catalog's (never opened).
@@ -52,7 +54,7 @@ class EpisodePane:
         ep = open_episode(entry.path)
         try:
             with folder:
-                view = EpisodeView(server, ep, server.gui, root=root)
+                view = EpisodeView(server, ep, server.gui, root=root, ghost=ghost)
             return cls(entry.key, view, EpisodeSeries.from_episode(ep))
         except BaseException:
             ep.close()

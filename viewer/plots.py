@@ -103,18 +103,21 @@ class CursorPlot:
 
 
 def reward_series(
-    a: EpisodeSeries, b: EpisodeSeries | None = None, *, b_label: str = "B"
+    a: EpisodeSeries, others: dict[str, np.ndarray] | None = None
 ) -> dict[str, np.ndarray]:
-    """The reward chart's series: reward, its terms, and B's reward (padded) when comparing."""
+    """The reward chart's series: reward, its terms, and each compared episode's reward
+    (already on A's steps, `viewer.compared.ComparedPanes.aligned`)."""
     out = {"reward": a.reward}
     for name, values in sorted(a.terms.items()):
         out[name] = values
-    if b is not None:
-        padded = np.full(len(a.reward), np.nan)
-        m = min(len(a.reward), len(b.reward))
-        padded[:m] = b.reward[:m]
-        out[f"reward ({b_label})"] = padded
+    for label, values in (others or {}).items():
+        out[f"reward {label}"] = values
     return out
+
+
+def delta_series(a: EpisodeSeries, others: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The per-step reward difference of each compared episode from A (NaN where it has none)."""
+    return {f"{label} - A": values - a.reward for label, values in others.items()}
 
 
 def affordance_series(probs: np.ndarray) -> dict[str, np.ndarray]:
@@ -133,7 +136,8 @@ def slot_choices(series: EpisodeSeries) -> Sequence[str]:
 
 
 class PlotPanel:
-    """The charts of the shown episode: reward (with B's when comparing), the report's
+    """The charts of the shown episode: reward (with the compared ones'), their difference
+    from A's, the report's
     segmentation figures per frame, affordances of a chosen slot, latent means.
 
     Args:
@@ -164,12 +168,16 @@ class PlotPanel:
             extra.remove()
         self.plots, self._extras = [], []
 
-    def rebuild(self, a: EpisodeSeries, b: EpisodeSeries | None, *, b_label: str = "B") -> None:
-        """Replaces the charts with those of episode A (and B's reward when comparing)."""
+    def rebuild(self, a: EpisodeSeries, others: dict[str, np.ndarray] | None = None) -> None:
+        """Replaces the charts with those of episode A, plus each compared episode's reward
+        and its per-step difference from A's (`others`: label -> reward on A's steps)."""
         self.clear()
         gui = self._gui
         with self._folder:
-            self.plots.append(CursorPlot(gui, "reward", a.steps, reward_series(a, b, b_label=b_label)))
+            self.plots.append(CursorPlot(gui, "reward", a.steps, reward_series(a, others)))
+            if others:
+                self.plots.append(CursorPlot(gui, "reward difference from A", a.steps,
+                                             delta_series(a, others)))  # fmt: skip
             if a.segmentation is not None:
                 title = f"{HEADLINE_LABEL} per frame"
                 self.plots.append(CursorPlot(gui, title, a.steps, a.segmentation_series()))

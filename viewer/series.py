@@ -38,6 +38,8 @@ class EpisodeSeries:
         segmentation: The report's `segmentation` section (means of `SEG_KEYS` and their
             per-frame `series`), or None without slot masks.
         frame_steps: (F,) the step each of the section's scored frames was recorded at.
+        first_events: Event kind (the text before ":", e.g. "sphere_in_target") -> the first
+            step it happened at (the viewer aligns episodes on it).
     """
 
     steps: np.ndarray
@@ -48,6 +50,7 @@ class EpisodeSeries:
     latents: dict[str, np.ndarray]
     segmentation: dict[str, Any] | None = None
     frame_steps: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    first_events: dict[str, int] = dataclasses.field(default_factory=dict)
 
     def figure(self, key: str = HEADLINE) -> float | None:
         """The report's episode mean of a segmentation key, or None without slots or frames."""
@@ -70,10 +73,13 @@ class EpisodeSeries:
         n = len(times)
         reward = np.zeros(n)
         terms: dict[str, np.ndarray] = {}
+        first_events: dict[str, int] = {}
         for i, step in enumerate(ep.steps()):
             if i >= n:
                 break
             reward[i] = step.reward
+            for event in step.events:
+                first_events.setdefault(event.split(":", 1)[0], i)
             for name, value in step.reward_terms.items():
                 terms.setdefault(name, np.full(n, np.nan))[i] = value
         affordances: dict[int, np.ndarray] = {}
@@ -104,6 +110,7 @@ class EpisodeSeries:
             latents=latents,
             segmentation=segmentation,
             frame_steps=np.clip(frame_steps, 0, max(n - 1, 0)),
+            first_events=first_events,
         )
 
     def segmentation_series(self) -> dict[str, np.ndarray]:

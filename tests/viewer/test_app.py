@@ -67,16 +67,45 @@ def test_panels_hidden_without_perception(app: ViewerApp) -> None:
     assert app.a._recon == {}
 
 
-def test_compare_places_b_beside_and_syncs(app: ViewerApp) -> None:
+def test_compared_episodes_are_ghosts_on_one_timeline_or_beside(app: ViewerApp) -> None:
     app.compare("pour/episode_0001")
-    assert app.b is not None
+    assert app.b is not None and app.compared.layout == "ghost"
     app.set_step(50)
     assert app.b.step == 50
-    assert app.b._root.position[1] > 1.0
-    assert "reward (pour/episode_0001)" in app.plots.plots[0].labels
+    assert tuple(app.b._root.position) == (0.0, 0.0, 0.0)  # drawn over A
+    assert app.b.ghost == (235, 120, 20) and not app.b._frustums  # orange, no second frustums
+    assert "reward pour/episode_0001 (orange)" in app.plots.plots[0].labels
+    assert app.plots.titles[1] == "reward difference from A"
     assert app.controls.compare_pick.value == "pour/episode_0001"
+    app.set_layout("beside")
+    assert app.b is not None and app.b.ghost is None and app.b._root.position[1] > 1.0
+    assert app.b.step == 50
     app.compare(None)
-    assert app.b is None
+    assert app.b is None and app.plots.titles[1] != "reward difference from A"
+
+
+def test_four_episodes_share_a_timeline_aligned_on_an_event() -> None:
+    runs = [REPO_ROOT / "recordings" / "push_policy"]
+    with ViewerApp(runs, port=0, episode="3") as viewer:
+        keys = ["push_policy/episode_0005", "push_policy/episode_0011", "push_policy/episode_0007"]
+        for slot, key in enumerate(keys):
+            viewer.compare(key, slot=slot)
+        assert len(viewer.views) == 4
+        assert "object_at_goal" in viewer.controls.align.options
+        viewer.set_step(12)
+        assert [v.step for v in viewer.views] == [12, 12, 12, 12]
+        firsts = [p.series.first_events["object_at_goal"] for p in [viewer._pane_a] + [
+            pane for _, pane in viewer.compared.shown()]]  # fmt: skip
+        viewer.set_align("object_at_goal")
+        viewer.set_step(firsts[0])  # A at its first object at the goal: so is every other
+        assert [v.step for v in viewer.views] == firsts
+        for _, pane in viewer.compared.shown():
+            aligned = viewer.compared.aligned(viewer._pane_a, pane, pane.series.reward)
+            assert aligned[firsts[0]] == pane.series.reward[pane.series.first_events["object_at_goal"]]
+        deltas = viewer.plots.plots[1]
+        assert deltas.title == "reward difference from A" and len(deltas.labels) == 3
+        with pytest.raises(EpisodeSelectionError, match="no event"):
+            viewer.set_align("sphere_in_target")
 
 
 def test_time_jump_and_bad_selection(perception_run: Path) -> None:
