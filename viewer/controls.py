@@ -16,6 +16,8 @@ from viewer.episode_view import GHOST_NAMES, IMAGE_MODES
 
 SPEEDS: tuple[str, ...] = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
 """Playback speeds, multiples of the episode's control rate."""
+IMAGES_WIDTH = 560
+"""Initial width of the docked camera-images window, CSS pixels (the user resizes it)."""
 NONE = "(none)"
 """The compare dropdown's "no second episode" option."""
 
@@ -66,8 +68,14 @@ class ViewerControls:
         with gui.add_folder("Images"):
             self.mode = gui.add_button_group("image", IMAGE_MODES)
             self.status = gui.add_markdown("")
-        self.cameras_folder = gui.add_folder("Cameras")
         self.plots_folder = gui.add_folder("Plots")
+        # the camera images get a window of their own, docked left and as wide as the
+        # researcher drags it (images are what perception debugging looks at)
+        self.images_panel = gui.add_panel()
+        with self.images_panel.add_tab("Cameras"):
+            self.cameras_folder = gui.add_folder("Cameras")
+        self.images_panel.dock_left()
+        self.images_panel.set_width(IMAGES_WIDTH)
 
     @property
     def speed_factor(self) -> float:

@@ -137,6 +137,8 @@ class EpisodeView:
             label += f" (ghost {GHOST_NAMES.get(self.ghost, 'colour')})"
         with gui.add_folder(label, expand_by_default=True) as folder:
             self._folder = folder
+            slot_camera = ep.slots(step=0, latest=True).camera if self.has_slots and ep.num_steps else None
+            self._slot_table: viser.GuiMarkdownHandle | None = None
             for cam in ep.info.cameras:
                 self._panels[cam.name] = server.gui.add_image(
                     np.zeros((cam.height, cam.width, 3), np.uint8),
@@ -144,6 +146,8 @@ class EpisodeView:
                     format="jpeg",
                     jpeg_quality=92,
                 )
+                if cam.name == slot_camera and self.has_affordances:
+                    self._slot_table = server.gui.add_markdown("", visible=False)
             for name in self.latent_names:
                 self._recon[name] = server.gui.add_image(
                     np.zeros((8, 17, 3), np.uint8),
@@ -183,6 +187,8 @@ class EpisodeView:
                 if name in self._frustums:
                     self._frustums[name].image = frame.rgb
                 self._panels[name].image = overlay.upscale(self._panel_image(frame, step))
+            if self._slot_table is not None:
+                self._show_slot_table(step)
             for name, handle in self._recon.items():
                 lat = self.ep.latent(name, step=step, latest=True)
                 if lat is None or lat.reconstruction is None:
@@ -191,6 +197,17 @@ class EpisodeView:
                 seen = frames.get(lat.camera) or next(iter(frames.values()))  # the frame it encoded
                 handle.image = overlay.upscale(overlay.side_by_side(seen.rgb, lat.reconstruction))
                 handle.visible = True
+
+    def _show_slot_table(self, step: int) -> None:
+        """In slots mode, each slot's predicted affordances under the slot camera's image."""
+        assert self._slot_table is not None
+        if self.mode != "slots":
+            self._slot_table.visible = False
+            return
+        slots = self.ep.slots(step=step, latest=True)
+        aff = self.ep.affordances(step=step, latest=True)
+        self._slot_table.content = overlay.slot_table(slots, aff) if slots is not None else ""
+        self._slot_table.visible = slots is not None
 
     def set_mode(self, mode: str) -> None:
         """Switches what the camera panels show and redraws the current step.

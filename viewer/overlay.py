@@ -95,6 +95,25 @@ def slot_labels(slots: SlotSet, affordances: AffordancePrediction | None) -> lis
     return labels
 
 
+def slot_table(slots: SlotSet, affordances: AffordancePrediction | None) -> str:
+    """A markdown table of every visible slot: its share of the image and the probability of
+    each affordance (what hovering a slot would show; viser images take no hover events)."""
+    by_slot: dict[int, np.ndarray] = {}
+    if affordances is not None:
+        for row, sid in enumerate(np.asarray(affordances.slot_ids).tolist()):
+            by_slot[int(sid)] = np.asarray(affordances.probabilities[row], np.float64)
+    head = "| slot | area | " + " | ".join(AFFORDANCES) + " |"
+    lines = [head, "|" + "---|" * (2 + len(AFFORDANCES))]
+    for k, _x, _y, area in slot_centroids(slots.masks):
+        if area < MIN_LABEL_AREA:
+            continue
+        probs = by_slot.get(k)
+        cells = ["-"] * len(AFFORDANCES) if probs is None else [
+            f"**{p:.2f}**" if p >= 0.5 else f"{p:.2f}" for p in probs]  # fmt: skip
+        lines.append(f"| {k} | {area:.0%} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def place_labels(
     centres: Sequence[tuple[float, float]],
     sizes: Sequence[tuple[int, int]],

@@ -56,6 +56,10 @@ def test_perception_panels_and_plots_when_present(app: ViewerApp) -> None:
     app.set_mode("slots")
     app.set_step(20)
     assert app.a._panels["front"].image.shape[0] == 4 * 48  # the labelled overlay
+    table = app.a._slot_table  # every visible slot's affordance probabilities, under its image
+    assert table is not None and table.visible and table.content.startswith("| slot | area | foldable")
+    app.set_mode("rgb")
+    assert not table.visible
     assert app.a._recon["mlp_vae"].visible
 
 

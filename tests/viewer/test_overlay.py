@@ -81,3 +81,18 @@ def test_upscale_and_side_by_side() -> None:
     assert overlay.upscale(img).shape == (192, 192, 3)
     both = overlay.side_by_side(img, np.ones((24, 24, 3), np.float32))
     assert both.shape == (48, 98, 3) and both[0, -1, 0] == 255
+
+
+def test_slot_table_lists_visible_slots_with_every_affordance() -> None:
+    from recorder.records import AFFORDANCES, AffordancePrediction, SlotSet
+
+    masks = np.zeros((3, 10, 10), np.float32)
+    masks[0], masks[1, :5] = 1.0, 2.0  # slot 1 wins the top half, slot 0 the rest, slot 2 none
+    probs = np.array([[0.1, 0.9, 0.0, 0.2, 0.0], [0.0, 0.0, 0.0, 0.97, 0.0], [0.5] * 5], np.float32)
+    table = overlay.slot_table(SlotSet("close", np.zeros((3, 2), np.float32), masks),
+                               AffordancePrediction("close", np.arange(3, dtype=np.int32), probs))  # fmt: skip
+    lines = table.splitlines()
+    assert lines[0] == "| slot | area | " + " | ".join(AFFORDANCES) + " |"
+    assert lines[2] == "| 0 | 50% | 0.10 | **0.90** | 0.00 | 0.20 | 0.00 |"
+    assert lines[3] == "| 1 | 50% | 0.00 | 0.00 | 0.00 | **0.97** | 0.00 |"
+    assert len(lines) == 4  # slot 2 wins no pixel
