@@ -8,6 +8,7 @@ atomic batch.
 from __future__ import annotations
 
 import math
+import threading
 from typing import Literal
 
 import numpy as np
@@ -26,6 +27,8 @@ GHOST_COLOURS: tuple[tuple[int, int, int], ...] = ((235, 120, 20), (30, 130, 230
 """One colour per compared episode drawn over the first (orange, blue, purple)."""
 GHOST_NAMES = dict(zip(GHOST_COLOURS, ("orange", "blue", "purple"), strict=True))
 GHOST_OPACITY = 0.35
+FOLLOW = "as the viewer"
+"""A camera panel's mode option "show what the viewer-wide image mode says"."""
 
 
 def _rgb255(rgba: tuple[float, float, float, float]) -> tuple[int, int, int]:
@@ -60,6 +63,7 @@ class EpisodeView:
     ) -> None:
         self.server = server
         self.ghost = ghost
+        self._lock = threading.RLock()  # a panel's own mode dropdown redraws from viser's thread
         self.ep = ep
         self.root = root
         self.meshes = meshes if meshes is not None else extract_meshes(ep.scene)
@@ -131,6 +135,8 @@ class EpisodeView:
     def _add_panels(self, gui: viser.GuiApi, ep: Episode) -> None:
         server = self.server
         self._panels: dict[str, viser.GuiImageHandle] = {}
+        self._panel_picks: dict[str, viser.GuiDropdownHandle[str]] = {}
+        self._panel_modes: dict[str, str] = {}  # per camera, overriding `mode`
         self._recon: dict[str, viser.GuiImageHandle] = {}
         label = f"Cameras {ep.path.parent.name}/{ep.path.name}"
         if self.ghost is not None:
@@ -146,6 +152,10 @@ class EpisodeView:
                     format="jpeg",
                     jpeg_quality=92,
                 )
+                modes = (FOLLOW, *(m for m in IMAGE_MODES if m != "slots" or cam.name == slot_camera))
+                pick = server.gui.add_dropdown(f"{cam.name} shows", modes, initial_value=FOLLOW)
+                pick.on_update(lambda _, cam=cam.name, pick=pick: self.set_panel_mode(cam, pick.value))
+                self._panel_picks[cam.name] = pick
                 if cam.name == slot_camera and self.has_affordances:
                     self._slot_table = server.gui.add_markdown("", visible=False)
             for name in self.latent_names:
@@ -158,12 +168,17 @@ class EpisodeView:
 
     # ------------------------------------------------------------------ per step
 
+    def panel_mode(self, camera: str) -> str:
+        """What a camera's panel shows: its own choice, else the viewer-wide mode."""
+        return self._panel_modes.get(camera, self.mode)
+
     def _panel_image(self, frame: CameraFrame, step: int) -> np.ndarray:
-        if self.mode == "segmentation" and frame.segmentation is not None:
+        mode = self.panel_mode(frame.camera)
+        if mode == "segmentation" and frame.segmentation is not None:
             return overlay.colorize_segmentation(frame.segmentation, self._lut)
-        if self.mode == "depth" and frame.depth is not None:
+        if mode == "depth" and frame.depth is not None:
             return overlay.colorize_depth(frame.depth)
-        if self.mode == "slots" and self.has_slots:
+        if mode == "slots" and self.has_slots:
             slots = self.ep.slots(step=step, latest=True)  # what a policy acting every few steps saw
             if slots is not None and slots.camera == frame.camera:
                 aff = self.ep.affordances(step=step, latest=True) if self.has_affordances else None
@@ -172,6 +187,10 @@ class EpisodeView:
 
     def show(self, step: int) -> None:
         """Poses every body and updates every image for a step (clamped to this episode)."""
+        with self._lock:
+            self._show(step)
+
+    def _show(self, step: int) -> None:
         step = min(max(int(step), 0), self.num_steps - 1)
         if step == self.step:
             return
@@ -201,10 +220,10 @@ class EpisodeView:
     def _show_slot_table(self, step: int) -> None:
         """In slots mode, each slot's predicted affordances under the slot camera's image."""
         assert self._slot_table is not None
-        if self.mode != "slots":
+        slots = self.ep.slots(step=step, latest=True)
+        if slots is None or self.panel_mode(slots.camera) != "slots":
             self._slot_table.visible = False
             return
-        slots = self.ep.slots(step=step, latest=True)
         aff = self.ep.affordances(step=step, latest=True)
         self._slot_table.content = overlay.slot_table(slots, aff) if slots is not None else ""
         self._slot_table.visible = slots is not None
@@ -216,10 +235,24 @@ class EpisodeView:
         whose hard edges and text JPEG would smear.
         """
         self.mode = mode
-        for panel in self._panels.values():
-            panel.format = "png" if mode in ("segmentation", "slots") else "jpeg"
-        step, self.step = self.step, -1
-        self.show(max(step, 0))
+        self._redraw()
+
+    def set_panel_mode(self, camera: str, mode: str) -> None:
+        """One camera's panel shows `mode` (`FOLLOW`: the viewer-wide mode again)."""
+        if mode == FOLLOW:
+            self._panel_modes.pop(camera, None)
+        else:
+            self._panel_modes[camera] = mode
+        if self._panel_picks[camera].value != mode:
+            self._panel_picks[camera].value = mode
+        self._redraw()
+
+    def _redraw(self) -> None:
+        with self._lock:
+            for camera, panel in self._panels.items():
+                panel.format = "png" if self.panel_mode(camera) in ("segmentation", "slots") else "jpeg"
+            step, self.step = self.step, -1
+            self._show(max(step, 0))
 
     def place(self, offset: tuple[float, float, float]) -> None:
         """Moves the whole episode (scene and cameras) by a world translation."""

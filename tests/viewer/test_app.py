@@ -60,6 +60,14 @@ def test_perception_panels_and_plots_when_present(app: ViewerApp) -> None:
     assert table is not None and table.visible and table.content.startswith("| slot | area | foldable")
     app.set_mode("rgb")
     assert not table.visible
+    # one panel on its own: the front camera shows segmentation while the rest follow "rgb"
+    rgb_front = app.a._panels["front"].image.copy()
+    app.a.set_panel_mode("front", "segmentation")
+    assert app.a.panel_mode("front") == "segmentation" and app.a.panel_mode("top") == "rgb"
+    assert app.a._panels["front"].format == "png" and app.a._panels["top"].format == "jpeg"
+    assert not np.array_equal(app.a._panels["front"].image, rgb_front)
+    app.a.set_panel_mode("front", "as the viewer")
+    assert np.array_equal(app.a._panels["front"].image, rgb_front)
     assert app.a._recon["mlp_vae"].visible
 
 
