@@ -18,7 +18,7 @@ import numpy as np
 from analysis.errors import LookupFailedError
 from analysis.mcap_index import ChannelIndex, McapIndex
 from recorder import convert, schema
-from recorder.decode import decode
+from recorder.decode import decode, parse
 from recorder.errors import CorruptEpisodeError, NotAnEpisodeError, RecorderError
 from recorder.metadata import check_schema_version
 from recorder.records import (
@@ -257,6 +257,23 @@ class Episode:
         rgb_topic = schema.camera_topic(camera, schema.RGB)
         k = self._nearest(self._mcap.channel_index(rgb_topic), step=step, time_ns=time_ns)
         return self._frame_at(camera, k)
+
+    def encoded_rgb(self, camera: str, *, step: int) -> tuple[str, bytes]:
+        """The recorded RGB image of a step as it is in the file: (format, encoded bytes),
+        e.g. ("jpeg", b"..."), for readers that pass images on without decoding them.
+
+        Raises:
+            LookupFailedError: Unknown camera or step out of range.
+        """
+        self._camera(camera)
+        topic = schema.camera_topic(camera, schema.RGB)
+        idx = self._mcap.channel_index(topic)
+        _, data = self._mcap.message(idx, self._nearest(idx, step=step, time_ns=None))
+        try:
+            msg = parse(topic, data)
+        except RecorderError as err:
+            raise CorruptEpisodeError(f"{self.path} {err}") from err
+        return str(msg.format), bytes(msg.data)
 
     def _frame_at(self, camera: str, k: int) -> CameraFrame:
         t, rgb = self._message(schema.camera_topic(camera, schema.RGB), k)

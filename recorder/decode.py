@@ -29,14 +29,9 @@ def decode(topic: str, data: bytes) -> Any:
         UnknownTopicError: The topic is not part of the episode format.
         CorruptEpisodeError: The bytes do not decode to a message of that kind.
     """
+    msg = parse(topic, data)
     kind = kind_of(topic)
-    if kind is None:
-        raise UnknownTopicError(f"{topic}: not a rolldeck topic, no decoder for it")
-    msg = kind.message_class()
-    try:
-        msg.ParseFromString(data)
-    except DecodeError as err:
-        raise CorruptEpisodeError(f"{topic}: undecodable {kind.schema_name} message") from err
+    assert kind is not None  # parse checked it
     try:
         return kind.from_proto(msg)
     except CorruptEpisodeError as err:
@@ -45,3 +40,22 @@ def decode(topic: str, data: bytes) -> Any:
         raise CorruptEpisodeError(
             f"{topic}: undecodable {kind.schema_name} message ({err})"
         ) from err
+
+
+def parse(topic: str, data: bytes) -> Any:
+    """Parses one message of `topic` into its protobuf message, without converting it to a
+    record (e.g. a `CompressedImage` whose bytes are passed on as they are).
+
+    Raises:
+        UnknownTopicError: The topic is not part of the episode format.
+        CorruptEpisodeError: The bytes do not parse as a message of that kind.
+    """
+    kind = kind_of(topic)
+    if kind is None:
+        raise UnknownTopicError(f"{topic}: not a rolldeck topic, no decoder for it")
+    msg = kind.message_class()
+    try:
+        msg.ParseFromString(data)
+    except DecodeError as err:
+        raise CorruptEpisodeError(f"{topic}: undecodable {kind.schema_name} message") from err
+    return msg

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -58,3 +59,17 @@ def test_rerun_mcap_check_reports_no_problems(any_episode_path: Path) -> None:
         channels = make_reader(f).get_summary().channels
     assert len(rows) == len(channels) >= 2 + 4 * 2  # step, tf, 4 streams x 2 cameras (+ /scene)
     assert all(r[0] == "ok" and r[-1] == "—" for r in rows), result.stdout
+
+
+def test_encoded_rgb_is_the_recorded_image_as_it_is() -> None:
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+
+    from analysis.replay import open_episode
+    from recorder.convert_images import rgb_from_proto
+
+    path = Path(__file__).resolve().parents[2] / "recordings" / "push_3obj" / "episode_0000.mcap"
+    with open_episode(path) as ep:
+        fmt, data = ep.encoded_rgb("front", step=7)
+        assert fmt == "jpeg" and data[:2] == b"\xff\xd8"
+        decoded = rgb_from_proto(CompressedImage(format=fmt, data=data))
+        assert np.array_equal(decoded, ep.frame("front", step=7).rgb)
