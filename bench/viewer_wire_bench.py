@@ -53,6 +53,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--run", type=Path, default=ROOT / "recordings" / "push_3obj")
     p.add_argument("--steps", type=int, default=60)
+    p.add_argument("--interval", type=float, default=0.05, help="seconds between steps (0.05: scrubbing at 20 steps/s)")
     args = p.parse_args()
     if not browser.available():
         print("viewer_wire_bench: needs playwright and /usr/bin/chromium")
@@ -75,7 +76,7 @@ def main() -> int:
             for step in steps:
                 before = sum(received)
                 app.set_step(step)
-                time.sleep(0.15)
+                time.sleep(args.interval)
                 per_step.append(sum(received) - before)
             time.sleep(0.5)
             total = sum(received) / len(steps)

@@ -32,8 +32,13 @@ from viewer.links import link_target
 from viewer.pane import EpisodePane
 from viewer.plots import PlotPanel
 from viewer.series import EpisodeSeries
+from viewer.throttle import Trailing
 
 __all__ = ["SPEEDS", "ViewerApp", "check_port_free"]
+
+SLOW_INTERVAL_S = 0.4
+"""Chart cursors and frustum textures follow the timeline at most this often (plus once
+after it stops): each chart resends all its data to move its marker."""
 
 
 def check_port_free(host: str, port: int) -> None:
@@ -96,6 +101,7 @@ class ViewerApp(Closing):
         self.port = self.server.get_port()
         self.host = host
         self.clients = Clients(self.server)
+        self._slow = Trailing(SLOW_INTERVAL_S, self._send_slow)
         self.controls = ViewerControls(self.server.gui)
         self.plots = PlotPanel(self.server.gui, self.controls.plots_folder, lambda: self.current_step)
         self.refresh_table()
@@ -358,7 +364,21 @@ class ViewerApp(Closing):
     def _update_cursor(self, step: int) -> None:
         assert self.series_a is not None
         self.controls.time_text.value = f"{self.series_a.times_s[step]:.2f} s  (step {step})"
-        self.plots.set_cursor(step)
+        self._slow()
+
+    def _send_slow(self) -> None:
+        """The rate-limited part of a step: chart cursors (each resends its chart's data)
+        and frustum textures, for the step the timeline is at now."""
+        with self._lock:
+            if self._closed:
+                return
+            self.plots.set_cursor(self.current_step)
+            for view in self.views:
+                view.show_textures()
+
+    def flush(self) -> None:
+        """Sends a rate-limited update that is still pending (tests; `viewer.throttle`)."""
+        self._slow.flush()
 
     def set_mode(self, mode: str) -> None:
         """Switches the camera panels between rgb, segmentation, depth and slots."""
@@ -405,6 +425,7 @@ class ViewerApp(Closing):
         if self._closed:
             return
         self._closed = True
+        self._slow.cancel()
         self.compared.close()
         if self._pane_a is not None:
             self._pane_a.close()

@@ -18,6 +18,7 @@ from analysis.replay import Episode
 from recorder.records import CameraFrame
 from recorder.scene_meshes import SceneMeshes
 from viewer import overlay
+from viewer.image_panel import ImagePanel
 from viewer.meshes import extract_meshes
 
 ImageMode = Literal["rgb", "segmentation", "depth", "slots"]
@@ -72,6 +73,8 @@ class EpisodeView:
         self.has_affordances = ep.has_affordances
         self.latent_names = ep.latent_names()
         self.step = -1
+        self._texture_step = -1
+        self._frames: dict[str, CameraFrame] = {}
         self._lut = overlay.segmentation_lut(ep.info.objects)
         self._body_index = {name: i for i, name in enumerate(ep.body_names)}
         scene = server.scene
@@ -134,7 +137,7 @@ class EpisodeView:
 
     def _add_panels(self, gui: viser.GuiApi, ep: Episode) -> None:
         server = self.server
-        self._panels: dict[str, viser.GuiImageHandle] = {}
+        self._panels: dict[str, ImagePanel] = {}
         self._panel_picks: dict[str, viser.GuiDropdownHandle[str]] = {}
         self._panel_modes: dict[str, str] = {}  # per camera, overriding `mode`
         self._recon: dict[str, viser.GuiImageHandle] = {}
@@ -146,12 +149,7 @@ class EpisodeView:
             slot_camera = ep.slots(step=0, latest=True).camera if self.has_slots and ep.num_steps else None
             self._slot_table: viser.GuiMarkdownHandle | None = None
             for cam in ep.info.cameras:
-                self._panels[cam.name] = server.gui.add_image(
-                    np.zeros((cam.height, cam.width, 3), np.uint8),
-                    label=cam.name,
-                    format="jpeg",
-                    jpeg_quality=92,
-                )
+                self._panels[cam.name] = ImagePanel(server.gui, cam.name, (cam.height, cam.width))
                 modes = (FOLLOW, *(m for m in IMAGE_MODES if m != "slots" or cam.name == slot_camera))
                 pick = server.gui.add_dropdown(f"{cam.name} shows", modes, initial_value=FOLLOW)
                 pick.on_update(lambda _, cam=cam.name, pick=pick: self.set_panel_mode(cam, pick.value))
@@ -186,7 +184,8 @@ class EpisodeView:
         return frame.rgb
 
     def show(self, step: int) -> None:
-        """Poses every body and updates every image for a step (clamped to this episode)."""
+        """Poses every body and updates every camera panel for a step (clamped to this
+        episode); the frustum textures follow with `show_textures`."""
         with self._lock:
             self._show(step)
 
@@ -197,15 +196,14 @@ class EpisodeView:
         self.step = step
         poses = self.ep.poses(step)
         frames = {cam.name: self.ep.frame(cam.name, step=step) for cam in self.ep.info.cameras}
+        self._frames = frames
         with self.server.atomic():
             for name, handle in self._bodies.items():
                 i = self._body_index[name]
                 handle.position = poses.position[i]
                 handle.wxyz = poses.wxyz[i]
             for name, frame in frames.items():
-                if name in self._frustums:
-                    self._frustums[name].image = frame.rgb
-                self._panels[name].image = overlay.upscale(self._panel_image(frame, step))
+                self._show_panel(name, frame, step)
             if self._slot_table is not None:
                 self._show_slot_table(step)
             for name, handle in self._recon.items():
@@ -216,6 +214,25 @@ class EpisodeView:
                 seen = frames.get(lat.camera) or next(iter(frames.values()))  # the frame it encoded
                 handle.image = overlay.upscale(overlay.side_by_side(seen.rgb, lat.reconstruction))
                 handle.visible = True
+
+    def show_textures(self) -> None:
+        """Gives the camera frustums the current step's images (the app rate-limits this
+        while the timeline is dragged: `viewer.throttle`)."""
+        with self._lock:
+            if self.step < 0 or self._texture_step == self.step or not self._frustums:
+                return
+            self._texture_step = self.step
+            with self.server.atomic():
+                for name, handle in self._frustums.items():
+                    handle.image = self._frames[name].rgb
+
+    def _show_panel(self, camera: str, frame: CameraFrame, step: int) -> None:
+        """A camera panel's image: the recorded bytes in RGB mode, else a PNG of the labels."""
+        image = self._panel_image(frame, step)
+        if image is frame.rgb:
+            self._panels[camera].show_encoded(frame.rgb, *self.ep.encoded_rgb(camera, step=step))
+        else:
+            self._panels[camera].show_array(image)
 
     def _show_slot_table(self, step: int) -> None:
         """In slots mode, each slot's predicted affordances under the slot camera's image."""
@@ -231,8 +248,8 @@ class EpisodeView:
     def set_mode(self, mode: str) -> None:
         """Switches what the camera panels show and redraws the current step.
 
-        Photos go as JPEG (cheap to encode); label images (segmentation, slots) as PNG,
-        whose hard edges and text JPEG would smear.
+        Photos go as recorded (`viewer.image_panel`); label images (segmentation, depth
+        colours, slots) as PNG, whose hard edges and text JPEG would smear.
         """
         self.mode = mode
         self._redraw()
@@ -249,8 +266,6 @@ class EpisodeView:
 
     def _redraw(self) -> None:
         with self._lock:
-            for camera, panel in self._panels.items():
-                panel.format = "png" if self.panel_mode(camera) in ("segmentation", "slots") else "jpeg"
             step, self.step = self.step, -1
             self._show(max(step, 0))
 
@@ -266,5 +281,5 @@ class EpisodeView:
         """Removes every node and panel and closes the episode."""
         for node in reversed(self._nodes):
             node.remove()
-        self._folder.remove()
+        self._folder.remove()  # and the panels in it
         self.ep.close()

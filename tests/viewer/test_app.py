@@ -64,7 +64,11 @@ def test_perception_panels_and_plots_when_present(app: ViewerApp) -> None:
     rgb_front = app.a._panels["front"].image.copy()
     app.a.set_panel_mode("front", "segmentation")
     assert app.a.panel_mode("front") == "segmentation" and app.a.panel_mode("top") == "rgb"
-    assert app.a._panels["front"].format == "png" and app.a._panels["top"].format == "jpeg"
+    step = app.current_step
+    assert app.a._panels["front"].format == "png"  # a label image, lossless
+    fmt, data = app.a.ep.encoded_rgb("top", step=step)  # RGB goes as the file holds it
+    assert app.a._panels["top"].format == fmt and app.a._panels["top"].bytes_sent == len(data)
+    assert np.array_equal(app.a._panels["top"].image, app.a.ep.frame("top", step=step).rgb)
     assert not np.array_equal(app.a._panels["front"].image, rgb_front)
     app.a.set_panel_mode("front", "as the viewer")
     assert np.array_equal(app.a._panels["front"].image, rgb_front)

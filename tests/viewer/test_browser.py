@@ -15,6 +15,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+
+try:
+    from playwright.sync_api import Error as PlaywrightError
+except ImportError:  # the browser tests skip without playwright
+    PlaywrightError = Exception  # type: ignore[misc,assignment]
 from conftest import POUR, REPO_ROOT
 from PIL import Image
 
@@ -63,12 +68,19 @@ def _until(cond: Callable[[], bool], timeout_s: float = 20.0) -> bool:
 def _panel(page: Any, label: str) -> np.ndarray:
     """Pixels of the camera panel image labelled `label` as shown in the page."""
     img = page.locator("img").filter(has_not=page.locator("xpath=..//canvas"))
-    for k in range(img.count()):
-        el = img.nth(k)
-        if el.is_visible() and el.bounding_box()["width"] >= 150:
-            near = el.evaluate("e => e.parentElement.parentElement.innerText")
-            if label in near:
-                return np.asarray(Image.open(io.BytesIO(el.screenshot())).convert("RGB"))
+    for _ in range(20):  # a panel's <img> is replaced on every step: retry one caught mid-swap
+        for k in range(img.count()):
+            el = img.nth(k)
+            try:
+                box = el.bounding_box(timeout=2000) if el.is_visible() else None
+                if box is None or box["width"] < 150:
+                    continue
+                near = el.evaluate("e => e.parentElement.parentElement.innerText", timeout=2000)
+                if label in near:
+                    return np.asarray(Image.open(io.BytesIO(el.screenshot(timeout=2000))).convert("RGB"))
+            except PlaywrightError:
+                break
+        time.sleep(0.1)
     raise AssertionError(f"no visible image panel labelled {label!r}")
 
 
