@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -27,11 +28,22 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
                           text=True, timeout=120, cwd=REPO_ROOT)  # fmt: skip
 
 
+def _run(*args: str) -> int:
+    """The CLI in this process (as `rolldeck ...`), from the repository root."""
+    from pipelines.cli import main
+
+    cwd = os.getcwd()
+    os.chdir(REPO_ROOT)
+    try:
+        return main(list(args))
+    finally:
+        os.chdir(cwd)
+
+
 @pytest.mark.parametrize("task", ["pour", "push"])
 def test_shipped_foxglove_layouts_are_what_the_command_writes(task: str, tmp_path: Path) -> None:
     out = tmp_path / f"{task}.foxglove.json"
-    proc = _cli("layout", "--foxglove", "--task", task, "-o", str(out))
-    assert proc.returncode == 0, proc.stderr
+    assert _run("layout", "--foxglove", "--task", task, "-o", str(out)) == 0
     assert json.loads(out.read_text()) == json.loads((DOCS / f"{task}.foxglove.json").read_text())
 
 
@@ -54,8 +66,7 @@ def test_a_layout_names_only_topics_its_tasks_episodes_have(task: str) -> None:
 
 def test_a_layout_from_a_recording_shows_its_annotations(tmp_path: Path) -> None:
     out = tmp_path / "pp.json"
-    proc = _cli("layout", "--foxglove", "--from", "recordings/pour_perception", "-o", str(out))
-    assert proc.returncode == 0, proc.stderr
+    assert _run("layout", "--foxglove", "--from", "recordings/pour_perception", "-o", str(out)) == 0
     layout = json.loads(out.read_text())
     annotations = layout["configById"]["Image!close-rgb"]["imageMode"]["annotations"]
     assert list(annotations) == ["/camera/close/annotations"]
@@ -84,8 +95,16 @@ def test_shipped_rerun_blueprints_verify_and_name_the_cameras(task: str) -> None
         (["--foxglove", "--task", "pour", "-o", "nowhere/x.json"], "no such folder"),
     ],
 )
-def test_bad_layout_input_is_one_line(args: list[str], message: str, tmp_path: Path) -> None:
+def test_bad_layout_input_is_one_line(
+    args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     args = [str(tmp_path / a) if a.startswith(("x.", "nowhere")) else a for a in args]
-    proc = _cli("layout", *args)
-    assert proc.returncode != 0
-    assert message in proc.stderr and proc.stderr.strip().count("\n") == 0, proc.stderr
+    assert _run("layout", *args) != 0
+    err = capsys.readouterr().err
+    assert message in err and err.strip().count("\n") == 0, err
+
+
+def test_the_command_runs_as_a_process(tmp_path: Path) -> None:
+    proc = _cli("layout", "--rerun", "--task", "push", "-o", str(tmp_path / "push.rbl"))
+    assert proc.returncode == 0, proc.stderr
+    assert "rerun layout of push (front, top)" in proc.stdout and (tmp_path / "push.rbl").stat().st_size > 0
