@@ -27,6 +27,7 @@ from analysis.batch import evaluate_runs, find_runs
 from analysis.episode_eval import EvalOptions
 from analysis.errors import AnalysisError
 from analysis.formatting import json_safe
+from analysis.json_documents import read_document
 from analysis.regress_policy import judge_fixture, read_reference
 from recorder.provenance import differences as provenance_differences
 from recorder.provenance import provenance
@@ -160,15 +161,8 @@ def compare_run(
 
 
 def _load_golden(path: Path) -> dict[str, Any]:
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
-        raise GoldenFileError(f"{path}: unreadable golden file ({err})") from err
-    if not isinstance(doc, dict) or doc.get("format") != GOLDEN_FORMAT:
-        raise GoldenFileError(f"{path}: not a rolldeck golden metrics file")
-    if doc.get("version") != GOLDEN_VERSION:
-        raise GoldenFileError(f"{path}: golden file version {doc.get('version')!r} unknown")
-    return doc
+    return read_document(path, fmt=GOLDEN_FORMAT, version=GOLDEN_VERSION, kind="golden file",
+                         title="golden metrics file", error=GoldenFileError)  # fmt: skip
 
 
 def current_figures(

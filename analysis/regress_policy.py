@@ -23,6 +23,7 @@ from typing import Any
 
 from analysis.errors import AnalysisError
 from analysis.formatting import json_safe
+from analysis.json_documents import read_document
 
 REFERENCE_NAME = "policy_reference.json"
 REFERENCE_FORMAT = "rolldeck.policy_reference"
@@ -43,14 +44,8 @@ def read_reference(run_dir: Path) -> dict[str, Any] | None:
     path = run_dir / REFERENCE_NAME
     if not path.exists():
         return None
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
-        raise PolicyReferenceError(f"{path}: unreadable policy reference ({err})") from err
-    if not isinstance(doc, dict) or doc.get("format") != REFERENCE_FORMAT:
-        raise PolicyReferenceError(f"{path}: not a rolldeck policy reference")
-    if doc.get("version") != REFERENCE_VERSION:
-        raise PolicyReferenceError(f"{path}: policy reference version {doc.get('version')!r} unknown")
+    doc = read_document(path, fmt=REFERENCE_FORMAT, version=REFERENCE_VERSION, kind="policy reference",
+                        title="policy reference", error=PolicyReferenceError)  # fmt: skip
     if not isinstance(doc.get("reference"), str) or doc.get("fail_on") not in FAILING:
         raise PolicyReferenceError(f"{path}: needs a 'reference' path and fail_on regressed|suspect")
     return doc

@@ -50,12 +50,8 @@ def _bytes(images: np.ndarray, n: int) -> np.ndarray:
     """(n, ...) images as n rows of their raw little-endian bytes: an image buffer column
     is bytes, and handing it uint16/float32 elements would narrow each one to a byte
     (a 64x64 uint16 segmentation arrived as 4,096 bytes of the 8,192 its format says)."""
-    return (
-        np.ascontiguousarray(images)
-        .astype(images.dtype.newbyteorder("<"))
-        .reshape(n, -1)
-        .view(np.uint8)
-    )
+    little = np.ascontiguousarray(images, dtype=images.dtype.newbyteorder("<"))  # copies only if needed
+    return little.reshape(n, -1).view(np.uint8)
 
 
 class RerunSink(Closing):

@@ -129,8 +129,3 @@ class ComparedPanes:
         """Closes every compared episode's file (the server is stopping)."""
         for _, pane in self.shown():
             pane.close()
-
-    def remove_all(self) -> None:
-        """Removes every compared pane."""
-        for slot in range(SLOTS):
-            self.set(slot, None, None)

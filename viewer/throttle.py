@@ -29,7 +29,6 @@ class Trailing:
         self._last = -float("inf")
         self._timer: threading.Timer | None = None
         self._lock = threading.Lock()
-        self.runs = 0
 
     def __call__(self) -> None:
         with self._lock:
@@ -50,7 +49,6 @@ class Trailing:
         self._run()
 
     def _run(self) -> None:
-        self.runs += 1
         self._fn()
 
     def flush(self) -> None:
