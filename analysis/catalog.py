@@ -1,4 +1,4 @@
-"""Episode catalog (Parquet) from MCAP summaries and metadata, and `rolldeck ls`.
+"""Episode catalog (Parquet) from MCAP summaries and metadata: `rolldeck ls` and `rolldeck sql`.
 
 A row per episode file, read from the file's summary section and metadata only (replay's
 `open_episode` reads no message data). Incomplete `.partial` files are listed from their
@@ -6,31 +6,40 @@ names alone (never opened: reading one means scanning its chunks); damaged files
 row with status "damaged" and the error. The catalog is cached outside the run (a reader
 never writes into data folders): `$ROLLDECK_CACHE/catalogs/<hash of the run's path>.parquet`,
 `ROLLDECK_CACHE` defaulting to `$XDG_CACHE_HOME/rolldeck` or `~/.cache/rolldeck`; rows are
-rebuilt only for files whose size or modification time changed.
+rebuilt only for files whose size or modification time changed (the others are never
+reopened), on worker processes when there are many (`read_rows`). The catalog stays an Arrow
+table from the Parquet file to DuckDB: `ls --where` (`analysis.where.filter_table`) and
+`rolldeck sql` (`analysis.where.query`, one `SELECT` over the table `episodes`).
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import hashlib
 import json
 import os
+import sys
+from concurrent import futures
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from analysis.batch import find_runs
+from analysis.batch import find_runs, worker_context
 from analysis.errors import AnalysisError
 from analysis.metrics.grouping import object_counts
 from analysis.replay import open_episode, open_run
-from analysis.where import select
+from analysis.where import filter_table, query
 from recorder import schema
 from recorder.errors import RecorderError
 
 CATALOG_VERSION = 1
 DEFAULT_COLUMNS = ("run", "file", "status", "task", "seed", "success", "reward", "length")
+PARALLEL_MIN_FILES = 256
+"""`read_rows` forks workers (when not told how many) only for at least this many files."""
 
 
 def episode_row(path: Path) -> dict[str, Any]:
@@ -84,52 +93,123 @@ def cache_path(run_dir: Path) -> Path:
     return Path(root) / "catalogs" / f"{key}.parquet"
 
 
-def _cached(run_dir: Path) -> dict[str, dict[str, Any]]:
+def _cached(run_dir: Path) -> pa.Table | None:
     path = cache_path(run_dir)
     if not path.exists():
-        return {}
+        return None
     try:
         table = pq.read_table(path)
     except (OSError, pa.ArrowException):
-        return {}
+        return None
     meta = table.schema.metadata or {}
     if meta.get(b"rolldeck_catalog_version") != str(CATALOG_VERSION).encode():
-        return {}
-    return {
-        r["file"]: {k: v for k, v in r.items() if v is not None or k == "error"}
-        for r in table.to_pylist()
+        return None
+    if not {"file", "size_bytes", "mtime_ns"} <= set(table.column_names):
+        return None
+    return table.replace_schema_metadata(None)
+
+
+def _listing(run_dir: Path) -> dict[str, os.stat_result]:
+    """The run's episode files (finished and `.partial`), name -> stat, in name order."""
+    found = {}
+    with os.scandir(run_dir) as it:
+        for e in it:
+            if e.name.endswith((".mcap", ".mcap" + schema.PARTIAL_SUFFIX)) and e.is_file():
+                found[e.name] = e.stat()
+    return dict(sorted(found.items()))
+
+
+def read_rows(paths: list[Path], *, workers: int | None = None) -> list[dict[str, Any]]:
+    """`episode_row` of each path, in order: on worker processes only when it pays.
+
+    Args:
+        paths: Episode files to read.
+        workers: Worker processes; None: up to `os.cpu_count()` (at most 8), and only for
+            at least `PARALLEL_MIN_FILES` files (a file takes ~1 ms, a fork pool ~50 ms).
+    """
+    n = min(workers or os.cpu_count() or 1, 8, len(paths))
+    if n < 2 or (workers is None and len(paths) < PARALLEL_MIN_FILES):
+        return [episode_row(p) for p in paths]
+    with futures.ProcessPoolExecutor(max_workers=n, mp_context=worker_context()) as pool:
+        return list(pool.map(episode_row, paths, chunksize=max(1, len(paths) // (4 * n))))
+
+
+def _with_location(table: pa.Table, run: Path) -> pa.Table:
+    """Sets `run` and `path` from where the run is now (the cache key is its resolved path)."""
+    files = table.column("file")
+    columns = {
+        "run": pa.array([run.name] * table.num_rows, pa.string()),
+        "path": pc.binary_join_element_wise(f"{run}{os.sep}", files, ""),
     }
+    for name, values in columns.items():
+        if name in table.column_names:
+            table = table.set_column(table.column_names.index(name), name, values)
+        else:
+            table = table.append_column(name, values)
+    return table
 
 
-def build_catalog(run_dir: str | os.PathLike[str], *, cache: bool = True) -> list[dict[str, Any]]:
-    """Rows of every episode file of a run folder (finished, incomplete, damaged).
+def catalog_table(
+    run_dir: str | os.PathLike[str], *, cache: bool = True, workers: int | None = None
+) -> pa.Table:
+    """The catalog of a run folder as an Arrow table, a row per episode file in name order.
+
+    Only files whose size or modification time differ from the cached catalog's row (or
+    that it lacks) are opened (`read_rows`).
 
     Args:
         run_dir: The run folder.
         cache: Reuse and rewrite the run's cached catalog (`cache_path`; skipped if the cache
             folder is not writable).
+        workers: See `read_rows`.
+
+    Raises:
+        PathNotFoundError, NotARunError, ManifestError: Not a usable run folder.
     """
-    run = open_run(run_dir)
-    old = _cached(run.path) if cache else {}
-    rows = []
-    paths = sorted(run.episode_paths + run.incomplete_paths)
-    changed = len(paths) != len(old)
-    for p in paths:
-        st = p.stat()
-        hit = old.get(p.name)
-        if hit and hit.get("size_bytes") == st.st_size and hit.get("mtime_ns") == st.st_mtime_ns:
-            rows.append(dict(hit, path=str(p), run=run.path.name))
+    path = Path(run_dir)
+    if not path.is_dir():
+        open_run(path)  # raises the reason
+    files = _listing(path)
+    if not files:
+        open_run(path)  # raises unless the run has a manifest (and no episode yet)
+        return pa.table({c: pa.array([], pa.string()) for c in DEFAULT_COLUMNS})
+    old = _cached(path) if cache else None
+    keep: list[int] = []
+    new: list[Path] = []
+    if old is not None:
+        index = {name: i for i, name in enumerate(old.column("file").to_pylist())}
+        sizes, mtimes = old.column("size_bytes").to_pylist(), old.column("mtime_ns").to_pylist()
+    else:
+        index, sizes, mtimes = {}, [], []
+    for name, st in files.items():
+        i = index.get(name)
+        if i is not None and sizes[i] == st.st_size and mtimes[i] == st.st_mtime_ns:
+            keep.append(i)
         else:
-            rows.append(episode_row(p))
-            changed = True
-    if cache and rows and changed:
-        _write(cache_path(run.path), rows)
-    return rows
+            new.append(path / name)
+    parts = [] if old is None else [old.take(pa.array(keep, pa.int64()))]
+    if new:
+        rows = read_rows(new, workers=workers)
+        keys = list(dict.fromkeys(k for r in rows for k in r))
+        parts.append(pa.Table.from_pylist([{k: r.get(k) for k in keys} for r in rows]))
+    table = pa.concat_tables(parts, promote_options="permissive") if len(parts) > 1 else parts[0]
+    if len(parts) > 1:
+        table = table.take(pc.sort_indices(table, [("file", "ascending")]))
+    table = _with_location(table, path)
+    if cache and (new or (old is not None and len(keep) != old.num_rows)):
+        _write(cache_path(path), table)
+    return table
 
 
-def _write(path: Path, rows: list[dict[str, Any]]) -> None:
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    table = pa.Table.from_pylist([{k: r.get(k) for k in keys} for r in rows])
+def build_catalog(run_dir: str | os.PathLike[str], *, cache: bool = True) -> list[dict[str, Any]]:
+    """`catalog_table` as rows (a damaged or incomplete row lacks the keys it has no value for)."""
+    return [
+        {k: v for k, v in r.items() if v is not None or k == "error"}
+        for r in catalog_table(run_dir, cache=cache).to_pylist()
+    ]
+
+
+def _write(path: Path, table: pa.Table) -> None:
     table = table.replace_schema_metadata({"rolldeck_catalog_version": str(CATALOG_VERSION)})
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
@@ -152,13 +232,20 @@ class UnknownColumnError(AnalysisError):
     """`ls --columns` names a column the catalog does not have."""
 
 
+def catalog_of(runs: tuple[Path, ...], *, cache: bool = True) -> pa.Table:
+    """The catalogs of every run folder in or among `runs`, as one table (run, then file)."""
+    tables = [catalog_table(d, cache=cache) for d in find_runs(list(runs))]
+    return pa.concat_tables(tables, promote_options="permissive") if len(tables) > 1 else tables[0]
+
+
 @dataclasses.dataclass(frozen=True)
 class LsOptions:
     """`rolldeck ls`.
 
     Attributes:
         runs: Run folders (or folders holding runs).
-        where: Filter expression (`analysis.where`), e.g. "success and reward < 50".
+        where: SQL condition over the catalog's columns (`analysis.where`), e.g.
+            "success and reward < 50".
         columns: Columns to show (default `DEFAULT_COLUMNS`).
         json: Print JSON rows.
         cache: Read and write the cached catalog (`cache_path`).
@@ -171,25 +258,87 @@ class LsOptions:
     cache: bool = True
 
 
+def _column(table: pa.Table, name: str) -> list[Any]:
+    if name in table.column_names:
+        return table.column(name).to_pylist()
+    return [None] * table.num_rows
+
+
 def run_ls(args: LsOptions) -> int:
     """`rolldeck ls`: prints the matching episodes; 0 even when none match."""
-    rows = [r for d in find_runs(list(args.runs)) for r in build_catalog(d, cache=args.cache)]
-    chosen = select(rows, args.where) if args.where else rows
+    table = catalog_of(args.runs, cache=args.cache)
+    chosen = filter_table(table, args.where) if args.where else table
     cols = list(args.columns) if args.columns else list(DEFAULT_COLUMNS)
-    known = {k for r in rows for k in r} | set(DEFAULT_COLUMNS)  # a damaged row lacks most
+    known = set(table.column_names) | set(DEFAULT_COLUMNS)  # a damaged row lacks most
     unknown = [c for c in cols if c not in known]
     if unknown:
         raise UnknownColumnError(f"--columns: unknown column(s) {unknown}; columns are {sorted(known)}")
+    values = [_column(chosen, c) for c in cols]
     if args.json:
-        print(json.dumps([{c: r.get(c) for c in cols} for r in chosen], indent=1))
+        print(json.dumps([dict(zip(cols, r, strict=True)) for r in zip(*values, strict=True)], indent=1))
         return 0
-    table = [cols] + [[_fmt(r.get(c)) for c in cols] for r in chosen]
-    widths = [max(len(row[i]) for row in table) for i in range(len(cols))]
-    for row in table:
-        print("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip())
-    bad = sum(r["status"] != "complete" for r in rows)
+    lines = [cols] + [[_fmt(v) for v in r] for r in zip(*values, strict=True)]
+    widths = [max(len(row[i]) for row in lines) for i in range(len(cols))]
+    print("\n".join("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip() for row in lines))
+    bad = table.num_rows - _column(table, "status").count("complete")
     print(
-        f"{len(chosen)} of {len(rows)} episode(s)"
+        f"{chosen.num_rows} of {table.num_rows} episode(s)"
         + (f"; {bad} incomplete or damaged" if bad else "")
     )
+    return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class SqlOptions:
+    """`rolldeck sql QUERY [RUN...]`.
+
+    Attributes:
+        query: One `SELECT` (or `WITH ... SELECT`) over the table `episodes`.
+        runs: Run folders (or folders holding runs) whose catalogs make up `episodes`.
+        format: "table" (a rich table), "json" (a list of row objects) or "csv".
+        cache: Read and write the cached catalogs (`cache_path`).
+    """
+
+    query: str
+    runs: tuple[Path, ...] = (Path("."),)
+    format: str = "table"
+    cache: bool = True
+
+    def __post_init__(self) -> None:
+        if self.format not in SQL_FORMATS:
+            raise ValueError(f"format must be one of {SQL_FORMATS}, got {self.format!r}")
+
+
+SQL_FORMATS: tuple[str, ...] = ("table", "json", "csv")
+
+
+def _sql_cell(v: Any) -> str:
+    if v is None:
+        return "NULL"
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def run_sql(args: SqlOptions) -> int:
+    """`rolldeck sql`: runs the query over the runs' catalogs and prints the result."""
+    result = query(catalog_of(args.runs, cache=args.cache), args.query)
+    cols = result.column_names
+    rows = [list(r.values()) for r in result.to_pylist()]
+    if args.format == "json":
+        print(json.dumps([dict(zip(cols, r, strict=True)) for r in rows], indent=1, default=str))
+        return 0
+    if args.format == "csv":
+        out = csv.writer(sys.stdout, lineterminator="\n")
+        out.writerow(cols)
+        out.writerows(["" if v is None else v for v in r] for r in rows)
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    cells = [[_sql_cell(v) for v in r] for r in rows]
+    view = Table(*cols, show_edge=False, header_style="bold")
+    for r in cells:
+        view.add_row(*r)
+    width = sum(max([len(c), *(len(r[i]) for r in cells)]) + 3 for i, c in enumerate(cols))
+    Console(width=max(width, 80), soft_wrap=True).print(view)
+    print(f"{len(rows)} row(s)")
     return 0

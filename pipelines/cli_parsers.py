@@ -268,6 +268,16 @@ def _add_analysis(sub: Any) -> None:
     columns = lambda ns: tuple(c.strip() for c in ns.columns.split(",")) if ns.columns else None  # noqa: E731
     p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.catalog:LsOptions"), ns, columns=columns(ns), cache=not ns.no_cache),
                                    "analysis.catalog:run_ls"))  # fmt: skip
+    p = sub.add_parser("sql", help="one SQL SELECT over the episode catalog of runs (table: episodes)")
+    p.add_argument("query", help='e.g. "SELECT task, policy, avg(reward) FROM episodes GROUP BY ALL"')
+    p.add_argument("runs", nargs="*", type=Path, default=[Path(".")],
+                   help="run folders (or folders holding runs; default: the current folder)")  # fmt: skip
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--json", dest="format", action="store_const", const="json", default="table", help="print JSON rows")
+    fmt.add_argument("--csv", dest="format", action="store_const", const="csv", help="print CSV")
+    p.add_argument("--no-cache", action="store_true", help="neither read nor write the cached catalogs")
+    p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.catalog:SqlOptions"), ns, cache=not ns.no_cache),
+                                   "analysis.catalog:run_sql"))  # fmt: skip
 
 
 def _add_viewer(sub: Any) -> None:
