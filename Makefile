@@ -10,7 +10,7 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export RERUN_ANALYTICS ?= off
 
-.PHONY: demo test install lock fixtures bench fuzz clean-venv
+.PHONY: demo demo-full test install lock fixtures bench fuzz clean-venv
 
 install: $(STAMP)
 
@@ -26,6 +26,10 @@ $(STAMP): pyproject.toml $(LOCK)
 
 demo: $(STAMP)
 	$(PY) -m pipelines.demo --out runs/demo --view $(VIEW)
+
+# The demo plus both study pipelines' quick presets (a few more minutes).
+demo-full: $(STAMP)
+	$(PY) -m pipelines.demo --out runs/demo --view $(VIEW) --experiments 1
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -110,13 +110,16 @@ def check_consistency(ep: Episode) -> list[str]:
         for c in ep.info.cameras
         for s in (schema.DEPTH, schema.SEGMENTATION)
     ]
+    framed = ep.frame_steps()
     for topic in expected + optional:
         count = topics[topic].count if topic in topics else 0
         if topic in optional and count == 0:
             continue
-        if count != n:
-            problems.append(f"{topic}: {count} messages for {n} steps")
-        elif not np.array_equal(ep.message_times(topic), times):
+        want = times if topic == schema.TF_TOPIC else times[framed]
+        if count != len(want):
+            every = "" if len(want) == n else f" (frames kept every {ep.frame_every} steps: {len(want)})"
+            problems.append(f"{topic}: {count} messages for {n} steps{every}")
+        elif not np.array_equal(ep.message_times(topic), want):
             problems.append(f"{topic}: message times differ from the step times")
     if ep.summary is not None and ep.summary.length != n:
         problems.append(f"summary says {ep.summary.length} steps, file has {n}")

@@ -255,8 +255,7 @@ class Episode:
         """
         self._camera(camera)
         rgb_topic = schema.camera_topic(camera, schema.RGB)
-        k = self._nearest(self._mcap.channel_index(rgb_topic), step=step, time_ns=time_ns)
-        return self._frame_at(camera, k)
+        return self._frame_at(camera, self._frame_position(self._mcap.channel_index(rgb_topic), step, time_ns))
 
     def encoded_rgb(self, camera: str, *, step: int) -> tuple[str, bytes]:
         """The recorded RGB image of a step as it is in the file: (format, encoded bytes),
@@ -268,12 +267,31 @@ class Episode:
         self._camera(camera)
         topic = schema.camera_topic(camera, schema.RGB)
         idx = self._mcap.channel_index(topic)
-        _, data = self._mcap.message(idx, self._nearest(idx, step=step, time_ns=None))
+        _, data = self._mcap.message(idx, self._frame_position(idx, step, None))
         try:
             msg = parse(topic, data)
         except RecorderError as err:
             raise CorruptEpisodeError(f"{self.path} {err}") from err
         return str(msg.format), bytes(msg.data)
+
+    def _frame_position(self, idx: ChannelIndex, step: int | None, time_ns: int | None) -> int:
+        """The frame shown at a step: the latest at or before its time (an episode recorded
+        with `frame_every` > 1 keeps frames on some steps only); at a time: the nearest."""
+        return max(self._nearest(idx, step=step, time_ns=time_ns, latest=step is not None), 0)
+
+    @property
+    def frame_every(self) -> int:
+        """Camera frames were kept on every k-th step and the last (1: every step)."""
+        value = self.info.config.get("frame_every", 1)
+        return value if isinstance(value, int) and value >= 1 else 1
+
+    def frame_steps(self) -> np.ndarray:
+        """Positions of the steps that carry camera frames (all of them unless `frame_every`)."""
+        n, k = self.num_steps, self.frame_every
+        keep = np.arange(n) % k == 0
+        if n:
+            keep[-1] = True
+        return np.flatnonzero(keep)
 
     def _frame_at(self, camera: str, k: int) -> CameraFrame:
         t, rgb = self._message(schema.camera_topic(camera, schema.RGB), k)
@@ -293,7 +311,7 @@ class Episode:
         (None if not rendered). Raises as `frame`."""
         self._camera(camera)
         idx = self._mcap.channel_index(schema.camera_topic(camera, schema.RGB))
-        t = int(idx.times[self._nearest(idx, step=step, time_ns=time_ns)])
+        t = int(idx.times[self._frame_position(idx, step, time_ns)])
         return self._stream_at(camera, schema.SEGMENTATION, t)
 
     def iter_frames(self, camera: str) -> Iterator[tuple[int, CameraFrame]]:

@@ -58,7 +58,8 @@ def episode_clip(path: str | Path) -> tuple[bytes, dict[str, Any]]:
 
     with open_episode(path) as ep:
         camera = ep.info.cameras[0]
-        steps = clip_steps(ep.num_steps)
+        framed = ep.frame_steps()  # every step unless recorded with frame_every
+        steps = framed[clip_steps(len(framed))]
         scale = imaging.upscale_factor(camera.width, MIN_WIDTH)
         fps = float(ep.info.control_hz) * len(steps) / max(ep.num_steps, 1)
         with tempfile.TemporaryDirectory(prefix="rolldeck-clip-") as tmp:

@@ -25,7 +25,7 @@ from pipelines import rollout  # first: selects the EGL renderer before mujoco l
 from pipelines.sim.config import default_config  # noqa: E402
 from pipelines.sim.env import PandaTaskEnv  # noqa: E402
 
-console = Console()
+console = Console(width=150)
 
 
 def _expert_rates(
@@ -180,23 +180,72 @@ class _BlockingTimer:
             setattr(EpisodeWriter, name, original)
 
 
+def bench_passes(repeats: int) -> None:
+    """What one recorded step costs, pass by pass (push, 2 objects, two cameras, 64 px)."""
+    from pipelines.encoders import Perception
+
+    config = default_config("push", resolution=64, cameras=("front", "top"), mesh="visual", n_objects=2)
+    env = PandaTaskEnv(config)
+    rig, perception = env._rig, Perception("top", ("slots",))
+    table = Table(title=f"Per-pass cost of a recorded step, ms (median over {repeats} episode states; "
+                  "push 2 objects, 2 cameras at 64 px, visual meshes)")
+    for col in ("part", "ms", "per step when recorded"):
+        table.add_column(col)
+    env.reset(seed=0)
+    expert, states = env.expert(), []
+    for i in range(0, 120):
+        if i % (120 // repeats or 1) == 0:
+            states.append(env.data.qpos.copy())
+        env.step(expert.act(env.physics, env.step_index).action)
+    t0 = time.perf_counter()
+    for _ in range(60):
+        env.step(expert.act(env.physics, env.step_index).action)
+    physics = (time.perf_counter() - t0) / 60 * 1e3
+    table.add_row("physics + expert (one control step)", f"{physics:.2f}", f"{physics:.2f}")
+    total = physics
+    for cam in config.cameras:
+        for p in rig.passes():
+            samples = []
+            for q in states:
+                env.data.qpos[:] = q
+                mujoco.mj_forward(env.model, env.data)
+                t0 = time.perf_counter()
+                rig.render_passes(env.data, cam, (p,))
+                samples.append((time.perf_counter() - t0) * 1e3)
+            ms = statistics.median(samples)
+            total += ms
+            table.add_row(f"{cam} {p}", f"{ms:.2f}", f"{ms:.2f}")
+    frame = env.frames()[1]
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        perception(frame)
+        samples.append((time.perf_counter() - t0) * 1e3)
+    ms = statistics.median(samples)
+    table.add_row("encoders: slots (+ affordance head), top", f"{ms:.2f}", "when asked (--encoder)")
+    with tempfile.TemporaryDirectory() as tmp, _BlockingTimer() as timer:
+        t0 = time.perf_counter()
+        result = rollout.run_episode(env, seed=0, path=Path(tmp) / "e.mcap")
+        wall = time.perf_counter() - t0
+    n = result.summary.length
+    table.add_row("writer CPU (its own thread)", f"{timer.cpu_seconds / n * 1e3:.2f}", "overlaps the next step")
+    table.add_row("writer blocking (rollout thread)", f"{timer.seconds / n * 1e3:.2f}", f"{timer.seconds / n * 1e3:.2f}")
+    table.add_row("sum of the parts", f"{total + timer.seconds / n * 1e3:.2f}", "")
+    table.add_row("measured recorded step", f"{wall / n * 1e3:.2f}", "")
+    console.print(table)
+    env.close()
+
+
 def bench_episode(repeats: int) -> None:
+    """Episode wall time before (every pass rendered every step, as `PandaTaskEnv` did) and
+    after (rendered only when recorded or consumed), with the writer's share."""
     table = Table(
-        title=f"Episode wall time, s (median of {repeats}; one camera, rgb+depth+seg; "
-        "writer blocking/CPU as % of the recorded episode's wall time)"
+        title=f"Episode wall time, s (median of {repeats}, interleaved; one camera, rgb+depth+seg). "
+        "unrec. before: every pass rendered every step, as before; unrec. now: nothing rendered; "
+        "rec. k=10: --frame-every 10; writer blocking/CPU as % of the recorded episode's wall time"
     )
-    for col in (
-        "task",
-        "camera",
-        "px",
-        "mesh",
-        "steps",
-        "no rec.",
-        "recording",
-        "overhead",
-        "writer blocking",
-        "writer CPU",
-    ):
+    for col in ("task", "camera", "px", "mesh", "steps", "unrec. before", "unrec. now", "recorded",
+                "rec. k=10", "rec. vs before", "writer blk", "writer CPU"):
         table.add_column(col)
     cases = [
         ("pour", "front", 96, "visual", {}),
@@ -205,13 +254,14 @@ def bench_episode(repeats: int) -> None:
     ]
     with tempfile.TemporaryDirectory() as tmp:
         for task, cam, res, mesh, kw in cases:
-            env = PandaTaskEnv(
-                default_config(task, resolution=res, cameras=(cam,), mesh=mesh, **kw)
-            )
-            plain, recorded, blocking, cpu = [], [], [], []
+            env = PandaTaskEnv(default_config(task, resolution=res, cameras=(cam,), mesh=mesh, **kw))
+            eager, plain, recorded, sparse, blocking, cpu = [], [], [], [], [], []
             for r in range(repeats):
                 t0 = time.perf_counter()
-                result = rollout.run_episode(env, seed=0)
+                result = rollout.run_episode(env, seed=0, on_step=lambda _s, e=env: e.frames())
+                eager.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                rollout.run_episode(env, seed=0)
                 plain.append(time.perf_counter() - t0)
                 with _BlockingTimer() as timer:
                     t0 = time.perf_counter()
@@ -219,19 +269,14 @@ def bench_episode(repeats: int) -> None:
                     recorded.append(time.perf_counter() - t0)
                 blocking.append(timer.seconds / recorded[-1])
                 cpu.append(timer.cpu_seconds / recorded[-1])
-            a, b = statistics.median(plain), statistics.median(recorded)
-            table.add_row(
-                task,
-                cam,
-                str(res),
-                mesh,
-                str(result.summary.length),
-                f"{a:.2f}",
-                f"{b:.2f}",
-                f"{100 * (b - a) / a:+.1f}%",
-                f"{100 * statistics.median(blocking):.1f}%",
-                f"{100 * statistics.median(cpu):.1f}%",
-            )
+                t0 = time.perf_counter()
+                rollout.run_episode(env, seed=0, path=Path(tmp) / f"{task}_{mesh}_{r}_k10.mcap", frame_every=10)
+                sparse.append(time.perf_counter() - t0)
+            a, b = statistics.median(eager), statistics.median(recorded)
+            table.add_row(task, cam, str(res), mesh, str(result.summary.length), f"{a:.2f}",
+                          f"{statistics.median(plain):.2f}", f"{b:.2f}", f"{statistics.median(sparse):.2f}",
+                          f"{100 * (b - a) / a:+.1f}%", f"{100 * statistics.median(blocking):.1f}%",
+                          f"{100 * statistics.median(cpu):.1f}%")  # fmt: skip
             env.close()
     console.print(table)
 
@@ -253,6 +298,7 @@ def main() -> None:  # noqa: D103
         args.pour_seeds, args.push_seeds = 5, 3
     bench_physics()
     bench_render((64, 96, 128), 5 if args.quick else 20)
+    bench_passes(5 if args.quick else 20)
     bench_episode(1 if args.quick else 3)
     bench_experts(args.pour_seeds, args.push_seeds)
 

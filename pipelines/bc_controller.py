@@ -11,7 +11,6 @@ gripper command and the normalisation buffers.
 from __future__ import annotations
 
 import pathlib
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -21,7 +20,6 @@ from pipelines.errors import PipelineError
 from pipelines.models.registry import CheckpointError, file_hash, load_checkpoint
 from pipelines.representations import FamilyEncoder, RepresentationSpec, vector
 from pipelines.sim.task import CHUNK, ActionChunk
-from recorder.records import CameraFrame
 
 if TYPE_CHECKING:
     from pipelines.encoders import PerceptionOutput
@@ -66,9 +64,10 @@ class BCController:
         self._plan, self._k = None, 0
 
     @torch.no_grad()
-    def act(self, env: PandaTaskEnv, frames: Sequence[CameraFrame]) -> tuple[ActionChunk, PerceptionOutput | None]:
+    def act(self, env: PandaTaskEnv) -> tuple[ActionChunk, PerceptionOutput | None]:
         outputs = None
         if self._plan is None or self._k >= min(self.replan, len(self._plan)):
+            frames = env.frames(passes=()) if self.spec.family != "proprio" else ()
             frame = next((f for f in frames if f.camera == self.camera), None)
             if frame is None and self.spec.family != "proprio":
                 raise PipelineError(f"the policy sees camera {self.camera!r}, which the task does not render")

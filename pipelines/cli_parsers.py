@@ -105,6 +105,9 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--seconds", type=float, default=None, help="simulated episode length")
     p.add_argument("--image-format", choices=("png", "jpeg"), default="jpeg",
                    help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)")  # fmt: skip
+    p.add_argument("--frame-every", type=_positive, default=1, metavar="K",
+                   help="keep camera frames (and encoder outputs) on every K-th step and the last "
+                        "only; the others are not rendered (default 1: every step)")  # fmt: skip
     _encoder_flags(p)
     p.add_argument("--rerun", choices=("spawn", "connect", "save"), default=None,
                    help="also stream to Rerun: spawn a viewer, connect to one, or save "

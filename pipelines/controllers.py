@@ -1,7 +1,7 @@
 """Controllers: what chooses the joint targets of an episode, step by step.
 
-A controller sees the environment (the expert uses its privileged state) and the current
-camera frames, and returns the command for this step as an `ActionChunk`, plus the
+A controller sees the environment (the expert uses its privileged state; a learned policy
+reads the camera frames it needs through `env.frames()`, which renders them only then), and returns the command for this step as an `ActionChunk`, plus the
 perception outputs it computed on the way (a learned policy encodes its camera's frame;
 those outputs are what the episode records). Policy names: "expert", or
 "bc:<checkpoint.pt>" for a behaviour-cloning policy (`pipelines.models.bc`).
@@ -10,12 +10,10 @@ those outputs are what the episode records). Policy names: "expert", or
 from __future__ import annotations
 
 import pathlib
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Protocol
 
 from pipelines.errors import UsageError
 from pipelines.sim.task import ActionChunk
-from recorder.records import CameraFrame
 
 if TYPE_CHECKING:
     from pipelines.encoders import PerceptionOutput
@@ -36,7 +34,7 @@ class Controller(Protocol):
     def reset(self, env: PandaTaskEnv) -> None:
         """Called after every environment reset."""
 
-    def act(self, env: PandaTaskEnv, frames: Sequence[CameraFrame]) -> tuple[ActionChunk, PerceptionOutput | None]:
+    def act(self, env: PandaTaskEnv) -> tuple[ActionChunk, PerceptionOutput | None]:
         """The command for the current step, and the perception outputs to record."""
 
 
@@ -52,7 +50,7 @@ class ExpertController:
     def reset(self, env: PandaTaskEnv) -> None:
         self._expert = env.expert()
 
-    def act(self, env: PandaTaskEnv, frames: Sequence[CameraFrame]) -> tuple[ActionChunk, None]:
+    def act(self, env: PandaTaskEnv) -> tuple[ActionChunk, None]:
         assert self._expert is not None, "reset was not called"
         return self._expert.act(env.physics, env.step_index), None
 

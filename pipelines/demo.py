@@ -1,6 +1,8 @@
 """`make demo`: record expert episodes of each task (the pour run with perception outputs
-from the shipped checkpoints), write a report and a Rerun file, run both study pipelines
-with their quick presets, then serve the viewer.
+from the shipped checkpoints), write a report and a Rerun file, then serve the viewer
+(about a minute and a half on 2 cores). `make demo-full` (`--experiments 1`) first runs both
+study pipelines with their quick presets too (a few more minutes; their small tables are
+not the studies' results: the full runs' reports are under `docs/reports/`).
 
 Everything goes to a new folder under --out (an earlier demo is never overwritten).
 """
@@ -49,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/demo"))
     parser.add_argument("--view", type=int, choices=(0, 1), default=1,
                         help="1: serve the viewer at the end (Ctrl-C stops it); 0: return when done")
+    parser.add_argument("--experiments", type=int, choices=(0, 1), default=0,
+                        help="1: also run the study pipelines' quick presets before serving")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
     out = _fresh_dir(args.out)
@@ -65,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         ["report", *map(str, runs), "-o", str(out / "report"), "--workers", str(args.workers)],
         ["export-rrd", str(runs[0]), "-o", str(out / "pour.rrd")],
         *[["experiment", name, "--quick", "--out", str(out / name), "--workers", str(args.workers)]
-          for name in EXPERIMENTS],
+          for name in (EXPERIMENTS if args.experiments else ())],
     ]
     for command in steps:
         if (code := cli.main(command)) != 0:
@@ -73,11 +77,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\ndemo runs are in {out}/")
     print(f"report: {out / 'report' / 'report.html'}")
     print(f"rerun file: {out / 'pour.rrd'} (open with `rerun {out / 'pour.rrd'}`)")
-    for name in EXPERIMENTS:
+    for name in EXPERIMENTS if args.experiments else ():
         print(f"experiment {name} (quick preset): {out / name / 'report.html'}")
+    if not args.experiments:
+        print("study pipelines: `make demo-full` runs their quick presets")
     if args.view:
         print("serving the viewer (Ctrl-C to stop)")
-        return cli.main(["view", *map(str, runs), str(out / "bc-pour" / "eval" / "slots" / "seed0")])
+        evals = [str(out / "bc-pour" / "eval" / "slots" / "seed0")] if args.experiments else []
+        return cli.main(["view", *map(str, runs), *evals])
     return 0
 
 

@@ -72,7 +72,7 @@ def run_jobs(
         jobs: The episodes.
         workers: Worker processes (1: this process).
         ray_address: Run on Ray instead ("local", "auto", "ray://host:10001").
-        options: Recording options: "image_format", and the perception options
+        options: Recording options: "image_format", "frame_every", and the perception options
             ("encoders", "encoder_camera", "checkpoints") of `rollout.make_perception`.
         description: Progress bar label.
         on_done: Called after each finished episode.

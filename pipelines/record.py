@@ -84,6 +84,8 @@ class RecordOptions:
         objects: push: number of objects, 1-3 (None: the task's default).
         seconds: Simulated episode length (None: the task's default).
         image_format: RGB encoding, "jpeg" or "png".
+        frame_every: Keep camera frames (and perception outputs) on every k-th step and the
+            last; the others are neither rendered nor recorded (their state is).
         encoders: Perception models run on every frame.
         rerun: Also stream to Rerun: "spawn", "connect" or "save" (None: no).
         rerun_target: connect: the viewer's URL; save: the .rrd path (one episode).
@@ -104,6 +106,7 @@ class RecordOptions:
     objects: int | None = None
     seconds: float | None = None
     image_format: str = "jpeg"
+    frame_every: int = 1
     encoders: EncoderOptions = EncoderOptions()
     rerun: str | None = None
     rerun_target: str | None = None
@@ -116,6 +119,8 @@ class RecordOptions:
         if not 0 <= self.seed <= 2**32 - 1 - self.episodes:
             raise ValueError(f"--seed must be in 0..{2**32 - 1 - self.episodes} (seeds are 32-bit, episode i "
                              f"uses seed + i), got {self.seed}")  # fmt: skip
+        if self.frame_every < 1:
+            raise ValueError(f"--frame-every must be at least 1, got {self.frame_every}")
         if self.objects is not None and self.task != "push":
             raise ValueError(f"--objects is a push option; {self.task} has a fixed scene")
         if self.rerun == "save" and self.rerun_target and not pathlib.Path(self.rerun_target).parent.is_dir():
@@ -155,12 +160,13 @@ def record(options: RecordOptions) -> int:
         "episodes": options.episodes,
         "seed": options.seed,
         "image_format": options.image_format,
+        **({"frame_every": options.frame_every} if options.frame_every > 1 else {}),
         "encoders": encoder_options,
     }
     run_writer = RunWriter(options.out, run_config, resume=True, overwrite=options.overwrite,
                            checkpoints=perception.hashes if perception is not None else None)
     jobs = resume_jobs(run_writer, options.episodes, options.seed, options.policy)
-    job_options = {"image_format": options.image_format, **encoder_options}
+    job_options = {"image_format": options.image_format, "frame_every": options.frame_every, **encoder_options}
     results = run_jobs(config, {"run": run_writer}, jobs, workers=options.workers, options=job_options,
                        description=f"record {config.task}", extra_sinks=extra)
     successes = sum(int(r.summary.success) for r in results)

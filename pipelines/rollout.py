@@ -69,6 +69,11 @@ def _step_record(
     )
 
 
+def _facts(info: dict[str, Any]) -> dict[str, Any]:
+    """An env info dict without its lazily rendered segmentation (see `run_episode`)."""
+    return {k: v for k, v in info.items() if k != "segmentation"}
+
+
 def record_step(sinks: Sequence[Sink], step: Step, poses: BodyPoses, frames: Sequence[CameraFrame],
                 perception: Perception | None, *, outputs: PerceptionOutput | None = None) -> None:
     """Writes one step to every sink, with perception outputs: `outputs` when given (a
@@ -128,8 +133,12 @@ def run_episode(
     on_step: Callable[[Step], None] | None = None,
     perception: Perception | None = None,
     extra_sinks: Sequence[SinkFactory] = (),
+    frame_every: int = 1,
 ) -> EpisodeResult:
     """Rolls out one episode, recording it to `path` when given.
+
+    Only what is used is rendered: the frames the recording keeps, and those a learned
+    policy looks at (an unrecorded expert rollout renders nothing).
 
     Args:
         env: The task environment (reused across episodes).
@@ -142,12 +151,19 @@ def run_episode(
         perception: Models run on every frame of their camera; their outputs are recorded
             (a controller that encodes frames itself records its own outputs instead).
         extra_sinks: Factories of further sinks (e.g. Rerun) fed the same records.
+        frame_every: Record camera frames (and perception outputs) on every k-th step and
+            the last one only; every step's state is still recorded. The episode's config
+            says so (`frame_every`), and readers show the latest kept frame.
 
     Raises:
-        ValueError: Unknown policy.
+        ValueError: Unknown policy or frame_every < 1.
     """
+    if frame_every < 1:
+        raise ValueError(f"frame_every must be at least 1, got {frame_every}")
     controller = make_controller(policy) if isinstance(policy, str) else policy
-    obs, info = env.reset(seed=seed)
+    # The observation is dropped at once: images it holds unread would be rendered (for it)
+    # before the next step; frames are read from `env.frames()` only when used.
+    info = _facts(env.reset(seed=seed)[1])
     controller.reset(env)
     writer = None
     sinks: list[Sink] = []
@@ -158,7 +174,8 @@ def run_episode(
             policy=controller.name,
             episode_index=index,
             control_hz=env.config.control_hz,
-            config={**env.config.as_dict(), "task_facts": info["task"]},
+            config={**env.config.as_dict(), "task_facts": info["task"],
+                    **({"frame_every": frame_every} if frame_every > 1 else {})},
             objects=env.object_infos(),
             cameras=env.camera_infos(),
             joint_names=ARM_JOINTS,
@@ -176,14 +193,17 @@ def run_episode(
         reward, success, terminated, truncated = initial_reward, bool(info["success"]), False, False
         while True:
             done = terminated or truncated
-            command, outputs = (None, None) if done else controller.act(env, env.frames())
+            command, outputs = (None, None) if done else controller.act(env)
             if sinks:
-                record_step(sinks, step, env.body_poses(), env.frames(), perception, outputs=outputs)
+                keep = done or step.index % frame_every == 0
+                record_step(sinks, step, env.body_poses(), env.frames() if keep else (),
+                            perception if keep else None, outputs=outputs if keep else None)
             if on_step is not None:
                 on_step(step)
             if command is None:
                 break
-            obs, reward, terminated, truncated, info = env.step(command.action)
+            reward, terminated, truncated, info = env.step(command.action)[1:]
+            info = _facts(info)
             success = bool(info["success"])
             step = _step_record(env, info, reward, command.action, command.chunk)
         summary = EpisodeSummary(
@@ -264,6 +284,7 @@ def worker_episode(index: int, seed: int, path: str | None, policy: str = "exper
         policy=_WORKER_CONTROLLERS[policy],
         path=pathlib.Path(path) if path else None,
         image_format=_WORKER_ARGS.get("image_format", "jpeg"),
+        frame_every=int(_WORKER_ARGS.get("frame_every", 1)),
         perception=_WORKER_PERCEPTION,
         extra_sinks=extra_sinks,
     )

@@ -185,12 +185,23 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         f"<p class='note'>{esc(str(root))}: {esc(cfg.get('preset', ''))} preset, {esc(demo_line)}; "
         f"{cfg.get('agents')} agents per encoder × {cfg.get('eval_episodes')} evaluation rollouts "
         f"(the same scenes for every agent). Success = at least one sphere in the target cup; reward = % "
-        f"of the 12 spheres in it. ± is the std over agents. Stage times: {esc(timing)}.</p>"
+        f"of the 12 spheres in it. ± is the std over agents. {_frames_note(cfg)} Stage times: {esc(timing)}.</p>"
         f"<h2>Table</h2>{_table_html(encoders)}"
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}</body></html>")
+
+
+def _frames_note(cfg: dict[str, Any]) -> str:
+    """What the evaluation recordings keep of the camera (the cost/viewing trade-off)."""
+    k = int(cfg.get("eval_frame_every") or 1)
+    if k == 1:
+        return "Evaluation episodes keep every camera frame."
+    return (f"Evaluation episodes keep the camera frame of every {k}th step and the last (the policy "
+            f"looks every {cfg.get('replan', 10)} steps); other steps are neither rendered nor recorded, "
+            "which cuts evaluation to about physics alone. Their state, rewards and actions are recorded every "
+            "step; set eval_frame_every to 1 for every frame.")
 
 
 def write_report(root: str | os.PathLike[str], *, viewer: str = DEFAULT_VIEWER) -> dict[str, Any]:

@@ -52,6 +52,9 @@ class BCPourConfig:
         episode_seconds: Episode length (the expert's pour is over by 9 s).
         epochs, batch_size, lr, hidden, val_fraction: BC training (study: 80 epochs, lr 1e-3).
         replan: Steps between policy queries (10: execute each chunk whole).
+        eval_frame_every: Evaluation episodes keep camera frames (and encoder outputs) on every
+            k-th step and the last only; the others are not rendered (10 = replan: exactly the
+            frames the policy looks at; 1: every frame, ~5x the evaluation time).
     """
 
     demos: int = 100
@@ -72,6 +75,7 @@ class BCPourConfig:
     hidden: int = 256
     val_fraction: float = 0.2
     replan: int = 10
+    eval_frame_every: int = 10
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "encoders", tuple(self.encoders))
@@ -82,7 +86,7 @@ class BCPourConfig:
             raise ValueError("encoder 'backbone' needs config key backbone (a local ViT weights file)")
         if self.backbone is not None and not pathlib.Path(self.backbone).is_file():
             raise ValueError(f"{self.backbone}: no such backbone weights file")
-        for key in ("demos", "agents", "eval_episodes", "epochs", "batch_size", "replan"):
+        for key in ("demos", "agents", "eval_episodes", "epochs", "batch_size", "replan", "eval_frame_every"):
             if int(getattr(self, key)) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
         if self.demos < 2:
@@ -174,9 +178,10 @@ def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], work
             writers[key] = RunWriter(run_dir, {
                 "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
                 "policy": f"bc:{agent}", "task_config": cfg.task_config().as_dict(),
-                "episodes": cfg.eval_episodes, "seed": cfg.eval_seed}, resume=True)
+                "episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "frame_every": cfg.eval_frame_every},
+                resume=True)
             jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, f"bc:{agent}", key=key)
-    run_jobs(cfg.task_config(), writers, jobs, workers=workers, ray_address=ray,
+    run_jobs(cfg.task_config(), writers, jobs, workers=workers, ray_address=ray, options={"frame_every": cfg.eval_frame_every},
              description="evaluate agents", log_episodes=False)
 
 

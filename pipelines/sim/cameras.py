@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -84,27 +85,38 @@ class CameraRig:
             mesh=self.config.mesh,
         )
 
-    def render(self, data: mujoco.MjData, name: str) -> CameraFrame:
-        """Renders camera `name`: RGB always, depth and segmentation if configured.
+    def passes(self) -> tuple[str, ...]:
+        """The passes this rig renders: "rgb", then "depth" and "segmentation" if configured."""
+        return ("rgb",) + (("depth",) if self.config.depth else ()) + (
+            ("segmentation",) if self.config.segmentation else ())
 
-        Depth is metres along the optical axis, 0 where the ray hits nothing.
-        """
+    def render_passes(self, data: mujoco.MjData, name: str, passes: Sequence[str]) -> dict[str, np.ndarray]:
+        """Renders only `passes` of camera `name` (each a separate GL pass after one
+        `update_scene`). Depth is metres along the optical axis, 0 where the ray hits nothing."""
         renderer = self._renderer
         renderer.update_scene(data, name, self._option)
-        rgb = renderer.render()
-        depth = seg = None
-        if self.config.depth:
+        out: dict[str, np.ndarray] = {}
+        if "rgb" in passes:
+            out["rgb"] = renderer.render()
+        if "depth" in passes:
             renderer.enable_depth_rendering()
             depth = renderer.render().astype(np.float32, copy=False)
             renderer.disable_depth_rendering()
             depth[depth >= self._far] = 0.0  # nothing hit: 0, as depth cameras report it
-        if self.config.segmentation:
+            out["depth"] = depth
+        if "segmentation" in passes:
             renderer.enable_segmentation_rendering()
             raw = renderer.render()
             renderer.disable_segmentation_rendering()
             geom_ids = np.where(raw[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), raw[..., 0], -1)
-            seg = self._lut[geom_ids]
-        return CameraFrame(camera=name, rgb=rgb, depth=depth, segmentation=seg)
+            out["segmentation"] = self._lut[geom_ids]
+        return out
+
+    def render(self, data: mujoco.MjData, name: str) -> CameraFrame:
+        """Renders camera `name`: RGB always, depth and segmentation if configured."""
+        out = self.render_passes(data, name, self.passes())
+        return CameraFrame(camera=name, rgb=out["rgb"], depth=out.get("depth"),
+                           segmentation=out.get("segmentation"))
 
     def render_all(self, data: mujoco.MjData) -> list[CameraFrame]:
         """Renders every configured camera."""

@@ -3,6 +3,9 @@
 Observation: joint state and, per camera, RGB and depth. The info dict carries the true
 segmentation per camera, the reward terms, events, success and the sim time.
 Action: 7 arm joint-position targets (rad) and the gripper opening (m).
+
+Images are rendered when first read, and only the passes read (`pipelines.sim.step_images`):
+a step nobody looks at costs physics alone.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from pipelines.sim.config import TaskConfig, default_config
 from pipelines.sim.panda import PandaPhysics
 from pipelines.sim.registration import register_envs as register_envs  # noqa: F401 (old home)
 from pipelines.sim.scene import segmentation_lut
+from pipelines.sim.step_images import FrameCache
 from pipelines.sim.task import Expert, make_task
 from recorder.records import BodyPoses, CameraFrame, CameraInfo, ObjectInfo, SceneBundle
 
@@ -53,7 +57,8 @@ class PandaTaskEnv(gym.Env):
         self._rig = CameraRig(self.model, config, self._seg_lut)
         self._substeps = max(1, int(round(1.0 / (config.control_hz * self.model.opt.timestep))))
         self._step = 0
-        self._frames: list[CameraFrame] = []
+        self.images = FrameCache(lambda cam, passes: self._rig.render_passes(self.data, cam, passes),
+                                 self._rig.passes())
         self._t0_ns = 0
         self.metadata = {**self.metadata, "render_fps": config.control_hz}
 
@@ -88,6 +93,7 @@ class PandaTaskEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, Any], dict[str, Any]]:
         super().reset(seed=seed)
+        self.images.clear()  # before the state changes: images still wanted are rendered now
         mujoco.mj_resetData(self.model, self.data)
         self.task.initialize_episode(self.physics, self.np_random)
         # Derived quantities (body poses, contacts) must match the state the task set:
@@ -103,6 +109,7 @@ class PandaTaskEnv(gym.Env):
         action = np.asarray(action, dtype=float)
         if action.shape != (8,):
             raise ValueError(f"action must have shape (8,), got {action.shape}")
+        self.images.clear()
         self.physics.set_command(action[:7], float(action[7]))
         for _ in range(self._substeps):
             mujoco.mj_step(self.model, self.data)
@@ -115,9 +122,7 @@ class PandaTaskEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        if not self._frames:
-            self._frames = self._rig.render_all(self.data)
-        return self._frames[0].rgb
+        return self.frames(passes=("rgb",))[0].rgb
 
     def close(self) -> None:
         self._rig.close()
@@ -133,9 +138,17 @@ class PandaTaskEnv(gym.Env):
         """Simulation time since the episode started, integer nanoseconds."""
         return int(round(self.data.time * 1e9)) - self._t0_ns
 
-    def frames(self) -> list[CameraFrame]:
-        """The camera frames of the current state (rendered once per step)."""
-        return self._frames
+    def frames(self, *, passes: tuple[str, ...] | None = None) -> list[CameraFrame]:
+        """The camera frames of the current state, rendered now if not yet (each pass at most
+        once per step). `passes`: which of the configured "rgb", "depth", "segmentation" to
+        render (default all); RGB is always included."""
+        want = self.images.available if passes is None else ("rgb", *passes)
+        frames = []
+        for cam in self.config.cameras:
+            got = self.images.get(cam, want)
+            frames.append(CameraFrame(camera=cam, rgb=got["rgb"], depth=got.get("depth"),
+                                      segmentation=got.get("segmentation")))
+        return frames
 
     def expert(self) -> Expert:
         """The task's scripted expert for the episode just reset."""
@@ -180,13 +193,7 @@ class PandaTaskEnv(gym.Env):
 
     # -- internals -----------------------------------------------------------------------
     def _observe(self) -> dict[str, Any]:
-        self._frames = self._rig.render_all(self.data)
-        images: dict[str, dict[str, np.ndarray]] = {}
-        for frame in self._frames:
-            entry = {"rgb": frame.rgb}
-            if frame.depth is not None:
-                entry["depth"] = frame.depth
-            images[frame.camera] = entry
+        images = self.images.step_images(self.config.cameras, ("rgb", "depth"), dict)
         return {
             "joint_pos": self.physics.joint_pos(),
             "joint_vel": self.physics.joint_vel(),
@@ -202,6 +209,7 @@ class PandaTaskEnv(gym.Env):
             "success": evaluation.success,
             "reward_terms": dict(evaluation.terms),
             "events": tuple(evaluation.events),
-            "segmentation": {f.camera: f.segmentation for f in self._frames},
+            "segmentation": self.images.step_images(self.config.cameras, ("segmentation",),
+                                                    lambda got: got.get("segmentation")),
             "task": self.task.facts(),
         }

@@ -64,6 +64,32 @@ def test_record_with_workers_matches_serial(tmp_path: Path) -> None:
             np.testing.assert_array_equal(a.step(10).joint_pos, b.step(10).joint_pos)
 
 
+def test_frame_every_keeps_every_kth_frame_and_the_last_with_the_same_states(tmp_path: Path) -> None:
+    every, sparse = tmp_path / "every", tmp_path / "sparse"
+    args = ["record", "--task", "push", "--objects", "1", "--episodes", "1", "--encoder", "slots",
+            "--encoder-camera", "top", "--resolution", "32", "--camera", "top", "--seconds", "1.2"]
+    assert _rolldeck(*args, "--out", str(every)).returncode == 0
+    proc = _rolldeck(*args, "--out", str(sparse), "--frame-every", "5")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((sparse / "run.json").read_text())["config"]["frame_every"] == 5
+    with open_episode(every / "episode_0000.mcap") as a, open_episode(sparse / "episode_0000.mcap") as b:
+        assert a.num_steps == b.num_steps == 13 and a.summary == b.summary
+        assert a.frame_every == 1 and b.frame_every == 5
+        assert list(b.frame_steps()) == [0, 5, 10, 12]
+        topics = b.topics()
+        for stream in ("rgb", "depth", "segmentation", "calibration"):
+            assert topics[f"/camera/top/{stream}"].count == 4
+        assert len(list(b.iter_slots())) == 4
+        times = b.step_times()
+        assert [t for t, _ in b.iter_slots()] == [int(times[i]) for i in (0, 5, 10, 12)]
+        for i in (0, 5, 10, 12):  # the kept frames are the frames of those steps
+            np.testing.assert_array_equal(a.frame("top", step=i).segmentation, b.frame("top", step=i).segmentation)
+        np.testing.assert_array_equal(b.frame("top", step=9).rgb, b.frame("top", step=5).rgb)  # latest kept
+        np.testing.assert_array_equal(a.step(11).joint_pos, b.step(11).joint_pos)
+    check = _rolldeck("check", str(sparse))
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
 def test_killed_run_keeps_finished_episodes(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(

@@ -188,3 +188,36 @@ def test_bad_config_names_the_value(kwargs: dict, fragment: str) -> None:
 def test_config_round_trips() -> None:
     cfg = default_config("push", n_objects=3, resolution=64)
     assert TaskConfig.from_dict(cfg.as_dict()) == cfg
+
+
+def test_images_render_only_when_read_and_only_the_passes_read() -> None:
+    env = _env("push", cameras=("front", "top"))
+    obs, info = env.reset(seed=3)
+    assert env.images.rendered == {"rgb": 0, "depth": 0, "segmentation": 0}
+    seg = info["segmentation"]["top"]
+    assert env.images.rendered == {"rgb": 0, "depth": 0, "segmentation": 1}
+    frames = env.frames()  # the rest of every camera; top's segmentation is not rendered again
+    assert env.images.rendered == {"rgb": 2, "depth": 2, "segmentation": 2}
+    assert np.array_equal(frames[1].segmentation, seg)
+    assert obs["images"]["top"]["rgb"] is frames[1].rgb
+    del obs, info
+    expert = env.expert()
+    for i in range(5):  # observations dropped at once: physics only
+        env.step(expert.act(env.physics, i).action)
+    assert env.images.rendered == {"rgb": 2, "depth": 2, "segmentation": 2}
+    env.close()
+
+
+def test_an_observation_kept_past_the_next_step_shows_its_own_step() -> None:
+    env = _env("push")
+    obs0, _ = env.reset(seed=5)
+    expert = env.expert()
+    reference = env.frames()[0].rgb.copy()  # rendered at reset, before anything moved
+    env.reset(seed=5)
+    kept, _ = env.reset(seed=5)
+    for i in range(8):
+        env.step(expert.act(env.physics, i).action)
+    assert np.array_equal(kept["images"]["top"]["rgb"], reference)  # read only now
+    assert not np.array_equal(env.frames()[0].rgb, reference)
+    del obs0
+    env.close()
