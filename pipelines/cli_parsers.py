@@ -17,8 +17,14 @@ from pathlib import Path
 from typing import Any
 
 from analysis.studies.manifest import BC_POUR, VAE_OBJECTS
-from pipelines.encoders import ENCODERS
-from pipelines.sim.config import CAMERA_NAMES, MESH_MODES, TASK_NAMES
+
+# Copies of `pipelines.encoders.ENCODERS` and `pipelines.sim.config`'s names (equal, tested in
+# tests/pipelines/test_cli_imports.py): importing those modules here would load torch and
+# gymnasium for every command, `export-rrd` and `--help` included (~1.5 s).
+ENCODERS: tuple[str, ...] = ("slots", "vae")
+TASK_NAMES: tuple[str, ...] = ("pour", "push")
+CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
+MESH_MODES: tuple[str, ...] = ("visual", "collision")
 
 Builder = Callable[[argparse.Namespace], Any]
 

@@ -20,7 +20,6 @@ import functools
 from collections.abc import Sequence
 
 import numpy as np
-import trimesh
 from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
@@ -38,6 +37,8 @@ LABEL_THRESHOLD = 0.5
 
 def glb(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     """One triangle mesh as binary glTF (positions float32, indices, normals)."""
+    import trimesh  # here, not at the top: readers of `recorder` don't pay for it (~0.6 s)
+
     mesh = trimesh.Trimesh(
         vertices=np.asarray(vertices, np.float64), faces=np.asarray(faces, np.int64), process=False
     )

@@ -7,7 +7,9 @@ batches). Entity layout:
 
 * `world/bodies/<body>`: `Transform3D` per step; its meshes (static `Mesh3D`) below it;
 * `world/static/<k>`: static scenery meshes; `world/cameras/<cam>`: fixed pose + `Pinhole`,
-  with `rgb`, `depth`, `segmentation` (and `slots`, the slot masks' argmax) images below;
+  with `rgb`, `depth`, `segmentation` (and `slots`, the slot masks' argmax) images below
+  (`rgb` is an `EncodedImage` of the recorded JPEG/PNG bytes when given an `EncodedFrame`,
+  as a replay does, else a raw `Image`);
 * `reward`, `reward_terms/<name>`, `affordances/slot_<k>` (bars and probabilities),
   `latents/<name>/mean`, `latents/<name>/reconstruction`, `events`;
 * an `AnnotationContext` at the root names every segmentation id and slot.
@@ -20,6 +22,7 @@ meshes, cameras) is `recorder.rerun_static`.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -44,6 +47,29 @@ from recorder.rerun_static import SLOT_CLASS_BASE as SLOT_CLASS_BASE
 from recorder.rerun_static import MeshLike, blueprint, log_static, xyzw
 
 Mode = Literal["spawn", "connect", "save", "stdout"]
+
+MEDIA_TYPES = {"jpeg": "image/jpeg", "jpg": "image/jpeg", "png": "image/png"}
+"""Rerun media types of the image formats a recording's `CompressedImage` names."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EncodedFrame:
+    """A `CameraFrame` whose RGB image stays encoded (logged as `rr.EncodedImage`, so a
+    replay passes the recorded bytes on without decoding them).
+
+    Attributes:
+        camera: Camera name, one of `EpisodeInfo.cameras`.
+        rgb_format: The encoding, e.g. "jpeg" or "png" (`CompressedImage.format`).
+        rgb: The encoded image bytes.
+        depth: (H, W) float32 metres; None if not rendered.
+        segmentation: (H, W) uint16 instance ids; None if not rendered.
+    """
+
+    camera: str
+    rgb_format: str
+    rgb: bytes
+    depth: np.ndarray | None
+    segmentation: np.ndarray | None
 
 
 def _bytes(images: np.ndarray, n: int) -> np.ndarray:
@@ -122,10 +148,11 @@ class RerunSink(Closing):
             self.rec.connect_grpc(url, default_blueprint=layout)
         self._steps: list[Step] = []
         self._poses: list[BodyPoses] = []
-        self._frames: list[tuple[CameraFrame, ...]] = []
+        self._frames: list[tuple[CameraFrame | EncodedFrame, ...]] = []
         self._perception: list[tuple[int, SlotSet | AffordancePrediction | Latent]] = []
         self._last_step = 0
         self._time_to_step: dict[int, int] = {}
+        self._encoded: dict[str, bool] = {}
         log_static(self.rec, info, meshes or ())
 
     # ------------------------------------------------------------------ Sink
@@ -134,9 +161,21 @@ class RerunSink(Closing):
         if self._closed or self._finished:
             raise WriterStateError("RerunSink: written after finish/close")
 
-    def write_step(self, step: Step, poses: BodyPoses, frames: tuple[CameraFrame, ...]) -> None:
-        """Buffers one step; sends the buffered columns every `flush_every` steps."""
+    def write_step(
+        self, step: Step, poses: BodyPoses, frames: tuple[CameraFrame | EncodedFrame, ...]
+    ) -> None:
+        """Buffers one step; sends the buffered columns every `flush_every` steps.
+
+        Raises:
+            ValueError: A camera given `CameraFrame`s (raw RGB) and `EncodedFrame`s: each
+                camera's `rgb` is one kind of image for the whole episode.
+        """
         self._live()
+        for frame in frames:
+            encoded = isinstance(frame, EncodedFrame)
+            if self._encoded.setdefault(frame.camera, encoded) != encoded:
+                raise ValueError(f"camera {frame.camera!r}: EncodedFrame and CameraFrame "
+                                 "in one episode")  # fmt: skip
         self._time_to_step[step.sim_time_ns] = step.index
         self._last_step = step.index
         self._steps.append(step)
@@ -212,8 +251,24 @@ class RerunSink(Closing):
     def _send(self, entity: str, index: list[object], columns: object) -> None:
         self._rr.send_columns(entity, indexes=index, columns=columns, recording=self.rec)
 
+    def _send_encoded(self, entity: str, index: list[object], frames: list[EncodedFrame]) -> None:
+        """The recorded image bytes as an `EncodedImage` column (its media type logged once
+        when every frame has the same format)."""
+        rr = self._rr
+        types = [MEDIA_TYPES.get(f.rgb_format.lower(), f"image/{f.rgb_format}") for f in frames]
+        blobs = [f.rgb for f in frames]
+        if len(set(types)) == 1:
+            rr.log(entity, rr.EncodedImage.from_fields(media_type=types[0]), static=True,
+                   recording=self.rec)  # fmt: skip
+            self._send(entity, index, rr.EncodedImage.columns(blob=blobs))
+        else:
+            self._send(entity, index, rr.EncodedImage.columns(blob=blobs, media_type=types))
+
     def _send_steps(
-        self, steps: list[Step], poses: list[BodyPoses], frames: list[tuple[CameraFrame, ...]]
+        self,
+        steps: list[Step],
+        poses: list[BodyPoses],
+        frames: list[tuple[CameraFrame | EncodedFrame, ...]],
     ) -> None:
         rr = self._rr
         n = len(steps)
@@ -236,19 +291,24 @@ class RerunSink(Closing):
         for c, cam in enumerate(self.info.cameras):
             base = f"world/cameras/{cam.name}"
             fmt = rr.components.ImageFormat
-            rgb = np.stack([f[c].rgb for f in frames])  # (n, H, W, 3)
-            h, w = rgb.shape[1:3]
-            rr.log(
-                f"{base}/rgb",
-                rr.Image.from_fields(
-                    format=fmt(width=w, height=h, color_model="RGB", channel_datatype="U8")
-                ),
-                static=True,
-                recording=self.rec,
-            )
-            self._send(f"{base}/rgb", idx, rr.Image.columns(buffer=rgb.reshape(n, -1)))
-            if all(f[c].depth is not None for f in frames):
-                depth = np.stack([f[c].depth for f in frames]).astype(np.float32)  # (n, H, W)
+            column = [f[c] for f in frames]
+            if self._encoded.get(cam.name):
+                self._send_encoded(f"{base}/rgb", idx, column)  # type: ignore[arg-type]
+            else:
+                rgb = np.stack([f.rgb for f in column])  # type: ignore[union-attr]  # (n, H, W, 3)
+                h, w = rgb.shape[1:3]
+                rr.log(
+                    f"{base}/rgb",
+                    rr.Image.from_fields(
+                        format=fmt(width=w, height=h, color_model="RGB", channel_datatype="U8")
+                    ),
+                    static=True,
+                    recording=self.rec,
+                )
+                self._send(f"{base}/rgb", idx, rr.Image.columns(buffer=rgb.reshape(n, -1)))
+            if all(f.depth is not None for f in column):
+                depth = np.stack([f.depth for f in column]).astype(np.float32)  # (n, H, W)
+                h, w = depth.shape[1:3]
                 rr.log(
                     f"{base}/depth",
                     rr.DepthImage.from_fields(
@@ -259,8 +319,9 @@ class RerunSink(Closing):
                     recording=self.rec,
                 )
                 self._send(f"{base}/depth", idx, rr.DepthImage.columns(buffer=_bytes(depth, n)))
-            if all(f[c].segmentation is not None for f in frames):
-                seg = np.stack([f[c].segmentation for f in frames]).astype(np.uint16)
+            if all(f.segmentation is not None for f in column):
+                seg = np.stack([f.segmentation for f in column]).astype(np.uint16)
+                h, w = seg.shape[1:3]
                 rr.log(
                     f"{base}/segmentation",
                     rr.SegmentationImage.from_fields(

@@ -81,10 +81,11 @@ def run_view(args: ViewOptions) -> int:
 
 def run_export(args: ExportOptions) -> int:
     """Writes one .rrd holding the episode (or every episode of the run)."""
-    from viewer.export_rrd import export_rrd
+    from viewer.export_rrd import export_rrd, pyarrow_without_pandas
 
     t0 = time.perf_counter()
-    result = export_rrd(args.path, args.output, episode=args.episode)
+    with pyarrow_without_pandas():  # this process only exports
+        result = export_rrd(args.path, args.output, episode=args.episode)
     print(
         f"rolldeck export-rrd: {result.episodes} episode(s), {result.steps} steps -> "
         f"{args.output} ({args.output.stat().st_size / 1e6:.1f} MB, "

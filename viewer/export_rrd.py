@@ -1,26 +1,33 @@
 """`rolldeck export-rrd`: replay recorded episodes into a native Rerun `.rrd` file.
 
 Reads only through `analysis.replay` and writes only through `recorder.rerun_sink.RerunSink`
-(columnar `send_columns`). The meshes come from the recording's own MJCF (`viewer.meshes`).
-A run folder's episodes become one recording each, merged into one file by the `rerun` CLI
-that ships with rerun-sdk.
+(columnar `send_columns`). RGB frames go as the recording holds them (`EncodedFrame`: the
+JPEG/PNG bytes, never decoded); the meshes are the recording's `/scene` glTF, or its MJCF
+compiled when it has none (`viewer.meshes`). A run folder's episodes become one recording
+each, merged into one file by the `rerun` CLI that ships with rerun-sdk. Nothing here
+imports the sim, torch or (for an episode with `/scene`) mujoco.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import importlib.abc
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from analysis.replay import Episode, open_episode, open_run
 from recorder import schema
 from viewer.errors import ExportError
-from viewer.meshes import extract_meshes
+from viewer.meshes import extract_meshes, recorded_meshes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +41,36 @@ class ExportResult:
 
     episodes: int
     steps: int
+
+
+class _NoPandas(importlib.abc.MetaPathFinder):
+    """A finder refusing `pandas` (see `pyarrow_without_pandas`)."""
+
+    def find_spec(self, name: str, path: object = None, target: object = None) -> None:
+        if name == "pandas" or name.startswith("pandas."):
+            raise ModuleNotFoundError(f"{name} is not loaded during a Rerun export", name=name)
+
+
+@contextlib.contextmanager
+def pyarrow_without_pandas() -> Iterator[None]:
+    """For a process that only exports: refuses the import of pandas while it runs.
+
+    rerun hands Python lists (entity paths, class names, media types) to `pyarrow.array`,
+    whose first such call imports pandas (~0.5 s on a loaded 2-core machine) only to ask
+    whether the list is a pandas object; nothing an export logs is. pyarrow then takes
+    pandas as absent for that question alone (`to_pandas` and the like import it again
+    when asked), so this is for whole export processes (`rolldeck export-rrd`, the Rerun
+    importer), not for library callers. A no-op when pandas is already loaded.
+    """
+    if "pandas" in sys.modules:
+        yield
+        return
+    finder = _NoPandas()
+    sys.meta_path.insert(0, finder)
+    try:
+        yield
+    finally:
+        sys.meta_path.remove(finder)
 
 
 def export_episode(ep: Episode, output: str | os.PathLike[str]) -> int:
@@ -59,12 +96,14 @@ def log_episode(ep: Episode, **sink_options: Any) -> int:
         if frames != ep.num_steps:
             raise ExportError(f"{ep.path}: camera {cam!r} has {frames} frames for {ep.num_steps} steps "
                               "(an unfinished or inconsistent recording); nothing exported")  # fmt: skip
-    parts = extract_meshes(ep.scene).parts
+    parts = recorded_meshes(ep)
+    if parts is None:  # recorded before `/scene`: compile its MJCF
+        parts = extract_meshes(ep.scene).parts
     n = 0
     with RerunSink(ep.info, ep.scene, meshes=parts, flush_every=250, **sink_options) as sink:
-        frame_iters = [ep.iter_frames(c) for c in cams]
+        frame_iters = [_encoded_frames(ep, c) for c in cams]
         for i, step in enumerate(ep.steps()):
-            frames = tuple(next(it)[1] for it in frame_iters)
+            frames = tuple(next(it) for it in frame_iters)
             sink.write_step(step, ep.poses(i), frames)
             n += 1
         for t, slots in ep.iter_slots():
@@ -77,6 +116,29 @@ def log_episode(ep: Episode, **sink_options: Any) -> int:
         if ep.summary is not None:
             sink.finish(ep.summary)
     return n
+
+
+def _aligned(ep: Episode, topic: str, times: np.ndarray) -> Iterator[np.ndarray | None]:
+    """The images of `topic` at each of `times` (None where it has none), in one pass."""
+    records = ep.records(topic) if topic in ep.topics() else iter(())
+    t, image = next(records, (None, None))
+    for want in times:
+        while t is not None and t < want:
+            t, image = next(records, (None, None))
+        yield image if t == want else None
+
+
+def _encoded_frames(ep: Episode, camera: str) -> Iterator[Any]:
+    """Yields each frame of a camera as an `EncodedFrame`: the recorded RGB bytes as they
+    are, with the depth and segmentation recorded at the same time."""
+    from recorder.rerun_sink import EncodedFrame
+
+    times = ep.message_times(schema.camera_topic(camera, schema.RGB))
+    depths = _aligned(ep, schema.camera_topic(camera, schema.DEPTH), times)
+    segs = _aligned(ep, schema.camera_topic(camera, schema.SEGMENTATION), times)
+    for k, (depth, seg) in enumerate(zip(depths, segs, strict=True)):
+        fmt, data = ep.encoded_rgb(camera, step=k)
+        yield EncodedFrame(camera, fmt, data, depth, seg)
 
 
 def _rerun_cli() -> str:

@@ -65,10 +65,10 @@ def import_episode(
     except (AnalysisError, RecorderError) as err:
         print(f"rerun-importer-rolldeck: {err}", file=sys.stderr)
         return 1
-    from viewer.export_rrd import log_episode
+    from viewer.export_rrd import log_episode, pyarrow_without_pandas
 
     try:
-        with ep:
+        with ep, pyarrow_without_pandas():  # the importer's process only logs the episode
             log_episode(
                 ep,
                 mode="stdout",

@@ -7,14 +7,19 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
-from conftest import POUR, REPO_ROOT
+from conftest import POUR, PUSH3, REPO_ROOT
 
+from analysis.replay import open_episode
 from recorder.errors import WriterStateError
 from recorder.records import EpisodeSummary
-from recorder.rerun_sink import RerunSink
+from recorder.rerun_sink import EncodedFrame, RerunSink
 from recorder.sink import Sink
 from tests.fakes.episodes import make_info, make_records, make_scene
+from viewer.meshes import extract_meshes, recorded_meshes
+
+LEGACY = REPO_ROOT / "recordings" / "legacy" / "v1_pour_perception" / "episode_0000.mcap"
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
@@ -70,6 +75,77 @@ def test_export_of_an_episode_with_perception_verifies(
         assert expected in text, expected
 
 
+def _columns(path: Path, entity: str, column: str) -> dict[int, object]:
+    """{step: value} of one component column of an .rrd, read back with rerun's reader."""
+    from rerun.chunk import RrdReader
+
+    values: dict[int, object] = {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == entity and column in batch.schema.names and not chunk.is_static:
+            for step, value in zip(
+                batch["step"].to_pylist(), batch[column].to_pylist(), strict=True
+            ):
+                values[step] = value
+    return values
+
+
+def test_rgb_goes_as_the_recorded_jpeg_bytes(tmp_path: Path) -> None:
+    out = tmp_path / "push.rrd"
+    proc = _cli("export-rrd", str(PUSH3 / "episode_0000.mcap"), "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    _verify(out)
+    text = _contents(out)
+    assert "/world/cameras/front/rgb - data columns: [EncodedImage:blob]" in text
+    assert "/world/cameras/front/rgb - data columns: [EncodedImage:media_type]" in text
+    assert "Image:buffer" not in text.split("/world/cameras/front/rgb")[1].split("\n")[0]
+    with open_episode(PUSH3 / "episode_0000.mcap") as ep:
+        for cam in ("front", "top"):
+            blobs = _columns(out, f"/world/cameras/{cam}/rgb", "EncodedImage:blob")
+            assert sorted(blobs) == list(range(ep.num_steps))
+            for step in (0, 140, ep.num_steps - 1):
+                fmt, data = ep.encoded_rgb(cam, step=step)
+                assert fmt == "jpeg" and bytes(blobs[step][0]) == data  # type: ignore[index]
+            depth = _columns(out, f"/world/cameras/{cam}/depth", "DepthImage:buffer")
+            frame = ep.frame(cam, step=140)
+            assert frame.depth is not None
+            assert np.array_equal(np.frombuffer(bytes(depth[140][0]), "<f4"), frame.depth.ravel())  # type: ignore[index]
+
+
+def test_an_export_loads_neither_torch_nor_the_sim_nor_mujoco(tmp_path: Path) -> None:
+    code = (
+        "import sys; from pipelines.cli import main; "
+        f"assert main(['export-rrd', {str(PUSH3 / 'episode_0000.mcap')!r}, '-o', {str(tmp_path / 'e.rrd')!r}]) == 0; "
+        "print(sorted(m for m in ('torch', 'pipelines.sim', 'mujoco', 'trimesh', 'gymnasium', 'pandas') "
+        "if m in sys.modules))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, cwd=REPO_ROOT, check=False)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+    _verify(tmp_path / "e.rrd")
+
+
+def test_meshes_come_from_the_recorded_scene_as_the_mjcf_gives_them() -> None:
+    with open_episode(PUSH3 / "episode_0000.mcap") as ep:
+        ours = recorded_meshes(ep)
+        theirs = extract_meshes(ep.scene).parts
+    assert ours is not None and len(ours) == len(theirs) == 14
+    for a, b in zip(ours, theirs, strict=True):
+        assert a.body == b.body and np.allclose(a.rgba, b.rgba)
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+    with open_episode(LEGACY) as ep:
+        assert recorded_meshes(ep) is None  # recorded before /scene: the export compiles its MJCF
+
+
+def test_an_episode_without_a_recorded_scene_still_exports_its_meshes(tmp_path: Path) -> None:
+    out = tmp_path / "legacy.rrd"
+    proc = _cli("export-rrd", str(LEGACY), "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    _verify(out)
+    assert "/world/bodies/panda0_link7/mesh_0 - data columns: [Mesh3D:" in _contents(out)
+
+
 def test_export_of_a_run_merges_its_episodes(tmp_path: Path) -> None:
     out = tmp_path / "run.rrd"
     proc = _cli("export-rrd", str(POUR), "-o", str(out))
@@ -113,3 +189,22 @@ def test_sink_implements_the_protocol_and_writes_columns(tmp_path: Path) -> None
     assert text.count("rows") < 400 and " with 7 rows" in text
     with pytest.raises(ValueError, match="needs a path"):
         RerunSink(info, scene, mode="save")
+
+
+def test_sink_passes_encoded_frames_through(tmp_path: Path) -> None:
+    info, scene = make_info(size=16, cameras=("front",)), make_scene()
+    out = tmp_path / "encoded.rrd"
+    records = list(make_records(info, scene, 5))
+    with RerunSink(info, scene, mode="save", path=out) as sink:
+        for k, (step, poses, frames) in enumerate(records):
+            f = frames[0]
+            blob = b"\x89PNG fake " + bytes([k])
+            sink.write_step(
+                step, poses, (EncodedFrame(f.camera, "png", blob, f.depth, f.segmentation),)
+            )
+        with pytest.raises(ValueError, match="EncodedFrame and CameraFrame in one episode"):
+            sink.write_step(step, poses, frames)
+    blobs = _columns(out, "/world/cameras/front/rgb", "EncodedImage:blob")
+    assert [bytes(blobs[s.index][0]) for s, _, _ in records] == [
+        b"\x89PNG fake " + bytes([k]) for k in range(5)
+    ]  # type: ignore[index]
