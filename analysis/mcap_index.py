@@ -1,8 +1,9 @@
 """Random access to one MCAP file's messages through its chunk and message indexes.
 
 `McapIndex` reads the summary (metadata, attachments, channels, chunk indexes) at open
-and, on first use, the per-chunk message indexes (a few bytes per message, never the
-message data). A message is then one chunk decompression away (the last few chunks are
+and, when a channel is first read, that channel's message index records in the chunks
+that hold it (16 bytes per message, never the message data; other channels' are not
+read). A message is then one chunk decompression away (the last few chunks are
 cached). A file without a summary (an episode killed mid-write) is *recovered* instead:
 its complete chunks are read once, in memory, and the truncated tail is ignored. What it
 reads is verified by its CRCs (`analysis.mcap_integrity`): a damaged file raises
@@ -39,11 +40,13 @@ from analysis.mcap_integrity import (
     decompress,
     verify_file_crcs,
 )
+from analysis.mcap_summary import ChunkTable, read_summary
 from recorder.errors import CorruptEpisodeError, NotAnEpisodeError
 
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_MESSAGE_INDEX = 0x03, 0x04, 0x05, 0x07
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_MESSAGE_INDEX, _OP_METADATA = 0x03, 0x04, 0x05, 0x07, 0x0C
 _U64 = struct.Struct("<Q")
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log_time, publish_time
+_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, length, channel, byte length of the entries
 _CACHE_CHUNKS = 4
 
 
@@ -86,7 +89,8 @@ class McapIndex:
         self._check_chunks = verify != "none"  # off once the data-section CRC covered them
         self._f = stream
         self.recovered = False
-        self.summary: Summary | None = None
+        self._summary: Summary | None = None
+        self._chunks = ChunkTable()
         self.metadata: dict[str, dict[str, str]] = {}
         self.schemas: dict[int, str] = {}
         self.channels: dict[str, tuple[int, str]] = {}
@@ -96,8 +100,10 @@ class McapIndex:
         self._mem_attachments: dict[str, bytes] = {}
         self._mem_chunks: list[bytes] = []
         self._cache: OrderedDict[int, bytes] = OrderedDict()
-        self._index: dict[str, ChannelIndex] | None = None
+        self._index: dict[str, ChannelIndex] = {}  # built per channel on first use
         self._by_id: dict[int, str] = {}
+        self._section_cache: dict[int, bytes] = {}  # chunk -> its message index records
+        self._size = 0
 
     # ------------------------------------------------------------------ opening
 
@@ -132,6 +138,7 @@ class McapIndex:
             if f.read(len(MAGIC)) != MAGIC:
                 raise NotAnEpisodeError(f"{path}: not an MCAP file (bad magic bytes)")
             index = cls(path, f, verify=verify)
+            index._size = size
             try:
                 f.seek(size - len(MAGIC))
                 if f.read(len(MAGIC)) != MAGIC:
@@ -151,24 +158,43 @@ class McapIndex:
             raise
 
     def _load_summary(self) -> None:
-        self._f.seek(0)
-        reader = SeekingReader(self._f)
-        summary = reader.get_summary()
-        if summary is None:
-            raise CorruptEpisodeError(f"{self.path}: MCAP without a summary section")
-        self.summary = summary
-        self.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        self._attachments = {a.name: (a.offset, a.length) for a in summary.attachment_indexes}
-        self.schemas = {sid: s.name for sid, s in summary.schemas.items()}
-        for ch in summary.channels.values():
+        section = read_summary(self._f, self._size, self.path)
+        self._chunks = section.chunks
+        for mi in section.metadata_indexes:
+            record = self._record(mi.offset, mi.length, _OP_METADATA, f"metadata {mi.name!r}")
+            metadata = Metadata.read(ReadDataStream(io.BytesIO(record)))
+            self.metadata[metadata.name] = dict(metadata.metadata)
+        self._attachments = {a.name: (a.offset, a.length) for a in section.attachment_indexes}
+        self.schemas = {sid: s.name for sid, s in section.schemas.items()}
+        for ch in section.channels.values():
             self._add_channel(ch)
-        stats = summary.statistics
+        stats = section.statistics
         if stats is not None:
             for cid, count in stats.channel_message_counts.items():
-                self.message_counts[summary.channels[cid].topic] = count
+                self.message_counts[section.channels[cid].topic] = count
             self.start_time, self.end_time = stats.message_start_time, stats.message_end_time
-        else:
-            self._build_index()
+        else:  # no counts in the summary: count from the message indexes
+            for topic in self.channels:
+                self.message_counts[topic] = len(self.channel_index(topic).times)
+
+    def _record(self, offset: int, length: int, opcode: int, what: str) -> bytes:
+        """The body of the record at `offset` (`length` bytes with opcode and length)."""
+        if not (0 <= offset and 9 <= length and offset + length <= self._size):
+            raise CorruptEpisodeError(f"{self.path}: the summary's index of {what} is wrong")
+        self._f.seek(offset)
+        raw = self._f.read(length)
+        if len(raw) != length or raw[0] != opcode:
+            raise CorruptEpisodeError(f"{self.path}: the summary's index of {what} is wrong")
+        return raw[9:]
+
+    @property
+    def summary(self) -> Summary | None:
+        """The summary section as `mcap` reads it (None for a recovered file); read on first
+        use, for `rolldeck check` (reading goes through the arrays of `analysis.mcap_summary`)."""
+        if self._summary is None and not self.recovered:
+            self._f.seek(0)
+            self._summary = SeekingReader(self._f).get_summary()
+        return self._summary
 
     def _add_channel(self, ch: Channel) -> None:
         self.channels[ch.topic] = (ch.id, self.schemas.get(ch.schema_id, ""))
@@ -177,7 +203,7 @@ class McapIndex:
 
     def _recover(self) -> None:
         """Rebuilds everything from the records before the first damaged one."""
-        self.recovered, self.summary = True, None
+        self.recovered, self._summary, self._chunks = True, None, ChunkTable()
         self.metadata, self.channels, self._by_id, self.message_counts = {}, {}, {}, {}
         self._f.seek(0)
         entries: dict[int, list[tuple[int, int, int]]] = {}
@@ -218,27 +244,62 @@ class McapIndex:
 
     # ------------------------------------------------------------------ index
 
-    def _build_index(self) -> None:
-        assert self.summary is not None  # only called for indexed files
-        entries: dict[int, list[np.ndarray]] = {}
-        for no, ci in enumerate(self.summary.chunk_indexes):
-            if not ci.message_index_length:
-                raise CorruptEpisodeError(f"{self.path}: chunk {no} has no message index")
-            self._f.seek(ci.chunk_start_offset + ci.chunk_length)
-            buf = self._f.read(ci.message_index_length)
-            pos = 0
-            while pos + 9 <= len(buf):
-                op, length = buf[pos], _U64.unpack_from(buf, pos + 1)[0]
-                if op == _OP_MESSAGE_INDEX:
-                    cid, nbytes = struct.unpack_from("<HI", buf, pos + 9)
-                    pairs = np.frombuffer(buf, "<u8", nbytes // 8, pos + 15).reshape(-1, 2)
-                    rows = np.empty((len(pairs), 3), np.int64)
-                    rows[:, 0], rows[:, 1], rows[:, 2] = pairs[:, 0], no, pairs[:, 1]
-                    entries.setdefault(cid, []).append(rows)
-                pos += 9 + length
-        self._index = self._finish_index(
-            {cid: np.concatenate(parts) for cid, parts in entries.items()}
-        )
+    def _build_channel(self, topic: str) -> ChannelIndex:
+        """Reads one channel's message index records, from the chunks that hold it only."""
+        cid, schema_name = self.channels[topic]
+        table = self._chunks
+        if (table.message_index_lengths == 0).any():
+            no = int(np.argmax(table.message_index_lengths == 0))
+            raise CorruptEpisodeError(f"{self.path}: chunk {no} has no message index")
+        chunk_nos, at = table.of_channel(cid)
+        if not len(chunk_nos):
+            return ChannelIndex(topic, schema_name)
+        sections = self._sections(chunk_nos)
+        at = (at - table.chunk_start_offsets[chunk_nos] - table.chunk_lengths[chunk_nos]).tolist()
+        sizes = [len(sec) for sec in sections]
+        bad = [not 0 <= a <= n - _INDEX_HEAD.size for a, n in zip(at, sizes, strict=True)]
+        if not any(bad):
+            heads = b"".join([sec[a : a + _INDEX_HEAD.size] for sec, a in zip(sections, at, strict=True)])
+            head = np.frombuffer(heads, np.uint8).reshape(-1, _INDEX_HEAD.size)  # (C, 15)
+            length = head[:, 1:9].copy().view("<i8")[:, 0]  # a damaged huge one is negative
+            channel = head[:, 9:11].copy().view("<u2")[:, 0]
+            nbytes = head[:, 11:15].copy().view("<u4")[:, 0].astype(np.int64)
+            bad = (head[:, 0] != _OP_MESSAGE_INDEX) | (channel != cid) | (nbytes % 16 != 0)
+            bad |= (length < 6 + nbytes) | (np.array(at) + 9 + length > np.array(sizes))
+        if np.any(bad):
+            no = int(chunk_nos[int(np.argmax(bad))])
+            raise CorruptEpisodeError(f"{self.path}: damaged message index of {topic} in chunk {no}")
+        first = [a + _INDEX_HEAD.size for a in at]
+        entries = b"".join([sec[a : a + n] for sec, a, n in zip(sections, first, nbytes.tolist(), strict=True)])
+        pairs = np.frombuffer(entries, "<u8").reshape(-1, 2)  # (M, 2) log time, offset in the chunk
+        times, pos = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
+        chunks = np.repeat(chunk_nos, nbytes // 16)
+        if len(times) > 1 and (np.diff(times) < 0).any():
+            order = np.argsort(times, kind="stable")
+            times, chunks, pos = times[order], chunks[order], pos[order]
+        if len(self._index) + 1 >= len(self.channels):
+            self._section_cache.clear()  # every channel is indexed: no more reads
+        return ChannelIndex(topic, schema_name, times, chunks, pos)
+
+    def _sections(self, chunk_nos: np.ndarray) -> list[bytes]:
+        """The message index sections (the records after each chunk) of some chunks, each
+        read once and kept until every channel is indexed.
+
+        Raises:
+            CorruptEpisodeError: A section lies past the end of the file.
+        """
+        table, fd, out = self._chunks, self._f.fileno(), []
+        for no in chunk_nos.tolist():
+            sec = self._section_cache.get(no)
+            if sec is None:  # the table's numbers are >= 0; sums in Python ints cannot wrap
+                start = int(table.chunk_start_offsets[no]) + int(table.chunk_lengths[no])
+                n = int(table.message_index_lengths[no])
+                sec = os.pread(fd, n, start) if start + n <= self._size else b""
+                if len(sec) != n:
+                    raise CorruptEpisodeError(f"{self.path}: message index of chunk {no} is past the end of the file")
+                self._section_cache[no] = sec
+            out.append(sec)
+        return out
 
     def _finish_index(self, entries: dict[int, object]) -> dict[str, ChannelIndex]:
         out = {
@@ -262,11 +323,21 @@ class McapIndex:
         return out
 
     def channel_index(self, topic: str) -> ChannelIndex:
-        """Returns where the messages of `topic` are (empty if the topic is absent)."""
-        if self._index is None:
-            self._build_index()
-        assert self._index is not None
-        return self._index.get(topic) or ChannelIndex(topic, "")
+        """Returns where the messages of `topic` are (empty if the topic is absent).
+
+        The first call for a topic reads its message index (a recovered file's index was
+        built whole when it was read).
+
+        Raises:
+            CorruptEpisodeError: The topic's message index is damaged.
+        """
+        idx = self._index.get(topic)
+        if idx is not None:
+            return idx
+        if self.recovered or topic not in self.channels:
+            return ChannelIndex(topic, "")
+        idx = self._index[topic] = self._build_channel(topic)
+        return idx
 
     # ------------------------------------------------------------------ data
 
@@ -274,6 +345,8 @@ class McapIndex:
         """Returns (log_time, payload) of the k-th message (in time order) of a channel."""
         data = self._chunk(int(idx.chunks[k]))
         pos = int(idx.offsets[k])
+        if pos < 0:
+            raise CorruptEpisodeError(f"{self.path}: message index points outside its chunk")
         try:
             op, length, _, _, log_time, _ = _MSG_HEAD.unpack_from(data, pos)
         except struct.error as err:
@@ -296,11 +369,12 @@ class McapIndex:
         if data is not None:
             self._cache.move_to_end(no)
             return data
-        assert self.summary is not None
-        ci = self.summary.chunk_indexes[no]
-        self._f.seek(ci.chunk_start_offset + 9)
+        start, length = int(self._chunks.chunk_start_offsets[no]), int(self._chunks.chunk_lengths[no])
+        if length < 9 or start + length > self._size:
+            raise CorruptEpisodeError(f"{self.path}: chunk {no} lies past the end of the file")
+        self._f.seek(start + 9)
         try:
-            chunk = Chunk.read(ReadDataStream(io.BytesIO(self._f.read(ci.chunk_length - 9))))
+            chunk = Chunk.read(ReadDataStream(io.BytesIO(self._f.read(length - 9))))
         except DECODE_ERRORS as err:
             raise CorruptEpisodeError(f"{self.path}: unreadable chunk {no} ({err})") from err
         data = decompress(chunk, self.path, validate_crc=self._check_chunks)
@@ -322,6 +396,8 @@ class McapIndex:
         if self.recovered:
             return self._mem_attachments[name]
         offset, length = self._attachments[name]
+        if not (0 <= offset and 13 <= length and offset + length <= self._size):
+            raise CorruptEpisodeError(f"{self.path}: attachment index of {name!r} is wrong")
         self._f.seek(offset)
         raw = self._f.read(length)
         if len(raw) != length or length < 9 + 4 or raw[0] != 0x09:
@@ -335,6 +411,7 @@ class McapIndex:
 
     def close(self) -> None:
         """Closes the file (safe to call twice)."""
+        self._section_cache.clear()
         self._f.close()
         self._cache.clear()
 

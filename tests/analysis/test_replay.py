@@ -229,12 +229,13 @@ def _imports(path: Path) -> set[str]:
 
 def test_replay_parses_no_bytes_and_one_module_reads_mcap() -> None:
     """Replay indexes and looks up; the recorder decodes; only `mcap_index` reads MCAP (with
-    `mcap_integrity`, which checks its CRCs and scans records for `check`)."""
+    `mcap_integrity`, which checks its CRCs and scans records for `check`, and
+    `mcap_summary`, which parses the summary section into arrays)."""
     for module in ("replay.py", "episode.py"):
         assert not {m for m in _imports(ROOT / "analysis" / module) if m.startswith(_WIRE)}
     readers = {p.name for p in (ROOT / "analysis").rglob("*.py")
                if any(m == "mcap" or m.startswith("mcap.") for m in _imports(p))}  # fmt: skip
-    assert readers == {"mcap_index.py", "mcap_integrity.py"}
+    assert readers == {"mcap_index.py", "mcap_integrity.py", "mcap_summary.py"}
 
 
 def test_training_runs_read_through_the_index(tmp_path: Path) -> None:
