@@ -76,8 +76,30 @@ def _bytes(images: np.ndarray, n: int) -> np.ndarray:
     """(n, ...) images as n rows of their raw little-endian bytes: an image buffer column
     is bytes, and handing it uint16/float32 elements would narrow each one to a byte
     (a 64x64 uint16 segmentation arrived as 4,096 bytes of the 8,192 its format says)."""
-    little = np.ascontiguousarray(images, dtype=images.dtype.newbyteorder("<"))  # copies only if needed
+    little = np.ascontiguousarray(
+        images, dtype=images.dtype.newbyteorder("<")
+    )  # copies only if needed
     return little.reshape(n, -1).view(np.uint8)
+
+
+def _byte_rows(rows: np.ndarray | Sequence[bytes]) -> object:
+    """Rows of bytes ((n, k) uint8, or n `bytes`) as one Arrow `list<uint8>` column, the
+    type of Rerun's blobs and image buffers, built without a loop in Python (rerun's own
+    conversion of a list of blobs walks it row by row: ~0.5 s for 4,000 small JPEGs)."""
+    import pyarrow as pa
+
+    if isinstance(rows, np.ndarray):
+        n, k = rows.shape
+        offsets = np.arange(n + 1, dtype=np.int64) * k
+        values = np.ascontiguousarray(rows).reshape(-1)
+    else:
+        offsets = np.zeros(len(rows) + 1, np.int64)
+        np.cumsum(np.fromiter(map(len, rows), np.int64, len(rows)), out=offsets[1:])
+        values = np.frombuffer(b"".join(rows), np.uint8)
+    if offsets[-1] >= 2**31:
+        raise ValueError(f"{offsets[-1]} bytes in one column; flush more often")
+    item = pa.list_(pa.field("item", pa.uint8(), nullable=False))
+    return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), pa.array(values), type=item)
 
 
 class RerunSink(Closing):
@@ -260,9 +282,11 @@ class RerunSink(Closing):
         if len(set(types)) == 1:
             rr.log(entity, rr.EncodedImage.from_fields(media_type=types[0]), static=True,
                    recording=self.rec)  # fmt: skip
-            self._send(entity, index, rr.EncodedImage.columns(blob=blobs))
+            self._send(entity, index, rr.EncodedImage.columns(blob=_byte_rows(blobs)))
         else:
-            self._send(entity, index, rr.EncodedImage.columns(blob=blobs, media_type=types))
+            self._send(
+                entity, index, rr.EncodedImage.columns(blob=_byte_rows(blobs), media_type=types)
+            )
 
     def _send_steps(
         self,
@@ -305,7 +329,9 @@ class RerunSink(Closing):
                     static=True,
                     recording=self.rec,
                 )
-                self._send(f"{base}/rgb", idx, rr.Image.columns(buffer=rgb.reshape(n, -1)))
+                self._send(
+                    f"{base}/rgb", idx, rr.Image.columns(buffer=_byte_rows(rgb.reshape(n, -1)))
+                )
             if all(f.depth is not None for f in column):
                 depth = np.stack([f.depth for f in column]).astype(np.float32)  # (n, H, W)
                 h, w = depth.shape[1:3]
@@ -318,7 +344,9 @@ class RerunSink(Closing):
                     static=True,
                     recording=self.rec,
                 )
-                self._send(f"{base}/depth", idx, rr.DepthImage.columns(buffer=_bytes(depth, n)))
+                self._send(
+                    f"{base}/depth", idx, rr.DepthImage.columns(buffer=_byte_rows(_bytes(depth, n)))
+                )
             if all(f.segmentation is not None for f in column):
                 seg = np.stack([f.segmentation for f in column]).astype(np.uint16)
                 h, w = seg.shape[1:3]
@@ -333,7 +361,7 @@ class RerunSink(Closing):
                 self._send(
                     f"{base}/segmentation",
                     idx,
-                    rr.SegmentationImage.columns(buffer=_bytes(seg, n)),
+                    rr.SegmentationImage.columns(buffer=_byte_rows(_bytes(seg, n))),
                 )
         events = [(s.index, s.sim_time_ns, "; ".join(s.events)) for s in steps if s.events]
         if events:
@@ -383,7 +411,9 @@ class RerunSink(Closing):
                     static=True,
                     recording=self.rec,
                 )
-                self._send(entity, idx, rr.SegmentationImage.columns(buffer=_bytes(data, n)))
+                self._send(
+                    entity, idx, rr.SegmentationImage.columns(buffer=_byte_rows(_bytes(data, n)))
+                )
             elif entity.endswith("/reconstruction"):
                 h, w = data.shape[1:3]
                 model = "RGB" if data.ndim == 4 and data.shape[-1] == 3 else "L"
@@ -397,7 +427,7 @@ class RerunSink(Closing):
                     static=True,
                     recording=self.rec,
                 )
-                self._send(entity, idx, rr.Image.columns(buffer=data.reshape(n, -1)))
+                self._send(entity, idx, rr.Image.columns(buffer=_byte_rows(data.reshape(n, -1))))
             else:
                 width = data.shape[1]
                 cols = rr.Scalars.columns(scalars=data.reshape(-1)).partition([width] * n)
