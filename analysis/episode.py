@@ -7,7 +7,7 @@ bytes become a record in the recorder (`recorder.decode`), never here.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -357,6 +357,21 @@ class Episode:
         idx = self._mcap.channel_index(topic)
         for t, data in self._mcap.iter_messages(idx):
             yield t, self._decode(topic, data)
+
+    def iter_records(self, topics: Sequence[str] | None = None) -> Iterator[tuple[str, int, Any]]:
+        """Yields (topic, log time, record) of every message of `topics` (default: every
+        topic of the episode format in the file), merged in time order, in one pass over
+        the file (each chunk decompressed once; `records` makes a pass per topic). Records
+        are as `records` gives them.
+
+        Raises:
+            UnknownTopicError: A topic given is not a rolldeck topic.
+            CorruptEpisodeError: A message does not decode.
+        """
+        names = [t for t in sorted(self._mcap.channels) if kind_of(t)] if topics is None else list(topics)
+        idxs = [self._mcap.channel_index(t) for t in names]
+        for i, t, data in self._mcap.iter_merged(idxs):
+            yield names[i], t, self._decode(names[i], data)
 
     def slots(self, *, step: int | None = None, time_ns: int | None = None,
               latest: bool = False) -> SlotSet | None:

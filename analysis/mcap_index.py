@@ -20,7 +20,7 @@ import io
 import os
 import struct
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -343,8 +343,10 @@ class McapIndex:
 
     def message(self, idx: ChannelIndex, k: int) -> tuple[int, bytes]:
         """Returns (log_time, payload) of the k-th message (in time order) of a channel."""
-        data = self._chunk(int(idx.chunks[k]))
-        pos = int(idx.offsets[k])
+        return self._message_at(int(idx.chunks[k]), int(idx.offsets[k]))
+
+    def _message_at(self, no: int, pos: int) -> tuple[int, bytes]:
+        data = self._chunk(no)
         if pos < 0:
             raise CorruptEpisodeError(f"{self.path}: message index points outside its chunk")
         try:
@@ -359,8 +361,24 @@ class McapIndex:
 
     def iter_messages(self, idx: ChannelIndex) -> Iterator[tuple[int, bytes]]:
         """Yields (log_time, payload) of every message of a channel in time order."""
-        for k in range(len(idx.times)):
-            yield self.message(idx, k)
+        for no, pos in zip(idx.chunks.tolist(), idx.offsets.tolist(), strict=True):
+            yield self._message_at(no, pos)
+
+    def iter_merged(self, idxs: Sequence[ChannelIndex]) -> Iterator[tuple[int, int, bytes]]:
+        """Yields (i, log_time, payload) of every message of the channels `idxs[i]`, merged
+        in log time order (ties in file order), as `mcap`'s `iter_messages` does: with chunks
+        in time order, each chunk is decompressed once for all the channels.
+        """
+        if not idxs:
+            return
+        times = np.concatenate([idx.times for idx in idxs])
+        chunks = np.concatenate([idx.chunks for idx in idxs])
+        offsets = np.concatenate([idx.offsets for idx in idxs])
+        which = np.repeat(np.arange(len(idxs)), [len(idx.times) for idx in idxs])
+        order = np.lexsort((offsets, chunks, times))  # by time, then file position
+        for i, no, pos in zip(which[order].tolist(), chunks[order].tolist(),
+                              offsets[order].tolist(), strict=True):  # fmt: skip
+            yield (i, *self._message_at(no, pos))
 
     def _chunk(self, no: int) -> bytes:
         if self.recovered:

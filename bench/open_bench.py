@@ -16,8 +16,11 @@ The baselines do what a reader using `mcap` directly would do, no more:
   `verify="chunks"` (summary CRC, then the CRC of each chunk it decompresses).
 - full decode: `make_reader(f, decoder_factories=[mcap_protobuf DecoderFactory()])
   .iter_decoded_messages()` over every message, plus the image decode (JPEG to (H, W, 3)
-  uint8, RawImage to an (H, W) array). Ours: `Episode.records(topic)` for every topic
-  (every message to its typed record: `Step`, `BodyPoses`, images, `Latent`, ...).
+  uint8, RawImage to an (H, W) array). Ours: `Episode.iter_records()` (every message to
+  its typed record: `Step`, `BodyPoses`, images, `Latent`, ..., in time order, one pass);
+  also shown: `records(topic)` topic after topic (a pass per topic, so each chunk is
+  decompressed once per topic) and what analysis calls (steps, poses(i), iter_frames,
+  latents).
 Episodes are synthetic (`tests.fakes.episodes`): 128 px JPEG RGB + uint16 label mask (no
 depth), a 7-d latent per step, joint state and poses; 1 MiB zstd chunks.
 """
@@ -94,6 +97,16 @@ def _raw_all(path: Path) -> int:
 
 
 def _ours_all(path: Path) -> int:
+    """Every message to its record, in time order, in one pass (like raw's iteration)."""
+    n = 0
+    with open_episode(path) as e:
+        for _ in e.iter_records():
+            n += 1
+    return n
+
+
+def _ours_per_topic(path: Path) -> int:
+    """Every message to its record, a pass per topic."""
     n = 0
     with open_episode(path) as e:
         for topic in e.topics():
@@ -175,10 +188,12 @@ def main() -> int:
           f"{n_raw} messages; ours decodes {n_ours}), {max(3, args.repeats // 3)} interleaved repeats")  # fmt: skip
     med = _interleaved({
         "ours": lambda r: _ours_all(ep),
+        "per_topic": lambda r: _ours_per_topic(ep),
         "api": lambda r: _ours_api(ep),
         "raw": lambda r: _raw_all(ep),
     }, max(3, args.repeats // 3))  # fmt: skip
-    _ratio("records() of every topic", med["ours"], med["raw"], 1.2, "s")
+    _ratio("iter_records() (every topic, time order)", med["ours"], med["raw"], 1.2, "s")
+    _ratio("records(topic) for every topic", med["per_topic"], med["raw"], 1.2, "s")
     _ratio("steps + poses(i) + iter_frames + latents", med["api"], med["raw"], 1.2, "s")
     return 0
 

@@ -155,18 +155,19 @@ def main() -> int:
             raw.append(time.perf_counter() - t0)
     print(f"  file {big.stat().st_size / 1e6:.0f} MB")
     _row(
-        "frame(step) warm (index built), median",
+        "frame(step) warm (indexes read), median",
         statistics.median(warm),
         statistics.median(raw),
         "ms",
         "raw mcap seek",
     )
     print(
-        f"  first frame after open (builds message index): {first * 1e3:.2f} ms; "
+        f"  first frame after open (reads the message indexes of the channels it uses): {first * 1e3:.2f} ms; "
         f"open + frame, median: {statistics.median(cold) * 1e3:.2f} ms"
     )
 
-    print("3) replay decode vs raw mcap iteration (the 1,000-step file)")
+    print("3) replay decode vs raw mcap iteration (the 1,000-step file; raw decodes no image here: "
+          "bench/open_bench.py compares against raw + protobuf + image decode)")
 
     def raw_steps() -> None:
         with open(ep, "rb") as f:

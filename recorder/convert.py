@@ -76,18 +76,24 @@ def step_to_proto(step: Step) -> pb.Step:
     )
 
 
+def _floats(values: Sequence[float]) -> np.ndarray:
+    """A repeated double field as a (N,) float64 array (`np.fromiter`: about 4x faster than
+    `np.array` on a protobuf container)."""
+    return np.fromiter(values, np.float64, len(values))
+
+
 def step_from_proto(msg: pb.Step) -> Step:
     """Decodes a `rolldeck.Step` message."""
     chunk = None
     if msg.action_chunk_rows:
-        chunk = np.array(msg.action_chunk, np.float64).reshape(msg.action_chunk_rows, -1)
+        chunk = _floats(msg.action_chunk).reshape(msg.action_chunk_rows, -1)
     return Step(
         index=msg.index,
         sim_time_ns=msg.sim_time_ns,
-        joint_pos=np.array(msg.joint_pos, np.float64),
-        joint_vel=np.array(msg.joint_vel, np.float64),
+        joint_pos=_floats(msg.joint_pos),
+        joint_vel=_floats(msg.joint_vel),
         gripper=msg.gripper,
-        action=np.array(msg.action, np.float64),
+        action=_floats(msg.action),
         action_chunk=chunk,
         reward=msg.reward,
         reward_terms=dict(msg.reward_terms),
@@ -162,10 +168,12 @@ def poses_from_proto(msg: FrameTransforms, num_bodies: int | None = None) -> Bod
     Returns:
         (N, 3) positions and (N, 4) wxyz orientations, float64.
     """
-    tfs = msg.transforms[:num_bodies]
-    pos = np.array([(t.translation.x, t.translation.y, t.translation.z) for t in tfs], np.float64)
-    rot = np.array([(t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z) for t in tfs])
-    return BodyPoses(position=pos.reshape(-1, 3), wxyz=rot.reshape(-1, 4).astype(np.float64))
+    values: list[float] = []
+    for tf in msg.transforms[:num_bodies]:
+        t, r = tf.translation, tf.rotation
+        values += (t.x, t.y, t.z, r.w, r.x, r.y, r.z)
+    rows = np.array(values, np.float64).reshape(-1, 7)  # (N, 7) px py pz qw qx qy qz
+    return BodyPoses(position=rows[:, :3].copy(), wxyz=rows[:, 3:].copy())
 
 
 # ----------------------------------------------------------------------------- perception

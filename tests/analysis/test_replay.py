@@ -253,3 +253,81 @@ def test_training_runs_read_through_the_index(tmp_path: Path) -> None:
     (tmp_path / "cut.mcap").write_bytes(path.read_bytes()[:100])
     with pytest.raises(AnalysisError, match=r"cut.mcap: unreadable training run \(truncated"):
         read_training_run(tmp_path / "cut.mcap")
+
+
+FIXTURE = ROOT / "recordings" / "pour" / "episode_0000.mcap"
+
+
+def test_open_indexes_only_the_channels_a_frame_reads(episode_path: Path) -> None:
+    with open_episode(episode_path) as ep:
+        assert not ep._mcap._index  # opening reads no message index
+        ep.frame("front", step=23)
+        front = {schema.camera_topic("front", s) for s in (schema.RGB, schema.DEPTH, schema.SEGMENTATION)}
+        assert set(ep._mcap._index) == {schema.STEP_TOPIC} | front  # nothing of "top", no /tf
+
+
+def test_the_summary_arrays_are_what_mcap_reads() -> None:
+    from mcap.reader import make_reader  # noqa: PLC0415
+
+    with open(FIXTURE, "rb") as f:
+        want = make_reader(f).get_summary()
+    assert want is not None and len(want.chunk_indexes) > 1
+    with open_episode(FIXTURE) as ep:
+        table = ep._mcap._chunks
+        assert table.chunk_start_offsets.tolist() == [c.chunk_start_offset for c in want.chunk_indexes]
+        assert table.chunk_lengths.tolist() == [c.chunk_length for c in want.chunk_indexes]
+        assert table.message_index_lengths.tolist() == [c.message_index_length for c in want.chunk_indexes]
+        got = {(int(n), int(c), int(o)) for n, c, o in zip(table.map_chunks, table.map_channels, table.map_offsets, strict=True)}
+        assert got == {(n, c, o) for n, ci in enumerate(want.chunk_indexes) for c, o in ci.message_index_offsets.items()}
+        counts = {want.channels[cid].topic: n for cid, n in want.statistics.channel_message_counts.items()}
+        assert {t: i.count for t, i in ep.topics().items()} == {c.topic: counts.get(c.topic, 0) for c in want.channels.values()}
+        with open(FIXTURE, "rb") as f:
+            assert ep.metadata == {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+            for topic in ep.topics():  # each channel's message index, read on its own
+                f.seek(0)
+                raw = [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages(topics=[topic])]
+                assert ep.message_times(topic).tolist() == [t for t, _ in raw]
+                idx = ep._mcap.channel_index(topic)
+                assert [ep._mcap.message(idx, k) for k in range(len(raw))] == raw
+
+
+@pytest.mark.parametrize("which", ["recorded", "many chunks"])
+def test_iter_records_is_every_topic_in_time_order_in_one_pass(
+    which: str, episode_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with open_episode(FIXTURE if which == "recorded" else episode_path) as ep:
+        per_topic = {t: list(ep.records(t)) for t in ep.topics()}
+        ep._mcap._cache.clear()
+        reads: list[int] = []
+        real = mcap_index.decompress
+        monkeypatch.setattr(mcap_index, "decompress", lambda c, p, **kw: reads.append(1) or real(c, p, **kw))
+        merged = list(ep.iter_records())
+        assert len(reads) == len(ep._mcap._chunks) > (4 if which == "many chunks" else 1)  # each once
+    assert [t for _, t, _ in merged] == sorted(t for _, t, _ in merged)
+    assert len(merged) == sum(len(v) for v in per_topic.values())
+    for topic, records in per_topic.items():
+        assert [t for name, t, _ in merged if name == topic] == [t for t, _ in records]
+    steps = [r for name, _, r in merged if name == schema.STEP_TOPIC]
+    np.testing.assert_array_equal(steps[5].joint_pos, per_topic[schema.STEP_TOPIC][5][1].joint_pos)
+
+
+def test_a_damaged_message_index_is_one_clear_error(tmp_path: Path) -> None:
+    """Under verify="chunks" (no data-section CRC at open) message indexes are checked as read."""
+    from mcap.reader import make_reader  # noqa: PLC0415
+
+    with open(FIXTURE, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    step_id = next(c.id for c in summary.channels.values() if c.topic == schema.STEP_TOPIC)
+    at = summary.chunk_indexes[1].message_index_offsets[step_id]
+    for offset, value in ((at, 0x05), (at + 11, 0xFF)):  # opcode; byte length of the entries
+        data = bytearray(FIXTURE.read_bytes())
+        data[offset] = value
+        bad = tmp_path / "x.mcap"
+        bad.write_bytes(bytes(data))
+        with open_episode(bad, verify="chunks") as ep:
+            ep.info  # noqa: B018 (opening reads no message index)
+            with pytest.raises(CorruptEpisodeError, match=r"damaged message index of /rolldeck/step in chunk 1$"):
+                ep.step(0)
+        with pytest.raises(CorruptEpisodeError, match="data section CRC mismatch"):
+            open_episode(bad)
