@@ -30,7 +30,6 @@ import pyarrow.parquet as pq
 
 from analysis.batch import find_runs, worker_context
 from analysis.errors import AnalysisError
-from analysis.metrics.grouping import object_counts
 from analysis.replay import open_episode, open_run
 from analysis.where import filter_table, query
 from recorder import schema
@@ -40,10 +39,13 @@ CATALOG_VERSION = 1
 DEFAULT_COLUMNS = ("run", "file", "status", "task", "seed", "success", "reward", "length")
 PARALLEL_MIN_FILES = 256
 """`read_rows` forks workers (when not told how many) only for at least this many files."""
+_SUFFIXES = (".mcap", ".mcap" + schema.PARTIAL_SUFFIX)
 
 
 def episode_row(path: Path) -> dict[str, Any]:
     """The catalog row of one episode file (summary and metadata only)."""
+    from analysis.metrics.grouping import object_counts  # the metrics import scipy: not for `ls`
+
     st = path.stat()
     row: dict[str, Any] = {
         "run": path.parent.name,
@@ -98,7 +100,7 @@ def _cached(run_dir: Path) -> pa.Table | None:
     if not path.exists():
         return None
     try:
-        table = pq.read_table(path)
+        table = pq.ParquetFile(path).read()  # not `read_table`: it imports pyarrow.dataset and pandas
     except (OSError, pa.ArrowException):
         return None
     meta = table.schema.metadata or {}
@@ -111,12 +113,10 @@ def _cached(run_dir: Path) -> pa.Table | None:
 
 def _listing(run_dir: Path) -> dict[str, os.stat_result]:
     """The run's episode files (finished and `.partial`), name -> stat, in name order."""
-    found = {}
     with os.scandir(run_dir) as it:
-        for e in it:
-            if e.name.endswith((".mcap", ".mcap" + schema.PARTIAL_SUFFIX)) and e.is_file():
-                found[e.name] = e.stat()
-    return dict(sorted(found.items()))
+        names = sorted(e.name for e in it if e.name.endswith(_SUFFIXES) and e.is_file())
+    prefix = f"{run_dir}{os.sep}"
+    return {name: os.stat(prefix + name) for name in names}
 
 
 def read_rows(paths: list[Path], *, workers: int | None = None) -> list[dict[str, Any]]:
@@ -149,6 +149,24 @@ def _with_location(table: pa.Table, run: Path) -> pa.Table:
     return table
 
 
+def _unchanged(
+    old: pa.Table | None, names: pa.Array, stats: list[os.stat_result]
+) -> tuple[pa.Array | None, list[bool]]:
+    """(indices of `old`'s rows still current, in `names` order; per name, whether current).
+
+    A row is current when its file has the size and modification time it was read at.
+    """
+    if old is None:
+        return None, [False] * len(names)
+    idx = pc.index_in(names, value_set=old.column("file"))  # null: not in the catalog
+    size = pa.array([st.st_size for st in stats], pa.int64())
+    mtime = pa.array([st.st_mtime_ns for st in stats], pa.int64())
+    same = pc.fill_null(pc.and_(pc.equal(pc.take(old.column("size_bytes"), idx), size),
+                                pc.equal(pc.take(old.column("mtime_ns"), idx), mtime)), False)  # fmt: skip
+    kept = pc.filter(idx, same).cast(pa.int64())
+    return (kept.combine_chunks() if isinstance(kept, pa.ChunkedArray) else kept), same.to_pylist()
+
+
 def catalog_table(
     run_dir: str | os.PathLike[str], *, cache: bool = True, workers: int | None = None
 ) -> pa.Table:
@@ -174,20 +192,12 @@ def catalog_table(
         open_run(path)  # raises unless the run has a manifest (and no episode yet)
         return pa.table({c: pa.array([], pa.string()) for c in DEFAULT_COLUMNS})
     old = _cached(path) if cache else None
-    keep: list[int] = []
-    new: list[Path] = []
-    if old is not None:
-        index = {name: i for i, name in enumerate(old.column("file").to_pylist())}
-        sizes, mtimes = old.column("size_bytes").to_pylist(), old.column("mtime_ns").to_pylist()
-    else:
-        index, sizes, mtimes = {}, [], []
-    for name, st in files.items():
-        i = index.get(name)
-        if i is not None and sizes[i] == st.st_size and mtimes[i] == st.st_mtime_ns:
-            keep.append(i)
-        else:
-            new.append(path / name)
-    parts = [] if old is None else [old.take(pa.array(keep, pa.int64()))]
+    names = pa.array(list(files), pa.string())
+    keep, fresh = _unchanged(old, names, list(files.values()))
+    new = [path / n for n, ok in zip(files, fresh, strict=True) if not ok]
+    parts = []
+    if old is not None and keep is not None:
+        parts.append(old if keep.equals(pa.array(range(old.num_rows), pa.int64())) else old.take(keep))
     if new:
         rows = read_rows(new, workers=workers)
         keys = list(dict.fromkeys(k for r in rows for k in r))
@@ -196,7 +206,7 @@ def catalog_table(
     if len(parts) > 1:
         table = table.take(pc.sort_indices(table, [("file", "ascending")]))
     table = _with_location(table, path)
-    if cache and (new or (old is not None and len(keep) != old.num_rows)):
+    if cache and (new or old is None or len(keep) != old.num_rows):
         _write(cache_path(path), table)
     return table
 
