@@ -107,6 +107,11 @@ class ViewerApp(Closing):
         self.refresh_table()
         self.controls.connect(self)
         self.server.scene.add_frame("/world_axes", axes_length=0.25, axes_radius=0.006)
+        # viser's default environment map is PMREM-filtered in the browser before the first
+        # frame: ~9 s in software WebGL (SwiftShader). A hemisphere light gives the same look.
+        self.server.scene.configure_environment_map(None)
+        self.server.scene.add_light_hemisphere("/lights/hemisphere", sky_color=(255, 255, 255),
+                                               ground_color=(160, 150, 140), intensity=2.5)
         self.load(first.key)
         if time_s is not None:
             step = self.step_at_time(time_s)

@@ -77,6 +77,7 @@ class EpisodeView:
         self._frames: dict[str, CameraFrame] = {}
         self._lut = overlay.segmentation_lut(ep.info.objects)
         self._body_index = {name: i for i, name in enumerate(ep.body_names)}
+        self._sent_pose: np.ndarray | None = None  # (N, 7) poses last sent, to skip bodies at rest
         scene = server.scene
         self._root = scene.add_frame(root, show_axes=False, position=offset)
         self._nodes: list[viser.SceneNodeHandle] = [self._root]
@@ -197,11 +198,15 @@ class EpisodeView:
         poses = self.ep.poses(step)
         frames = {cam.name: self.ep.frame(cam.name, step=step) for cam in self.ep.info.cameras}
         self._frames = frames
+        pose = np.concatenate([poses.position, poses.wxyz], axis=1)
+        moved = np.ones(len(pose), bool) if self._sent_pose is None else np.any(pose != self._sent_pose, axis=1)
+        self._sent_pose = pose
         with self.server.atomic():
             for name, handle in self._bodies.items():
                 i = self._body_index[name]
-                handle.position = poses.position[i]
-                handle.wxyz = poses.wxyz[i]
+                if moved[i]:  # bodies at rest cost nothing (viser's own check is per body)
+                    handle.position = poses.position[i]
+                    handle.wxyz = poses.wxyz[i]
             for name, frame in frames.items():
                 self._show_panel(name, frame, step)
             if self._slot_table is not None:

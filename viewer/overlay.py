@@ -8,6 +8,7 @@ colour, and slot `k` always gets `SLOT_PALETTE[k]`, in every frame and every epi
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -184,23 +185,50 @@ def slot_overlay(
     if scale is None:
         scale = imaging.upscale_factor(w, 192)
     blended = imaging.tint(rgb, imaging.hard_assignment(slots.masks), alpha=alpha)
-    big = Image.fromarray(imaging.upscale(blended, scale))
-    draw = ImageDraw.Draw(big)
-    font = ImageFont.load_default(size=max(10, 3 * scale))
+    big = np.array(imaging.upscale(blended, scale), copy=True)
+    size = max(10, 3 * scale)
     sy, sx = h * scale / slots.masks.shape[1], w * scale / slots.masks.shape[2]
     labels = [lb for lb in slot_labels(slots, affordances) if lb.text]
     labels.sort(key=lambda lb: -lb.area)  # big regions first, small objects drawn on top
-    sizes = []
-    for label in labels:
-        x0, y0, x1, y1 = draw.textbbox((0, 0), label.text, font=font)
-        sizes.append((x1 - x0, y1 - y0))
+    sprites = [_label_sprite(label.text, size) for label in labels]
     centres = [(lb.x * sx + sx / 2, lb.y * sy + sy / 2) for lb in labels]
-    boxes = place_labels(centres, sizes, (w * scale, h * scale))
-    for label, (bx, by) in zip(labels, boxes, strict=True):
-        draw.text(
-            (bx, by), label.text, font=font, fill=(255, 255, 255), stroke_width=2, stroke_fill=0
-        )
-    return np.asarray(big)
+    boxes = place_labels(centres, [(sp.shape[1], sp.shape[0]) for sp in sprites], (w * scale, h * scale))
+    for sprite, (bx, by) in zip(sprites, boxes, strict=True):
+        _paste(big, sprite, int(round(bx)), int(round(by)))
+    return big
+
+
+@functools.lru_cache(maxsize=8)
+def _font(size: int) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
+    return ImageFont.load_default(size=size)
+
+
+@functools.lru_cache(maxsize=512)
+def _label_sprite(text: str, size: int) -> np.ndarray:
+    """(h, w, 4) uint8 RGBA of a label: white text with a black outline, drawn once per text
+    and size (PIL's text rendering was most of a slot-overlay step)."""
+    font = _font(size)
+    probe = ImageDraw.Draw(Image.new("L", (1, 1)))
+    x0, y0, x1, y1 = probe.textbbox((0, 0), text, font=font, stroke_width=2)
+    img = Image.new("RGBA", (x1 - x0, y1 - y0), (0, 0, 0, 0))
+    ImageDraw.Draw(img).text((-x0, -y0), text, font=font, fill=(255, 255, 255, 255), stroke_width=2,
+                             stroke_fill=(0, 0, 0, 255))
+    sprite = np.asarray(img)
+    sprite.setflags(write=False)
+    return sprite
+
+
+def _paste(image: np.ndarray, sprite: np.ndarray, x: int, y: int) -> None:
+    """Alpha-blends an RGBA sprite into an RGB image at (x, y), clipped to the image."""
+    h, w = image.shape[:2]
+    x0, y0 = max(x, 0), max(y, 0)
+    x1, y1 = min(x + sprite.shape[1], w), min(y + sprite.shape[0], h)
+    if x0 >= x1 or y0 >= y1:
+        return
+    part = sprite[y0 - y:y1 - y, x0 - x:x1 - x]
+    a = part[..., 3:4].astype(np.uint16)
+    region = image[y0:y1, x0:x1]
+    region[:] = ((part[..., :3] * a + region * (255 - a) + 127) // 255).astype(np.uint8)
 
 
 def side_by_side(left: np.ndarray, right: np.ndarray) -> np.ndarray:

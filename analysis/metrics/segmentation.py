@@ -29,7 +29,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from analysis.imaging import UNASSIGNED as UNASSIGNED
 from analysis.imaging import hard_assignment as hard_assignment
@@ -131,6 +130,8 @@ def match_slots(iou: np.ndarray) -> list[tuple[int, int]]:
     """
     if iou.size == 0:
         return []
+    from scipy.optimize import linear_sum_assignment  # ~0.5 s of imports, only when matching
+
     rows, cols = linear_sum_assignment(iou, maximize=True)
     return [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if iou[r, c] > 0]
 
