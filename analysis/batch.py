@@ -13,16 +13,20 @@ from collections.abc import Callable, Sequence
 from concurrent import futures
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from analysis.episode_eval import EvalOptions, evaluate_episode
 from analysis.errors import NotARunError, PathNotFoundError
 from analysis.ray_tasks import RayUnavailableError as RayUnavailableError
 from analysis.ray_tasks import ray_map
 from analysis.replay import open_run
 from recorder.run import MANIFEST_NAME
 
+if TYPE_CHECKING:  # the metrics (scipy) load with the first evaluation, not for `find_runs`
+    from analysis.episode_eval import EvalOptions
+
 TRAINING_SUFFIX = ".train.mcap"
+MIN_EPISODES_PER_WORKER = 32
+"""`useful_workers`: fewer episodes per worker than this are evaluated in fewer processes."""
 ProgressFn = Callable[[int, int], None]
 """Called as `progress(done, total)` after every finished episode."""
 
@@ -55,6 +59,30 @@ def is_run_dir(path: Path) -> bool:
     )
 
 
+def _walk_runs(root: Path) -> list[Path]:
+    """Every run folder at or below `root` (a folder), found in one listing per folder.
+
+    Directory entries tell files from folders without a `stat` each, so a folder of runs
+    with 100,000 episode files costs one listing per run, not a `stat` per file.
+    """
+    found, stack = [], [root]
+    while stack:
+        folder = stack.pop()
+        run = False
+        try:
+            with os.scandir(folder) as it:
+                for e in it:
+                    if e.is_dir(follow_symlinks=False):  # as rglob: no symlink loops
+                        stack.append(Path(e.path))
+                    elif not run and (e.name == MANIFEST_NAME or e.name.endswith((".mcap", ".mcap.partial"))):
+                        run = True
+        except OSError:
+            continue
+        if run:
+            found.append(folder)
+    return sorted(found)
+
+
 def find_runs(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
     """Expands each path to the run folders it is or contains (recursively), sorted.
 
@@ -71,7 +99,7 @@ def find_runs(paths: Sequence[str | os.PathLike[str]]) -> list[Path]:
         if is_run_dir(p):
             found.append(p)
             continue
-        nested = sorted(d for d in p.rglob("*") if d.is_dir() and is_run_dir(d))
+        nested = _walk_runs(p)
         if not nested:
             raise NotARunError(f"{p}: no episodes (no *.mcap files and no {MANIFEST_NAME})")
         found.extend(nested)
@@ -83,9 +111,21 @@ def _is_training_run(path: Path) -> bool:
     return path.name.endswith(TRAINING_SUFFIX)
 
 
+def useful_workers(workers: int, episodes: int) -> int:
+    """How many of `workers` processes pay for `episodes` episodes.
+
+    At most one per CPU (more only share them), and only with at least
+    `MIN_EPISODES_PER_WORKER` episodes each: a worker pool costs ~0.1-0.3 s to start and
+    to ship results back, a plain episode ~14 ms to evaluate (`bench/report_bench.py`).
+    """
+    return max(1, min(workers, os.cpu_count() or 1, episodes // MIN_EPISODES_PER_WORKER))
+
+
 def _evaluate_serial(
     paths: list[str], options: EvalOptions, progress: ProgressFn | None
 ) -> list[dict[str, Any]]:
+    from analysis.episode_eval import evaluate_episode
+
     out = []
     for i, p in enumerate(paths):
         out.append(evaluate_episode(p, options))
@@ -104,6 +144,8 @@ def worker_context() -> multiprocessing.context.BaseContext:
 def _evaluate_processes(
     paths: list[str], options: EvalOptions, workers: int, progress: ProgressFn | None
 ) -> list[dict[str, Any]]:
+    from analysis.episode_eval import evaluate_episode
+
     results: list[dict[str, Any] | None] = [None] * len(paths)
     with futures.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context()) as pool:
         pending = {pool.submit(evaluate_episode, p, options): i for i, p in enumerate(paths)}
@@ -117,6 +159,8 @@ def _evaluate_processes(
 def _evaluate_ray(
     paths: list[str], options: EvalOptions, address: str, progress: ProgressFn | None
 ) -> list[dict[str, Any]]:
+    from analysis.episode_eval import evaluate_episode
+
     results: list[dict[str, Any] | None] = [None] * len(paths)
     done = 0
 
@@ -143,7 +187,8 @@ def evaluate_paths(
     Args:
         paths: Finished episode files.
         options: What to compute.
-        workers: 1 runs in this process; more use that many spawned processes.
+        workers: At most this many worker processes (forked where possible), fewer where
+            they would not pay (`useful_workers`); 1 runs in this process.
         ray_address: Run on Ray instead ("auto", "ray://host:10001", "local", ...).
         progress: Called after every episode.
 
@@ -153,13 +198,16 @@ def evaluate_paths(
     """
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
+    from analysis.episode_eval import EvalOptions
+
     opts = options or EvalOptions()
     items = [str(p) for p in paths]
     if ray_address is not None:
         return _evaluate_ray(items, opts, ray_address, progress)
-    if workers == 1 or len(items) <= 1:
+    n = useful_workers(workers, len(items))
+    if n == 1:
         return _evaluate_serial(items, opts, progress)
-    return _evaluate_processes(items, opts, min(workers, len(items)), progress)
+    return _evaluate_processes(items, opts, n, progress)
 
 
 def evaluate_runs(

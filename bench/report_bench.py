@@ -1,7 +1,14 @@
-"""Report benchmark: per-episode evaluation with 1 worker vs N worker processes.
+"""Report benchmark: the report process's fixed cost, and 1 worker vs N worker processes.
 
-Run: `.venv/bin/python bench/report_bench.py [--episodes 100] [--workers 2] [--repeats 3]`.
+Run: `.venv/bin/python bench/report_bench.py [--episodes 100] [--workers 2] [--repeats 3]
+[--sizes 8,16,32,64] [--no-fixed-cost]`.
 
+Fixed cost: `rolldeck report recordings/pour` (2 episodes) as a whole process beside
+`python -c pass` and `rolldeck --help`, interleaved, and the same report in this process
+once its imports are loaded (the work alone); then `-X importtime` of the report process,
+its total and its heaviest packages.
+
+Workers:
 Makes (once, cached in --data) short pour episodes with `rolldeck record` (48 px, top
 camera, 3 s), then rewrites each with synthetic perception outputs (slot masks from the
 true segmentation plus noise, affordances, a VAE latent; `tests.fakes.perception`)
@@ -14,6 +21,7 @@ included, and prints the medians and their ratio. `--no-perception` times plain 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import subprocess
@@ -23,7 +31,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from analysis.batch import evaluate_runs  # noqa: E402
+from analysis import batch  # noqa: E402
+from analysis.batch import evaluate_paths, evaluate_runs  # noqa: E402
 from analysis.episode_eval import EvalOptions  # noqa: E402
 from tests.fakes.perception import copy_with_perception  # noqa: E402
 
@@ -62,6 +71,84 @@ def _time(run: Path, workers: int, options: EvalOptions) -> float:
     return dt
 
 
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "pipelines.cli", *args]
+
+
+def _timed(cmd: list[str]) -> float:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "RERUN_ANALYTICS": "off"}
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def fixed_cost(out: Path, repeats: int) -> None:
+    """Prints the report process's fixed cost (see the module docstring)."""
+    from analysis.report import BatchOptions, ReportOptions, run_report
+
+    fixture = REPO / "recordings" / "pour"
+    report = _cli("report", str(fixture), "-o", str(out / "process"), "--no-progress")
+    cases = {"python -c pass": [sys.executable, "-c", "pass"], "rolldeck --help": _cli("--help"),
+             "rolldeck report (process)": report}  # fmt: skip
+    options = ReportOptions((fixture,), out / "inproc", BatchOptions(progress=False))
+    times: dict[str, list[float]] = {k: [] for k in [*cases, "run_report in process (imports loaded)"]}
+    with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
+        run_report(options)  # warm: imports, page cache
+    for _ in range(repeats):
+        for name, cmd in cases.items():
+            times[name].append(_timed(cmd))
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
+            t0 = time.perf_counter()
+            run_report(options)
+            times["run_report in process (imports loaded)"].append(time.perf_counter() - t0)
+    m = {k: statistics.median(v) for k, v in times.items()}
+    print(f"fixed cost: report of {fixture.relative_to(REPO)} (2 episodes), medians of {repeats}, interleaved")
+    for k, v in times.items():
+        print(f"  {k:<40} median {m[k]:6.3f} s  runs {[round(x, 2) for x in v]}")
+    fixed = m["rolldeck report (process)"] - m["run_report in process (imports loaded)"]
+    print(f"  fixed cost (process - work in process): {fixed:.3f} s (target < 1.5 s: {'met' if fixed < 1.5 else 'NOT met'})")
+    env = {**os.environ, "PYTHONPATH": str(REPO), "RERUN_ANALYTICS": "off"}
+    res = subprocess.run([sys.executable, "-X", "importtime", *report[1:]], cwd=REPO, env=env,
+                         capture_output=True, text=True, check=True)  # fmt: skip
+    total, by_root = 0, {}
+    for line in res.stderr.splitlines():
+        if not line.startswith("import time:") or "cumulative" in line:
+            continue
+        head, cum, name = line.split("|")
+        own = head.split(":")[1]
+        if not name.startswith("  "):  # a top-level import: its cumulative time counts once
+            total += int(cum)
+        root = name.strip().split(".")[0]
+        by_root[root] = by_root.get(root, 0) + int(own)  # each module's own time, by package
+    heavy = sorted(((v, k) for k, v in by_root.items()), reverse=True)[:8]
+    print(f"  -X importtime: {total / 1e6:.3f} s of imports; own time by package: "
+          + ", ".join(f"{k} {v / 1e6:.3f} s" for v, k in heavy))  # fmt: skip
+
+
+def sweep(run: Path, sizes: list[int], workers: int, repeats: int) -> None:
+    """Serial vs `workers` forced processes on the first N episodes, for each N in `sizes`."""
+    paths = sorted(run.glob("*.mcap"))
+    options = EvalOptions()
+    print(f"workers pay? first N episodes of {run.name}, 1 vs {workers} processes (forced), medians of {repeats}")
+    min_per = batch.MIN_EPISODES_PER_WORKER
+    for n in sizes:
+        serial, par = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            evaluate_paths(paths[:n], options, workers=1)
+            serial.append(time.perf_counter() - t0)
+            batch.MIN_EPISODES_PER_WORKER = 1
+            try:
+                t0 = time.perf_counter()
+                evaluate_paths(paths[:n], options, workers=workers)
+                par.append(time.perf_counter() - t0)
+            finally:
+                batch.MIN_EPISODES_PER_WORKER = min_per
+        s, p = statistics.median(serial), statistics.median(par)
+        print(f"  N={n:<4} 1: {s:6.2f} s  {workers}: {p:6.2f} s  speed-up {s / p:.2f}x  "
+              f"(useful_workers({workers}, {n}) = {batch.useful_workers(workers, n)})")  # fmt: skip
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
@@ -69,8 +156,17 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--data", type=Path, default=Path("/tmp/rolldeck_bench/report"))
     parser.add_argument("--no-perception", action="store_true")
+    parser.add_argument("--sizes", default="", help="comma-separated N: serial vs forced workers on N episodes")
+    parser.add_argument("--no-fixed-cost", action="store_true")
+    parser.add_argument("--no-full", action="store_true", help="skip the full 1 vs N run")
     args = parser.parse_args()
+    if not args.no_fixed_cost:
+        fixed_cost(args.data / "fixed_cost_out", args.repeats)
     run = prepare(args.data, args.episodes, args.workers, not args.no_perception)
+    if args.sizes:
+        sweep(run, [int(x) for x in args.sizes.split(",")], args.workers, args.repeats)
+    if args.no_full:
+        return 0
     n = len(list(run.glob("*.mcap")))
     options = EvalOptions()
     serial, parallel = [], []

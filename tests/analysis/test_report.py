@@ -11,6 +11,7 @@ import pytest
 from perception_helpers import RECORDINGS, copy_plain_run, make_perception_run
 from rolldeck_test_helpers import run_cli
 
+from analysis import batch
 from analysis.batch import evaluate_paths, evaluate_runs
 from analysis.episode_eval import EvalOptions, evaluate_episode
 from pipelines.cli import main
@@ -56,11 +57,24 @@ def test_numbers_come_from_the_recordings(tmp_path: Path) -> None:
     assert r["episode"]["length"] == 121 and r["episode"]["success"] is True
 
 
-def test_two_workers_give_the_same_results_as_one(perception_run: Path) -> None:
+def test_two_workers_give_the_same_results_as_one(perception_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     paths = sorted(perception_run.glob("*.mcap"))
     one = evaluate_paths(paths, EvalOptions())
+    monkeypatch.setattr(batch, "MIN_EPISODES_PER_WORKER", 1)  # 3 episodes: workers even so
+    monkeypatch.setattr(batch.os, "cpu_count", lambda: 2)
     two = evaluate_paths(paths, EvalOptions(), workers=2)
     assert json.dumps(one, default=str) == json.dumps(two, default=str)
+
+
+def test_workers_only_when_they_pay(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(batch.os, "cpu_count", lambda: 2)
+    per = batch.MIN_EPISODES_PER_WORKER
+    assert batch.useful_workers(2, 2 * per - 1) == 1 and batch.useful_workers(2, 2 * per) == 2
+    assert batch.useful_workers(8, 100 * per) == 2, "never more workers than CPUs"
+    paths = sorted((RECORDINGS / "push_policy").glob("*.mcap"))  # 12 episodes: no pool
+    monkeypatch.setattr(batch.futures, "ProcessPoolExecutor", lambda **kw: pytest.fail("forked"))
+    results = evaluate_paths(paths, EvalOptions(perception=False), workers=2)
+    assert [r["status"] for r in results] == ["ok"] * 12
 
 
 def test_ray_runs_the_same_work(perception_run: Path) -> None:
