@@ -312,7 +312,12 @@ class RerunSink(Closing):
                 idx,
                 rr.Transform3D.columns(translation=positions[:, b], quaternion=quats[:, b]),
             )
-        for c, cam in enumerate(self.info.cameras):
+        framed = [i for i, f in enumerate(frames) if f]  # steps without frames: `frame_every`
+        if len(framed) < n:
+            idx = self._index(np.array([steps[i].index for i in framed], np.int64),
+                              np.array([steps[i].sim_time_ns for i in framed], np.int64))
+            frames, n = [frames[i] for i in framed], len(framed)
+        for c, cam in enumerate(self.info.cameras if n else ()):
             base = f"world/cameras/{cam.name}"
             fmt = rr.components.ImageFormat
             column = [f[c] for f in frames]

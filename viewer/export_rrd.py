@@ -90,10 +90,11 @@ def log_episode(ep: Episode, **sink_options: Any) -> int:
 
     cams = [c.name for c in ep.info.cameras]
     topics = ep.topics()
+    framed = ep.frame_steps()  # every step, unless recorded with `frame_every`
     for cam in cams:
         info = topics.get(schema.camera_topic(cam, schema.RGB))
         frames = 0 if info is None else info.count
-        if frames != ep.num_steps:
+        if frames != len(framed):
             raise ExportError(f"{ep.path}: camera {cam!r} has {frames} frames for {ep.num_steps} steps "
                               "(an unfinished or inconsistent recording); nothing exported")  # fmt: skip
     parts = recorded_meshes(ep)
@@ -102,8 +103,10 @@ def log_episode(ep: Episode, **sink_options: Any) -> int:
     n = 0
     with RerunSink(ep.info, ep.scene, meshes=parts, flush_every=250, **sink_options) as sink:
         frame_iters = [_encoded_frames(ep, c) for c in cams]
+        has_frames = np.zeros(ep.num_steps, bool)
+        has_frames[framed] = True
         for i, step in enumerate(ep.steps()):
-            frames = tuple(next(it) for it in frame_iters)
+            frames = tuple(next(it) for it in frame_iters) if has_frames[i] else ()
             sink.write_step(step, ep.poses(i), frames)
             n += 1
         for t, slots in ep.iter_slots():
@@ -136,8 +139,8 @@ def _encoded_frames(ep: Episode, camera: str) -> Iterator[Any]:
     times = ep.message_times(schema.camera_topic(camera, schema.RGB))
     depths = _aligned(ep, schema.camera_topic(camera, schema.DEPTH), times)
     segs = _aligned(ep, schema.camera_topic(camera, schema.SEGMENTATION), times)
-    for k, (depth, seg) in enumerate(zip(depths, segs, strict=True)):
-        fmt, data = ep.encoded_rgb(camera, step=k)
+    for k, (depth, seg) in zip(ep.frame_steps(), zip(depths, segs, strict=True), strict=True):
+        fmt, data = ep.encoded_rgb(camera, step=int(k))
         yield EncodedFrame(camera, fmt, data, depth, seg)
 
 

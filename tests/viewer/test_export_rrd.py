@@ -112,6 +112,23 @@ def test_rgb_goes_as_the_recorded_jpeg_bytes(tmp_path: Path) -> None:
             assert np.array_equal(np.frombuffer(bytes(depth[140][0]), "<f4"), frame.depth.ravel())  # type: ignore[index]
 
 
+def test_an_episode_recorded_with_frame_every_exports_its_frames_on_their_steps(tmp_path: Path) -> None:
+    run = tmp_path / "sparse"
+    proc = _cli("record", "--task", "push", "--objects", "1", "--resolution", "32", "--camera", "top",
+                "--seconds", "1.2", "--frame-every", "5", "--out", str(run))
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "sparse.rrd"
+    proc = _cli("export-rrd", str(run / "episode_0000.mcap"), "-o", str(out))
+    assert proc.returncode == 0, proc.stderr
+    _verify(out)
+    with open_episode(run / "episode_0000.mcap") as ep:
+        blobs = _columns(out, "/world/cameras/top/rgb", "EncodedImage:blob")
+        assert sorted(blobs) == [0, 5, 10, 12]
+        assert bytes(blobs[10][0]) == ep.encoded_rgb("top", step=10)[1]  # type: ignore[index]
+        assert sorted(_columns(out, "/world/cameras/top/segmentation", "SegmentationImage:buffer")) == [0, 5, 10, 12]
+        assert len(_columns(out, "/reward", "Scalars:scalars")) == ep.num_steps == 13
+
+
 def test_an_export_loads_neither_torch_nor_the_sim_nor_mujoco(tmp_path: Path) -> None:
     code = (
         "import sys; from pipelines.cli import main; "
