@@ -180,7 +180,8 @@ class ViewerApp(Closing):
         rows = self.catalog.view(
             filter_text=c.filter_text.value, sort_key=c.sort.value, descending=c.descending.value
         )
-        c.table.content = markdown_table(rows)
+        error = self.catalog.filter_error
+        c.table.content = f"**filter:** {error}" if error else markdown_table(rows)
         keys = [e.key for e in rows if e.loadable]
         if self.a_key is not None and self.a_key not in keys:
             keys = [self.a_key, *keys]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,7 @@ from typing import Any
 from analysis.batch import find_runs
 from analysis.errors import AnalysisError
 from analysis.replay import Episode, open_episode, open_run
+from analysis.where import FilterSyntaxError, select
 from recorder.errors import RecorderError
 from viewer.errors import EpisodeSelectionError
 
@@ -134,6 +136,8 @@ class Catalog:
             for p in [*run.episode_paths, *run.incomplete_paths]:
                 entries.append(_entry(p, label))
         self.entries: tuple[EpisodeEntry, ...] = tuple(entries)
+        self.filter_error = ""
+        """Why the last `view`'s SQL filter selected nothing ("" if it parsed)."""
 
     def get(self, key: str) -> EpisodeEntry:
         """Returns the entry with this key."""
@@ -195,9 +199,25 @@ class Catalog:
     def view(
         self, *, filter_text: str = "", sort_key: str = "episode", descending: bool = False
     ) -> list[EpisodeEntry]:
-        """Entries matching every word of `filter_text`, sorted by one of `SORT_KEYS`."""
-        words = filter_text.lower().split()
-        rows = [e for e in self.entries if all(w in e.row() for w in words)]
+        """Entries matching `filter_text`, sorted by one of `SORT_KEYS`.
+
+        The filter is a SQL condition when it holds a comparison or a SQL keyword (`reward <
+        50 and success`, `task = 'push'`, `policy like 'bc:%'`), run by `analysis.where` (the
+        same DuckDB `WHERE` as `ls --where`, with file and network access disabled: the text
+        comes from a browser); otherwise every word must occur in the row's text. A condition
+        that does not parse selects nothing, and `filter_error` says why.
+        """
+        self.filter_error = ""
+        if _is_sql(filter_text):
+            table = [{**{f: getattr(e, f) for f in _SQL_COLUMNS}, "run": e.key.split("/")[0], "file": e.path.name,
+                      "__entry": i} for i, e in enumerate(self.entries)]  # fmt: skip
+            try:
+                rows = [self.entries[r["__entry"]] for r in select(table, filter_text)]
+            except FilterSyntaxError as err:
+                self.filter_error, rows = str(err), []
+        else:
+            words = filter_text.lower().split()
+            rows = [e for e in self.entries if all(w in e.row() for w in words)]
         if sort_key not in SORT_KEYS:
             raise ValueError(f"sort key must be one of {SORT_KEYS}, got {sort_key!r}")
 
@@ -215,6 +235,18 @@ class Catalog:
 
         ordered = sorted(rows, key=key, reverse=descending)
         return ordered
+
+
+_SQL_COLUMNS = ("key", "status", "task", "seed", "policy", "encoder", "success", "reward", "length",
+                "object_fg_ari", "error")
+"""The columns a SQL filter sees (plus `run` and `file`, as in the episode catalog)."""
+
+_SQL_HINT = re.compile(r"[=<>]|\b(and|or|not|like|ilike|is|between|in)\b", re.IGNORECASE)
+
+
+def _is_sql(text: str) -> bool:
+    """True when a filter reads as a SQL condition rather than words to look for."""
+    return bool(_SQL_HINT.search(text))
 
 
 def _fmt(value: object) -> str:

@@ -44,6 +44,22 @@ def test_filter_sort_and_select(damaged_run: Path) -> None:
         cat.select("nope")
 
 
+def test_a_filter_with_a_comparison_is_sql_and_reaches_nothing_outside(damaged_run: Path, tmp_path: Path) -> None:
+    cat = Catalog([POUR, damaged_run])
+    rewards = {e.key: e.reward for e in cat.entries}
+    best = max(r for r in rewards.values() if r is not None)
+    assert [e.key for e in cat.view(filter_text=f"reward >= {best}")] == [k for k, r in rewards.items() if r == best]
+    assert {e.key for e in cat.view(filter_text="status = 'damaged' and error <> ''")} == {"push_damaged/episode_0001"}
+    assert [e.seed for e in cat.view(filter_text="run = 'pour' and seed > 0")] == [1]
+    assert cat.filter_error == ""
+    secret = tmp_path / "secret.csv"
+    secret.write_text("a\n1\n")
+    for bad in (f"key in (select * from read_csv('{secret}'))", "rewrd > 1", "reward > 1; drop table episodes"):
+        assert cat.view(filter_text=bad) == []
+        assert cat.filter_error.startswith("--where") and "\n" not in cat.filter_error
+    assert len(cat.view(filter_text="pour")) == 2 and cat.filter_error == ""  # plain words again
+
+
 def test_only_given_episode_files_are_allowed(damaged_run: Path) -> None:
     cat = Catalog([POUR])
     assert cat.allows(POUR / "episode_0000.mcap")
