@@ -1,10 +1,11 @@
 """Random access to one MCAP file's messages through its chunk and message indexes.
 
-`McapIndex` reads the summary (metadata, attachments, channels, chunk indexes) at open
-and, when a channel is first read, that channel's message index records in the chunks
-that hold it (16 bytes per message, never the message data; other channels' are not
-read). A message is then one chunk decompression away (the last few chunks are
-cached). A file without a summary (an episode killed mid-write) is *recovered* instead:
+`McapIndex` reads the summary (metadata, attachments, channels, chunk indexes; parsed
+into arrays by `analysis.mcap_summary`) at open and, when a channel is first read, its
+message index from the chunks that hold it: one read of the message index section after
+each such chunk (a few bytes per message, never message data), kept for the next
+channel until every channel is indexed. A message is then one chunk decompression away
+(the last few chunks are cached). A file without a summary (an episode killed mid-write) is *recovered* instead:
 its complete chunks are read once, in memory, and the truncated tail is ignored. What it
 reads is verified by its CRCs (`analysis.mcap_integrity`): a damaged file raises
 `CorruptEpisodeError` instead of giving numbers.
@@ -40,13 +41,12 @@ from analysis.mcap_integrity import (
     decompress,
     verify_file_crcs,
 )
-from analysis.mcap_summary import ChunkTable, read_summary
+from analysis.mcap_summary import ChunkTable, message_index_entries, read_summary
 from recorder.errors import CorruptEpisodeError, NotAnEpisodeError
 
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_MESSAGE_INDEX, _OP_METADATA = 0x03, 0x04, 0x05, 0x07, 0x0C
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_METADATA = 0x03, 0x04, 0x05, 0x0C
 _U64 = struct.Struct("<Q")
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log_time, publish_time
-_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, length, channel, byte length of the entries
 _CACHE_CHUNKS = 4
 
 
@@ -256,27 +256,7 @@ class McapIndex:
             return ChannelIndex(topic, schema_name)
         sections = self._sections(chunk_nos)
         at = (at - table.chunk_start_offsets[chunk_nos] - table.chunk_lengths[chunk_nos]).tolist()
-        sizes = [len(sec) for sec in sections]
-        bad = [not 0 <= a <= n - _INDEX_HEAD.size for a, n in zip(at, sizes, strict=True)]
-        if not any(bad):
-            heads = b"".join([sec[a : a + _INDEX_HEAD.size] for sec, a in zip(sections, at, strict=True)])
-            head = np.frombuffer(heads, np.uint8).reshape(-1, _INDEX_HEAD.size)  # (C, 15)
-            length = head[:, 1:9].copy().view("<i8")[:, 0]  # a damaged huge one is negative
-            channel = head[:, 9:11].copy().view("<u2")[:, 0]
-            nbytes = head[:, 11:15].copy().view("<u4")[:, 0].astype(np.int64)
-            bad = (head[:, 0] != _OP_MESSAGE_INDEX) | (channel != cid) | (nbytes % 16 != 0)
-            bad |= (length < 6 + nbytes) | (np.array(at) + 9 + length > np.array(sizes))
-        if np.any(bad):
-            no = int(chunk_nos[int(np.argmax(bad))])
-            raise CorruptEpisodeError(f"{self.path}: damaged message index of {topic} in chunk {no}")
-        first = [a + _INDEX_HEAD.size for a in at]
-        entries = b"".join([sec[a : a + n] for sec, a, n in zip(sections, first, nbytes.tolist(), strict=True)])
-        pairs = np.frombuffer(entries, "<u8").reshape(-1, 2)  # (M, 2) log time, offset in the chunk
-        times, pos = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
-        chunks = np.repeat(chunk_nos, nbytes // 16)
-        if len(times) > 1 and (np.diff(times) < 0).any():
-            order = np.argsort(times, kind="stable")
-            times, chunks, pos = times[order], chunks[order], pos[order]
+        times, chunks, pos = message_index_entries(sections, at, chunk_nos, cid, f"{self.path}: {topic}")
         if len(self._index) + 1 >= len(self.channels):
             self._section_cache.clear()  # every channel is indexed: no more reads
         return ChannelIndex(topic, schema_name, times, chunks, pos)

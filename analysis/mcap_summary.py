@@ -5,6 +5,8 @@ schema, channel, statistics, attachment index and metadata index records with th
 record classes, and its many chunk indexes (one per chunk, most of the summary) with
 numpy, all at once, into a `ChunkTable`. `mcap`'s own `get_summary` builds one Python
 object per chunk index, which is most of the cost of opening a long episode.
+`message_index_entries` parses one channel's message index records (read by
+`analysis.mcap_index` from the chunks the table says hold the channel) into arrays.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ _RECORDS = {
 }  # fmt: skip
 _FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary_start, summary_offset_start, crc
 _HEAD = struct.Struct("<BQ")  # opcode, length
+_INDEX_HEAD = struct.Struct("<BQHI")  # a message index: opcode, length, channel, entry bytes
+_OP_MESSAGE_INDEX = 0x07
 _MAP_AT = 32  # a chunk index body: 4 u64 (start, end, chunk offset, chunk length), then the map
 
 
@@ -172,3 +176,45 @@ def _get(buf: np.ndarray, offset: np.ndarray, dtype: str) -> np.ndarray:
     n = np.dtype(dtype).itemsize
     raw = buf[offset[:, None] + np.arange(n)]  # (N, n) bytes, a copy
     return raw.view(dtype)[:, 0].astype(np.int64)
+
+
+def message_index_entries(
+    sections: list[bytes], at: list[int], chunk_nos: np.ndarray, channel_id: int, what: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One channel's messages from its message index records, sorted by log time (stable).
+
+    Args:
+        sections: The message index section (the records after the chunk) of each chunk
+            holding the channel.
+        at: Where the channel's record starts in each section.
+        chunk_nos: (C,) the chunks' numbers.
+        channel_id: The channel.
+        what: Names the file and topic in errors.
+
+    Returns:
+        (M,) int64 log times, chunk numbers and offsets of the messages in their chunks.
+
+    Raises:
+        CorruptEpisodeError: A record is not this channel's message index, or is cut short.
+    """
+    sizes = [len(sec) for sec in sections]
+    bad = [not 0 <= a <= n - _INDEX_HEAD.size for a, n in zip(at, sizes, strict=True)]
+    if not any(bad):
+        heads = b"".join([sec[a : a + _INDEX_HEAD.size] for sec, a in zip(sections, at, strict=True)])
+        head = np.frombuffer(heads, np.uint8).reshape(-1, _INDEX_HEAD.size)  # (C, 15)
+        length = head[:, 1:9].copy().view("<i8")[:, 0]  # a damaged huge one is negative
+        channel = head[:, 9:11].copy().view("<u2")[:, 0]
+        nbytes = head[:, 11:15].copy().view("<u4")[:, 0].astype(np.int64)
+        bad = (head[:, 0] != _OP_MESSAGE_INDEX) | (channel != channel_id) | (nbytes % 16 != 0)
+        bad |= (length < 6 + nbytes) | (np.array(at) + 9 + length > np.array(sizes))
+    if np.any(bad):
+        raise CorruptEpisodeError(f"{what}: damaged message index in chunk {int(chunk_nos[int(np.argmax(bad))])}")
+    first = [a + _INDEX_HEAD.size for a in at]
+    entries = b"".join([sec[a : a + n] for sec, a, n in zip(sections, first, nbytes.tolist(), strict=True)])
+    pairs = np.frombuffer(entries, "<u8").reshape(-1, 2)  # (M, 2) log time, offset in the chunk
+    times, pos = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
+    chunks = np.repeat(chunk_nos, nbytes // 16)
+    if len(times) > 1 and (np.diff(times) < 0).any():
+        order = np.argsort(times, kind="stable")
+        times, chunks, pos = times[order], chunks[order], pos[order]
+    return times, chunks, pos

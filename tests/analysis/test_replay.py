@@ -327,7 +327,7 @@ def test_a_damaged_message_index_is_one_clear_error(tmp_path: Path) -> None:
         bad.write_bytes(bytes(data))
         with open_episode(bad, verify="chunks") as ep:
             ep.info  # noqa: B018 (opening reads no message index)
-            with pytest.raises(CorruptEpisodeError, match=r"damaged message index of /rolldeck/step in chunk 1$"):
+            with pytest.raises(CorruptEpisodeError, match=r"x.mcap: /rolldeck/step: damaged message index in chunk 1$"):
                 ep.step(0)
         with pytest.raises(CorruptEpisodeError, match="data section CRC mismatch"):
             open_episode(bad)
