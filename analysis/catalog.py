@@ -30,10 +30,11 @@ import pyarrow.parquet as pq
 
 from analysis.batch import find_runs, worker_context
 from analysis.errors import AnalysisError
-from analysis.replay import open_episode, open_run
+from analysis.replay import open_episode, open_run, run_manifest
 from analysis.where import filter_table, query
 from recorder import schema
 from recorder.errors import RecorderError
+from recorder.run import MANIFEST_NAME
 
 CATALOG_VERSION = 1
 DEFAULT_COLUMNS = ("run", "file", "status", "task", "seed", "success", "reward", "length")
@@ -188,6 +189,8 @@ def catalog_table(
     if not path.is_dir():
         open_run(path)  # raises the reason
     files = _listing(path)
+    if (path / MANIFEST_NAME).exists():  # a bad run.json is an error; listed files gone, a warning
+        run_manifest(path, {n for n in files if not n.endswith(schema.PARTIAL_SUFFIX)})
     if not files:
         open_run(path)  # raises unless the run has a manifest (and no episode yet)
         return pa.table({c: pa.array([], pa.string()) for c in DEFAULT_COLUMNS})

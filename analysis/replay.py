@@ -114,11 +114,22 @@ def open_run(path: str | os.PathLike[str], *, warn: bool = True) -> Run:
     has_manifest = (path / MANIFEST_NAME).exists()
     if not (done or partial or has_manifest):
         raise NotARunError(f"{path}: not a run folder (no {MANIFEST_NAME}, no episodes)")
-    manifest = read_manifest(path) if has_manifest else None
-    listed = {str(e["file"]) for e in manifest["episodes"]} if manifest else set()
-    missing = sorted(path / name for name in listed - {p.name for p in done})
+    manifest, missing = run_manifest(path, {p.name for p in done}, warn=warn) if has_manifest else (None, [])
+    return Run(path, manifest, done, partial, missing)
+
+
+def run_manifest(path: Path, present: set[str], *, warn: bool = True) -> tuple[dict[str, Any], list[Path]]:
+    """A run's `run.json` and the episode files it lists that are not in `present` (the
+    finished files' names); one warning line on stderr about those (once per folder).
+
+    Raises:
+        ManifestError: `run.json` is unreadable or of an unknown version.
+    """
+    manifest = read_manifest(path)
+    listed = {str(e["file"]) for e in manifest["episodes"]}
+    missing = sorted(path / name for name in listed - present)
     if missing and warn and path.resolve() not in _warned:
         _warned.add(path.resolve())
         names = ", ".join(p.name for p in missing[:3]) + (", ..." if len(missing) > 3 else "")
         sys.stderr.write(f"warning: {path}: run.json lists {len(missing)} episode(s) whose file is gone ({names})\n")
-    return Run(path, manifest, done, partial, missing)
+    return manifest, missing
