@@ -51,7 +51,9 @@ class EpisodePane:
         """
         if not catalog.allows(entry.path):  # only the given runs are ever opened
             raise EpisodeSelectionError(f"{entry.path}: not among the given runs")
-        ep = open_episode(entry.path)
+        # Each chunk's CRC is checked as it is read, and the plot series read every chunk
+        # now; the whole-file CRC pass on top (~8 ms per 18 MB) would check the same bytes.
+        ep = open_episode(entry.path, verify="chunks")
         try:
             with folder:
                 view = EpisodeView(server, ep, server.gui, root=root, ghost=ghost)
