@@ -64,7 +64,13 @@ bench: $(STAMP)
 	$(PY) bench/models_bench.py
 	$(PY) bench/report_bench.py
 	$(PY) bench/viewer_bench.py
+	$(PY) bench/viewer_launch_bench.py
+	$(PY) bench/viewer_wire_bench.py
 	$(PY) bench/imaging_bench.py
+	$(PY) bench/open_bench.py
+	$(PY) bench/export_rrd_bench.py
+	$(PY) bench/catalog_bench.py
+	$(PY) bench/eval_render_bench.py
 
 clean-venv:
 	rm -rf $(VENV)
