@@ -7,7 +7,7 @@ batches). Entity layout:
 
 * `world/bodies/<body>`: `Transform3D` per step; its meshes (static `Mesh3D`) below it;
 * `world/static/<k>`: static scenery meshes; `world/cameras/<cam>`: fixed pose + `Pinhole`,
-  with `rgb`, `depth`, `segmentation` (and `slots`, the slot masks' argmax) images below
+  with `rgb`, `depth` (uint16 mm), `segmentation` (and `slots`, the slot masks' argmax) images below
   (`rgb` is an `EncodedImage` of the recorded JPEG/PNG bytes when given an `EncodedFrame`,
   as a replay does, else a raw `Image`);
 * `reward`, `reward_terms/<name>`, `affordances/slot_<k>` (bars and probabilities),
@@ -70,6 +70,16 @@ class EncodedFrame:
     rgb: bytes
     depth: np.ndarray | None
     segmentation: np.ndarray | None
+
+
+DEPTH_UNITS_PER_METRE = 1000.0
+"""Depth goes to Rerun as uint16 millimetres, as depth cameras give it (half the bytes of
+float32 and far better compressed by the .rrd's LZ4; the MCAP keeps the exact metres)."""
+
+
+def depth_mm(depth: np.ndarray) -> np.ndarray:
+    """Float metres as uint16 millimetres, rounded (0 stays "nothing hit"; past 65.535 m clips)."""
+    return np.clip(np.rint(np.asarray(depth, np.float64) * DEPTH_UNITS_PER_METRE), 0, 65535).astype(np.uint16)
 
 
 def _bytes(images: np.ndarray, n: int) -> np.ndarray:
@@ -338,13 +348,13 @@ class RerunSink(Closing):
                     f"{base}/rgb", idx, rr.Image.columns(buffer=_byte_rows(rgb.reshape(n, -1)))
                 )
             if all(f.depth is not None for f in column):
-                depth = np.stack([f.depth for f in column]).astype(np.float32)  # (n, H, W)
+                depth = depth_mm(np.stack([f.depth for f in column]))  # (n, H, W)
                 h, w = depth.shape[1:3]
                 rr.log(
                     f"{base}/depth",
                     rr.DepthImage.from_fields(
-                        format=fmt(width=w, height=h, color_model="L", channel_datatype="F32"),
-                        meter=1.0,
+                        format=fmt(width=w, height=h, color_model="L", channel_datatype="U16"),
+                        meter=DEPTH_UNITS_PER_METRE,
                     ),
                     static=True,
                     recording=self.rec,

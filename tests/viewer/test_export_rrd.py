@@ -14,7 +14,7 @@ from conftest import POUR, PUSH3, REPO_ROOT
 from analysis.replay import open_episode
 from recorder.errors import WriterStateError
 from recorder.records import EpisodeSummary
-from recorder.rerun_sink import EncodedFrame, RerunSink
+from recorder.rerun_sink import EncodedFrame, RerunSink, depth_mm
 from recorder.sink import Sink
 from tests.fakes.episodes import make_info, make_records, make_scene
 from viewer.meshes import extract_meshes, recorded_meshes
@@ -109,7 +109,9 @@ def test_rgb_goes_as_the_recorded_jpeg_bytes(tmp_path: Path) -> None:
             depth = _columns(out, f"/world/cameras/{cam}/depth", "DepthImage:buffer")
             frame = ep.frame(cam, step=140)
             assert frame.depth is not None
-            assert np.array_equal(np.frombuffer(bytes(depth[140][0]), "<f4"), frame.depth.ravel())  # type: ignore[index]
+            sent = np.frombuffer(bytes(depth[140][0]), "<u2")  # type: ignore[index]
+            assert np.array_equal(sent, depth_mm(frame.depth).ravel())
+            assert np.abs(sent / 1000.0 - frame.depth.ravel()).max() <= 0.0005 + 1e-6  # rounded millimetres
 
 
 def test_an_episode_recorded_with_frame_every_exports_its_frames_on_their_steps(tmp_path: Path) -> None:

@@ -65,10 +65,10 @@ def test_rerun_opens_an_episode_fully_through_the_importer(tmp_path: Path) -> No
     ):
         assert expected in text, expected
     # image buffers hold every byte of their format: 61 steps x 64 x 64 x (2 for uint16
-    # ids, 4 for float32 depth); sending uint16/float32 elements as the byte buffer once
+    # ids and for uint16 millimetre depth); sending uint16 elements as the byte buffer once
     # narrowed each to one byte, which `rrd verify` accepts and the viewer refuses to draw
     for entity, archetype, item in (("segmentation", "SegmentationImage", 2),
-                                    ("slots", "SegmentationImage", 2), ("depth", "DepthImage", 4)):
+                                    ("slots", "SegmentationImage", 2), ("depth", "DepthImage", 2)):
         line = next(ln for ln in text.splitlines()
                     if f"/world/cameras/close/{entity} - data columns: [{archetype}:buffer]" in ln)
         size = line.split(" rows (")[1].split(")")[0]
