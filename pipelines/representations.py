@@ -28,9 +28,9 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from analysis.slot_merge import merge_slot_set
 from pipelines.encoders import Perception, PerceptionOutput
 from pipelines.errors import UsageError
-from pipelines.models.merge import merge_slots
 from recorder.records import CameraFrame, SlotSet
 
 WHERE_SIDE = 10
@@ -94,10 +94,7 @@ def get_spec(name: str) -> RepresentationSpec:
 
 def slot_vector(slots: SlotSet, merge_to: int, where: bool) -> np.ndarray:
     """The flat "what (+ where)" vector of a recorded slot set, merged to `merge_to`."""
-    masks = slots.masks.astype(np.float32)
-    if slots.masks.dtype == np.uint8:
-        masks = masks / 255.0
-    merged = merge_slots(slots.slots.astype(np.float64), masks, num=min(merge_to, len(slots.slots)))
+    merged = merge_slot_set(slots, merge_to)  # the merge the segmentation metrics score
     what = merged.slots.astype(np.float32)
     if not where:
         return what.reshape(-1)
