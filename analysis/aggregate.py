@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from analysis.batch import RunResults
-from analysis.episode_eval import SEG_KEYS, affordance_scores
+from analysis.episode_eval import MERGE_KEYS, SEG_KEYS, affordance_scores
 from analysis.metrics.affordance import tune_thresholds
 from analysis.metrics.latent import latent_statistics
 from analysis.metrics.stats import mean_std, policy_summary, seed_table
@@ -42,6 +42,14 @@ def _pooled_segmentation(episodes: list[dict[str, Any]]) -> dict[str, Any] | Non
     for key in ("split", "merged"):
         x = np.concatenate([np.asarray(s["series"][key], np.float64) for s in segs])
         out[f"{key}_mean"] = float(x.mean()) if x.size else float("nan")
+    with_merge = [s for s in segs if "merge_transitions" in s]
+    if with_merge:  # pooled over transitions; distinct partitions: the mean per episode
+        changed = sum(s["merge_changed"] for s in with_merge)
+        transitions = sum(s["merge_transitions"] for s in with_merge)
+        out["merge_to"] = with_merge[0]["merge_to"]
+        out["merge_changes"] = changed / transitions if transitions else float("nan")
+        out["merge_transitions"] = transitions
+        out["merge_partitions"] = float(np.mean([s["merge_partitions"] for s in with_merge]))
     return out
 
 
@@ -204,6 +212,9 @@ def flat_metrics(entry: dict[str, Any]) -> dict[str, float | bool | None]:
     if seg:
         for k in (*SEG_KEYS, "split_mean", "merged_mean", "frames"):
             out[f"segmentation/{k}"] = seg.get(k)
+        for k in MERGE_KEYS:
+            if k in seg:
+                out[f"segmentation/{k}"] = seg[k]
     aff = entry.get("affordance")
     if aff:
         for k in ("macro_precision", "macro_recall", "macro_f1", "macro_accuracy", "n"):

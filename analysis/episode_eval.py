@@ -21,12 +21,20 @@ from analysis.metrics.grouping import GROUPED_KINDS, group_ids, grouping_table, 
 from analysis.metrics.latent import bce_sum, latent_statistics
 from analysis.metrics.segmentation import OBJECT_MIN_ID, segmentation_scores
 from analysis.replay import Episode, open_episode
+from analysis.slot_merge import merge_slot_set, merge_stability
 from recorder import schema
 from recorder.errors import RecorderError
 from recorder.records import AFFORDANCES, Latent, ModelSource
 
-SEG_KEYS: tuple[str, ...] = ("ari", "fg_ari", "object_fg_ari", "miou", "robot_iou")
-"""Per-frame segmentation figures kept as series (see `analysis.metrics.segmentation`)."""
+SLOT_SEG_KEYS: tuple[str, ...] = ("ari", "fg_ari", "object_fg_ari", "miou", "robot_iou")
+"""Per-frame figures of the K recorded slots' masks (see `analysis.metrics.segmentation`)."""
+MERGED_SEG_KEYS: tuple[str, ...] = tuple(f"merged_{k}" for k in SLOT_SEG_KEYS)
+"""The same figures for the slots merged to `EvalOptions.merge_to` as the policy merges them
+(`analysis.slot_merge.merge_slot_set`): the masks its "where" grids are made of."""
+SEG_KEYS: tuple[str, ...] = SLOT_SEG_KEYS + MERGED_SEG_KEYS
+"""Per-frame segmentation figures kept as series."""
+MERGE_KEYS: tuple[str, ...] = ("merge_changes", "merge_partitions")
+"""The merge's stability over an episode's slot frames (see `segmentation_section`)."""
 COUNT_KEYS: tuple[str, ...] = ("n_objects", "split", "merged")
 LATENT_POINTS_PER_EPISODE = 20
 SLOT_FRAMES_PER_EPISODE = 5
@@ -44,12 +52,19 @@ class EvalOptions:
         worst_frames: How many lowest-scoring frames per episode to keep for thumbnails.
         group_kinds: Object kinds whose instances are scored as one object (default: the
             pour task's 12 spheres form one object; `analysis.metrics.grouping`).
+        merge_to: N of the `merged_*` figures: the K slots merged to min(N, K) as the
+            `slots` representation merges them (the policy's default, 4).
     """
 
     perception: bool = True
     latent_camera: str | None = None
     worst_frames: int = 3
     group_kinds: tuple[str, ...] = GROUPED_KINDS
+    merge_to: int = 4
+
+    def __post_init__(self) -> None:
+        if self.merge_to < 1:
+            raise ValueError(f"merge_to must be >= 1, got {self.merge_to}")
 
 
 def evaluate_episode(path: str | Path, options: EvalOptions | None = None) -> dict[str, Any]:
@@ -83,8 +98,13 @@ def segmentation_section(
 
     Returns:
         None without slot masks; else the means of `SEG_KEYS` (e.g. `object_fg_ari`, the
-        report's headline) and their `series`: per scored frame, `t` (simulation time,
-        seconds) and every key of `SEG_KEYS` and `COUNT_KEYS`.
+        report's headline, and `merged_object_fg_ari`, the same for the slots merged to
+        `merge_to`) and their `series`: per scored frame, `t` (simulation time, seconds)
+        and every key of `SEG_KEYS` and `COUNT_KEYS`. The merge's stability counts every
+        slot frame, scored or not, camera by camera: `merge_changes` is the fraction of
+        consecutive frames whose merged partition of the K slots differs (partitions are
+        compared, not label names), of `merge_transitions` pairs (`merge_changed` of them);
+        `merge_partitions` the number of distinct partitions.
     """
     if not _has_slots(ep):
         return None
@@ -175,9 +195,15 @@ def _segmentation(
     )
     n_sets = max(ep.topics()[schema.SLOTS_TOPIC].count, 1)
     keep_every = max(1, n_sets // SLOT_FRAMES_PER_EPISODE)
+    assignments: dict[str, list[np.ndarray]] = {}
     for k, (t, slot_set) in enumerate(ep.iter_slots()):
         if k % keep_every == 0 and slot_set.slots.ndim == 2:
             slot_points.extend(np.asarray(slot_set.slots, np.float64).tolist())
+        merged_masks = slot_set.masks
+        if slot_set.slots.ndim == 2 and len(slot_set.slots):
+            merged = merge_slot_set(slot_set, options.merge_to)
+            assignments.setdefault(slot_set.camera, []).append(merged.assignment)
+            merged_masks = merged.masks
         try:
             seg = _true_ids(ep, slot_set.camera, t, tolerance)
         except AnalysisError:
@@ -186,16 +212,26 @@ def _segmentation(
             skipped += 1
             continue
         cameras.add(slot_set.camera)
-        scores = segmentation_scores(group_ids(seg, table), slot_set.masks)
+        ids = group_ids(seg, table)
+        scores = segmentation_scores(ids, slot_set.masks)
+        merged_scores = segmentation_scores(ids, merged_masks)
         series["t"].append(t / 1e9)
-        for key in (*SEG_KEYS, *COUNT_KEYS):
+        for key in (*SLOT_SEG_KEYS, *COUNT_KEYS):
             series[key].append(float(scores[key]))
+        for key in SLOT_SEG_KEYS:
+            series[f"merged_{key}"].append(float(merged_scores[key]))
         matches[t] = {slot: oid for oid, slot, _ in scores["matches"]}
     summary: dict[str, Any] = {
         "frames": len(series["t"]),
         "frames_without_truth": skipped,
         "grouped_kinds": list(options.group_kinds),
+        "merge_to": options.merge_to,
     }
+    stability = merge_stability(assignments.values())
+    summary["merge_changes"] = stability.change_fraction
+    summary["merge_changed"] = stability.changes
+    summary["merge_transitions"] = stability.transitions
+    summary["merge_partitions"] = stability.partitions
     for key in SEG_KEYS:
         x = np.asarray(series[key], np.float64)
         ok = x[np.isfinite(x)]
