@@ -24,7 +24,7 @@ from analysis.replay import Episode, open_episode
 from analysis.slot_merge import merge_slot_set, merge_stability
 from recorder import schema
 from recorder.errors import RecorderError
-from recorder.records import AFFORDANCES, Latent, ModelSource
+from recorder.records import AFFORDANCES, Latent, ModelSource, SlotSet
 
 SLOT_SEG_KEYS: tuple[str, ...] = ("ari", "fg_ari", "object_fg_ari", "miou", "robot_iou")
 """Per-frame figures of the K recorded slots' masks (see `analysis.metrics.segmentation`)."""
@@ -199,11 +199,9 @@ def _segmentation(
     for k, (t, slot_set) in enumerate(ep.iter_slots()):
         if k % keep_every == 0 and slot_set.slots.ndim == 2:
             slot_points.extend(np.asarray(slot_set.slots, np.float64).tolist())
-        merged_masks = slot_set.masks
-        if slot_set.slots.ndim == 2 and len(slot_set.slots):
-            merged = merge_slot_set(slot_set, options.merge_to)
-            assignments.setdefault(slot_set.camera, []).append(merged.assignment)
-            merged_masks = merged.masks
+        merged_masks = _policy_merge(slot_set, options.merge_to)
+        if merged_masks is not None and len(slot_set.slots):
+            assignments.setdefault(slot_set.camera, []).append(merged_masks[0])
         try:
             seg = _true_ids(ep, slot_set.camera, t, tolerance)
         except AnalysisError:
@@ -214,12 +212,12 @@ def _segmentation(
         cameras.add(slot_set.camera)
         ids = group_ids(seg, table)
         scores = segmentation_scores(ids, slot_set.masks)
-        merged_scores = segmentation_scores(ids, merged_masks)
+        merged_scores = segmentation_scores(ids, merged_masks[1]) if merged_masks else {}
         series["t"].append(t / 1e9)
         for key in (*SLOT_SEG_KEYS, *COUNT_KEYS):
             series[key].append(float(scores[key]))
         for key in SLOT_SEG_KEYS:
-            series[f"merged_{key}"].append(float(merged_scores[key]))
+            series[f"merged_{key}"].append(float(merged_scores.get(key, np.nan)))
         matches[t] = {slot: oid for oid, slot, _ in scores["matches"]}
     summary: dict[str, Any] = {
         "frames": len(series["t"]),
@@ -248,6 +246,19 @@ def _segmentation(
     summary["cameras"] = sorted(cameras)
     summary["series"] = series
     return summary, matches, slot_points
+
+
+def _policy_merge(slot_set: SlotSet, merge_to: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """(assignment (K,), merged masks (M, H, W)) of the policy's merge; for no slots, the
+    slots as they are; None where the merge is undefined (e.g. zero vectors: no cosine),
+    which leaves the frame's merged figures NaN and out of the stability counts."""
+    if slot_set.slots.ndim != 2 or not len(slot_set.slots):
+        return np.zeros(0, np.int64), slot_set.masks
+    try:
+        merged = merge_slot_set(slot_set, merge_to)
+    except ValueError:
+        return None
+    return merged.assignment, merged.masks
 
 
 def _affordance_rows(

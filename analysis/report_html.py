@@ -106,6 +106,13 @@ def _segmentation_section(doc: dict[str, Any]) -> str:
         [r["path"], r["segmentation"]["frames"], *[r["segmentation"][k] for k in keys]]
         for r in runs
     ]
+    merged_keys = ["merged_object_fg_ari", "merged_fg_ari", "merged_miou", "merge_changes",
+                   "merge_partitions"]  # fmt: skip
+    merged_rows = [
+        [r["path"], r["segmentation"].get("merge_to", "-"),
+         *[r["segmentation"].get(k, "-") for k in merged_keys]]
+        for r in runs
+    ]  # fmt: skip
     return (
         "<h2>Segmentation (slot masks vs true segmentation)</h2>"
         '<p class="note">ARI: all pixels. FG-ARI: pixels with true id &ge; 2 (robot and '
@@ -114,6 +121,12 @@ def _segmentation_section(doc: dict[str, Any]) -> str:
         "IoU of argmax masks). Split: objects with &ge; 2 slots holding &ge; 20% of their "
         "pixels; merged: objects sharing their majority slot. Frame-weighted means.</p>"
         + _table(["run", "frames", *keys], rows)
+        + "<h3>Merged slots (as the policy merges them)</h3>"
+        '<p class="note">The same figures for the slots merged to N (agglomerative, cosine, '
+        "complete linkage; the masks the policy's \"where\" grids come from). Merge changes: "
+        "fraction of consecutive slot frames whose partition of the recorded slots changes "
+        "(pooled over episodes); partitions: distinct partitions per episode (mean).</p>"
+        + _table(["run", "N", *merged_keys], merged_rows)
         + _img(plots.segmentation_over_time(doc["episodes"]), "segmentation over time")
         + _img(plots.segmentation_per_episode(doc["episodes"]), "segmentation per episode")
     )

@@ -22,6 +22,8 @@ HEADLINE = "object_fg_ari"
 """The report's headline segmentation key (objects only, true ids >= 3)."""
 HEADLINE_LABEL = "object FG-ARI"
 """How the report's tables head it."""
+MERGED_HEADLINE = "merged_object_fg_ari"
+"""The headline for the slots merged as the policy merges them (the report's merged table)."""
 
 
 @dataclasses.dataclass
@@ -114,5 +116,6 @@ class EpisodeSeries:
         )
 
     def segmentation_series(self) -> dict[str, np.ndarray]:
-        """The segmentation chart's series: the headline first (the cursor sits on it)."""
-        return {key: self.per_step(key) for key in (HEADLINE, "fg_ari")}
+        """The segmentation chart's series: the headline first (the cursor sits on it), then
+        FG-ARI and the headline of the merged slots."""
+        return {key: self.per_step(key) for key in (HEADLINE, "fg_ari", MERGED_HEADLINE)}

@@ -5,7 +5,8 @@ Every number comes from replaying the evaluation runs the folder's manifest
 sphere in the target cup, reward = % of the 12 spheres in it) and from the agents' training-run files. The table has the study's
 form: per encoder its representation size, success rate and mean reward as mean +- std
 over the agents (seeds), a Wilson 95% interval of the pooled success rate and a t 95%
-interval of the mean reward over agents. Each cell links to the runs behind it.
+interval of the mean reward over agents. Each cell links to the runs behind it. Beside it,
+the merged-mask figures of the demos (`analysis.studies.bc_pour_merge`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from analysis.metrics.stats import policy_summary, seed_table, t_interval
 from analysis.output_files import replace_files
 from analysis.replay import open_episode, open_run
 from analysis.studies import bc_pour_plots
+from analysis.studies.bc_pour_merge import merge_figures, merge_table_html
 from analysis.studies.manifest import BC_POUR, BCPourLayout, read_layout
 from analysis.training_runs import read_training_run
 
@@ -84,7 +86,7 @@ def compute(root: Path) -> dict[str, Any]:
     demo_summary = policy_summary([e["success"] for e in demos], [e["reward"] for e in demos]) if demos else None
     return {"experiment": BC_POUR, "config": manifest.config, "stages": manifest.stages_json(),
             "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
-            "encoders": encoders}
+            "merge": merge_figures(root / layout.demos), "encoders": encoders}
 
 
 def _pm(mean: float, std: float, digits: int) -> str:
@@ -190,6 +192,7 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
+        f"{merge_table_html(doc.get('merge'))}"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}</body></html>")
 
 

@@ -123,3 +123,32 @@ def test_partitions_compare_members_not_label_names() -> None:
     assert np.isnan(merge_stability([]).change_fraction)
     with pytest.raises(ValueError, match="merge_to"):
         EvalOptions(merge_to=0)
+
+
+def test_report_shows_merged_figures_and_stability(section: dict) -> None:
+    from analysis.report import BatchOptions, compute
+    from analysis.report_html import render_html
+
+    results, doc = compute(BatchOptions(progress=False), [EPISODE.parent])
+    seg = doc["runs"][0]["segmentation"]
+    assert seg["merged_object_fg_ari"] == pytest.approx(section["merged_object_fg_ari"])
+    assert (seg["merge_to"], seg["merge_transitions"], seg["merge_partitions"]) == (4, 60, 3.0)
+    html = render_html(doc, results, worst=0)
+    assert "Merged slots (as the policy merges them)" in html
+    assert f"{section['merged_object_fg_ari']:.4g}" in html and f"{2 / 60:.4g}" in html
+
+
+def test_bc_pour_merged_mask_figures() -> None:
+    from analysis.studies.bc_pour_merge import merge_figures, merge_table_html
+
+    doc = merge_figures(EPISODE.parent)
+    assert doc is not None and doc["episodes"] == [EPISODE.name] and doc["frames"] == 61
+    rows = {r["merge_to"]: r for r in doc["merged"]}
+    assert round(doc["unmerged"]["object_fg_ari"], 2) == 0.90 and round(rows[4]["object_fg_ari"], 2) == 0.21
+    # 3 of the 8 slots are empty: merging to 6 folds them together and loses nothing
+    assert rows[6]["object_fg_ari"] == pytest.approx(doc["unmerged"]["object_fg_ari"], abs=1e-3)
+    assert (rows[4]["merge_changes"], rows[6]["merge_changes"]) == (pytest.approx(2 / 60), 0.0)
+    html = merge_table_html(doc)
+    assert "merged to 4" in html and f"{rows[4]['object_fg_ari']:.3f}" in html
+    assert merge_figures(EPISODE.parents[1] / "pour") is None  # no slot masks recorded
+    assert merge_table_html(None) == ""

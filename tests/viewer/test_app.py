@@ -47,7 +47,7 @@ def test_perception_panels_and_plots_when_present(app: ViewerApp) -> None:
         "affordances, slot 0",
         "latent mlp_vae means",
     ]
-    assert app.plots.plots[1].labels == ["object_fg_ari", "fg_ari"]  # the report's keys
+    assert app.plots.plots[1].labels == ["object_fg_ari", "fg_ari", "merged_object_fg_ari"]  # the report's keys
     assert app.series_a is not None
     headline = app.series_a.figure()
     assert headline is not None and 0.5 < headline <= 1.0  # the synthetic masks follow the ids

@@ -9,7 +9,7 @@ from conftest import POUR, REPO_ROOT
 from analysis.episode_eval import SEG_KEYS, evaluate_episode
 from analysis.replay import open_episode
 from viewer.catalog import Catalog, markdown_table
-from viewer.series import HEADLINE, EpisodeSeries
+from viewer.series import HEADLINE, MERGED_HEADLINE, EpisodeSeries
 
 POUR_PERCEPTION = REPO_ROOT / "recordings" / "pour_perception"
 EPISODE = POUR_PERCEPTION / "episode_0000.mcap"
@@ -30,7 +30,7 @@ def test_viewer_series_are_the_reports_numbers() -> None:
     # per frame: each of the report's frames sits on the step recorded at its time
     t_ns = (times[series.frame_steps]).astype(np.float64) / 1e9
     assert np.array_equal(t_ns, np.asarray(report["series"]["t"]))
-    for key in (HEADLINE, "fg_ari"):
+    for key in (HEADLINE, "fg_ari", MERGED_HEADLINE):
         chart = series.per_step(key)
         expected = np.asarray(report["series"][key], np.float64)
         np.testing.assert_array_equal(chart[series.frame_steps], expected)
@@ -38,7 +38,8 @@ def test_viewer_series_are_the_reports_numbers() -> None:
         others[series.frame_steps] = False
         assert np.isnan(chart[others]).all()
     chart = series.segmentation_series()
-    assert list(chart) == [HEADLINE, "fg_ari"]  # the report's key names, headline first
+    assert list(chart) == [HEADLINE, "fg_ari", MERGED_HEADLINE]  # the report's keys, headline first
+    assert series.figure(MERGED_HEADLINE) == report[MERGED_HEADLINE] < report[HEADLINE]
 
 
 def test_catalog_row_shows_the_reports_headline() -> None:

@@ -1,0 +1,110 @@
+"""bc-pour's merged-mask figures: how well the slot masks the policy's "where" grids come
+from segment the demos, for the K recorded slots and for each merge count of the table
+(4: `slots`/`slots_what`, 6 and 8: the slot-count ablation), and how stable the merge is.
+
+Every figure is `analysis.episode_eval.segmentation_section` over the first episodes of
+the demos run (the policy's training frames), pooled over their scored frames.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.episode_eval import EvalOptions, segmentation_section
+from analysis.errors import AnalysisError
+from analysis.formatting import esc
+from analysis.replay import open_episode, open_run
+from recorder.errors import RecorderError
+
+COUNTS: tuple[int, ...] = (4, 6, 8)
+"""Merge counts scored (the `slots`, `slots6` and `slots8` representations)."""
+EPISODES = 4
+"""Demo episodes scored (the first by name): each count re-reads them, so keep it small."""
+FIGURES: tuple[tuple[str, str], ...] = (
+    ("object_fg_ari", "object FG-ARI"), ("fg_ari", "FG-ARI"), ("miou", "mIoU"),
+)  # fmt: skip
+
+
+def merge_figures(run_dir: Path, *, counts: tuple[int, ...] = COUNTS, episodes: int = EPISODES) -> dict[str, Any] | None:
+    """Pooled segmentation of a run's first `episodes` episodes, unmerged and per merge count.
+
+    Returns:
+        None when no scored episode has slot masks; else `run`, `episodes` (files scored),
+        `frames`, `unmerged` ({figure: mean}) and `merged`: one row per count with its
+        figures, `merge_changes` (fraction of consecutive slot frames whose partition
+        changes, pooled over transitions) and `merge_partitions` (distinct, per episode).
+    """
+    try:
+        paths = open_run(run_dir, warn=False).episode_paths[:episodes]
+    except (AnalysisError, OSError):
+        return None
+    per_count: dict[int, list[dict[str, Any]]] = {n: [] for n in counts}
+    used: list[str] = []
+    for path in paths:
+        try:
+            with open_episode(path) as ep:
+                sections = [(n, segmentation_section(ep, EvalOptions(merge_to=n))) for n in counts]
+        except (AnalysisError, RecorderError, OSError):
+            continue
+        if any(s is None or not s["frames"] for _, s in sections):
+            continue
+        used.append(path.name)
+        for n, s in sections:
+            per_count[n].append(s)
+    if not used:
+        return None
+    first = per_count[counts[0]]
+    return {
+        "run": str(run_dir),
+        "episodes": used,
+        "frames": sum(s["frames"] for s in first),
+        "unmerged": {k: _pooled(first, k) for k, _ in FIGURES},
+        "merged": [_merged_row(n, per_count[n]) for n in counts],
+    }
+
+
+def _pooled(sections: list[dict[str, Any]], key: str) -> float:
+    x = np.concatenate([np.asarray(s["series"][key], np.float64) for s in sections])
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
+def _merged_row(n: int, sections: list[dict[str, Any]]) -> dict[str, Any]:
+    transitions = sum(s["merge_transitions"] for s in sections)
+    changed = sum(s["merge_changed"] for s in sections)
+    return {
+        "merge_to": n,
+        **{k: _pooled(sections, f"merged_{k}") for k, _ in FIGURES},
+        "merge_changes": changed / transitions if transitions else float("nan"),
+        "merge_partitions": float(np.mean([s["merge_partitions"] for s in sections])),
+    }
+
+
+def _fmt(x: float) -> str:
+    return "-" if x != x else f"{x:.3f}"
+
+
+def merge_table_html(doc: dict[str, Any] | None) -> str:
+    """The report's "Merged slot masks" section ('' without figures)."""
+    if not doc:
+        return ""
+    head = "".join(f"<th>{esc(label)}</th>" for _, label in FIGURES)
+    rows = ["<tr><td>unmerged (all recorded slots)</td>"
+            + "".join(f"<td>{_fmt(doc['unmerged'][k])}</td>" for k, _ in FIGURES) + "<td>-</td><td>-</td></tr>"]
+    for r in doc["merged"]:
+        rows.append(f"<tr><td>merged to {r['merge_to']}</td>"
+                    + "".join(f"<td>{_fmt(r[k])}</td>" for k, _ in FIGURES)
+                    + f"<td>{_fmt(r['merge_changes'])}</td><td>{r['merge_partitions']:.1f}</td></tr>")
+    return (
+        "<h2>Merged slot masks</h2><p class='note'>The masks the slot representations are made of, "
+        f"scored against the true segmentation on {len(doc['episodes'])} demo episode(s) of "
+        f"{esc(doc['run'])} ({doc['frames']} frames): the recorded slots, and the slots merged as the "
+        "policy merges them (agglomerative, cosine, complete linkage). Partition changes: fraction of "
+        "consecutive frames whose grouping of the recorded slots changes; partitions: distinct "
+        "groupings per episode.</p>"
+        f"<table><tr><th>masks</th>{head}<th>partition changes</th><th>partitions</th></tr>"
+        f"{''.join(rows)}</table>"
+    )
