@@ -71,6 +71,7 @@ bench: $(STAMP)
 	$(PY) bench/export_rrd_bench.py
 	$(PY) bench/catalog_bench.py
 	$(PY) bench/eval_render_bench.py
+	$(PY) bench/merge_bench.py
 
 clean-venv:
 	rm -rf $(VENV)
