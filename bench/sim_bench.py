@@ -1,7 +1,8 @@
 """Sim benchmark: expert success rates, physics steps/s, render cost, episode wall time.
 
 Prints medians measured side by side in one run (these shared machines are noisy):
-    python bench/sim_bench.py [--pour-seeds 50] [--push-seeds 20] [--quick]
+    python bench/sim_bench.py [--pour-seeds 50] [--push-seeds 20] [--pour-hard-seeds 20]
+        [--quick] [--experts-only]
 It also measures the recorder's overhead on a recorded episode (same seed, with and
 without writing MCAP, alternated).
 """
@@ -29,7 +30,7 @@ console = Console(width=150)
 
 
 def _expert_rates(
-    task: str, seeds: int, **kw: object
+    task: str, seeds: int, *, extras: list[dict[str, float]] | None = None, **kw: object
 ) -> tuple[list[float], list[float], list[bool]]:
     env = PandaTaskEnv(
         default_config(
@@ -48,24 +49,35 @@ def _expert_rates(
         starts.append(result.summary.extra["initial_reward"])
         finals.append(result.summary.reward)
         wins.append(result.summary.success)
+        if extras is not None:
+            extras.append(result.summary.extra)
     env.close()
     return starts, finals, wins
 
 
-def bench_experts(pour_seeds: int, push_seeds: int) -> None:
+def bench_experts(pour_seeds: int, push_seeds: int, pour_hard_seeds: int = 20) -> None:
     table = Table(title="Scripted experts (physics only; images at 16 px)")
-    for col in ("task", "episodes", "success rate", "median reward", "mean reward", "improved"):
+    for col in ("task", "episodes", "success rate", "median reward", "mean reward", "improved",
+                "spheres in distractor vessels (mean)"):
         table.add_column(col)
-    _, finals, wins = _expert_rates("pour", pour_seeds)
-    table.add_row(
-        "pour",
-        str(pour_seeds),
-        f"{np.mean(wins):.2f}",
-        f"{np.median(finals):.1f}",
-        f"{np.mean(finals):.1f}",
-        "-",
-    )
-    for n in (1, 2, 3):
+    if pour_seeds:
+        _, finals, wins = _expert_rates("pour", pour_seeds)
+        table.add_row(
+            "pour",
+            str(pour_seeds),
+            f"{np.mean(wins):.2f}",
+            f"{np.median(finals):.1f}",
+            f"{np.mean(finals):.1f}",
+            "-",
+            "-",
+        )
+    for split in ("train", "ood-colour", "ood-kind", "ood") if pour_hard_seeds else ():
+        extras: list[dict[str, float]] = []
+        _, finals, wins = _expert_rates("pour-hard", pour_hard_seeds, extras=extras, split=split)
+        wrong = np.mean([e["spheres_in_distractor_vessels"] for e in extras])
+        table.add_row(f"pour-hard ({split})", str(pour_hard_seeds), f"{np.mean(wins):.2f}",
+                      f"{np.median(finals):.1f}", f"{np.mean(finals):.1f}", "-", f"{wrong:.2f}")
+    for n in (1, 2, 3) if push_seeds else ():
         starts, finals, wins = _expert_rates("push", push_seeds, n_objects=n)
         improved = np.mean(np.array(finals) > np.array(starts))
         table.add_row(
@@ -75,6 +87,7 @@ def bench_experts(pour_seeds: int, push_seeds: int) -> None:
             f"{np.median(finals):.1f}",
             f"{np.mean(finals):.1f}",
             f"{improved:.2f}",
+            "-",
         )
     console.print(table)
 
@@ -285,22 +298,29 @@ def bench_episode(repeats: int) -> None:
 class Args:
     pour_seeds: int
     push_seeds: int
+    pour_hard_seeds: int
     quick: bool
+    experts_only: bool
 
 
 def main() -> None:  # noqa: D103
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pour-seeds", type=int, default=50)
     parser.add_argument("--push-seeds", type=int, default=20)
+    parser.add_argument("--pour-hard-seeds", type=int, default=20, help="per split")
     parser.add_argument("--quick", action="store_true", help="few seeds and repeats")
+    parser.add_argument("--experts-only", action="store_true", help="only the experts' table")
     args = parser.parse_args()
     if args.quick:
-        args.pour_seeds, args.push_seeds = 5, 3
+        args.pour_seeds, args.push_seeds, args.pour_hard_seeds = 5, 3, 3
+    if args.experts_only:
+        bench_experts(args.pour_seeds, args.push_seeds, args.pour_hard_seeds)
+        return
     bench_physics()
     bench_render((64, 96, 128), 5 if args.quick else 20)
     bench_passes(5 if args.quick else 20)
     bench_episode(1 if args.quick else 3)
-    bench_experts(args.pour_seeds, args.push_seeds)
+    bench_experts(args.pour_seeds, args.push_seeds, args.pour_hard_seeds)
 
 
 if __name__ == "__main__":

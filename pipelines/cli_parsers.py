@@ -22,7 +22,7 @@ from analysis.studies.manifest import BC_POUR, VAE_OBJECTS
 # tests/pipelines/test_cli_imports.py): importing those modules here would load torch and
 # gymnasium for every command, `export-rrd` and `--help` included (~1.5 s).
 ENCODERS: tuple[str, ...] = ("slots", "vae")
-TASK_NAMES: tuple[str, ...] = ("pour", "push")
+TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard")
 CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
 MESH_MODES: tuple[str, ...] = ("visual", "collision")
 

@@ -7,9 +7,12 @@ from typing import Any
 
 from pipelines.sim.errors import ConfigError
 
-TASK_NAMES: tuple[str, ...] = ("pour", "push")
+TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard")
 CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
 MESH_MODES: tuple[str, ...] = ("visual", "collision")
+SPLITS: tuple[str, ...] = ("train", "ood", "ood-colour", "ood-kind")
+"""Scene distributions of `pour-hard` (see `pipelines.sim.pour_hard`): train, or held-out
+colours and a held-out distractor kind together or alone."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,9 +28,13 @@ class TaskConfig:
         antialias: Multisample the offscreen buffer (about 2x the RGB cost).
         control_hz: Control steps per simulated second.
         episode_seconds: Simulated length of an episode before truncation.
-        n_objects: Objects on the table (push: 1 to 3; ignored by pour).
+        n_objects: Objects on the table (push: 1 to 3; ignored by pour and pour-hard).
         depth: Render depth images.
         segmentation: Render true segmentation images.
+        split: Scene distribution of pour-hard, one of SPLITS: "train", or the evaluation
+            splits with colours ("ood-colour"), a distractor kind ("ood-kind") or both
+            ("ood") never used in train. Other tasks take "train" only; `as_dict` leaves
+            it out for them (their recorded configs are unchanged).
     """
 
     task: str = "pour"
@@ -40,6 +47,7 @@ class TaskConfig:
     n_objects: int = 2
     depth: bool = True
     segmentation: bool = True
+    split: str = "train"
 
     def __post_init__(self) -> None:
         if self.task not in TASK_NAMES:
@@ -65,6 +73,10 @@ class TaskConfig:
             )
         if self.task == "push" and self.n_objects not in (1, 2, 3):
             raise ConfigError(f"push needs 1, 2 or 3 objects, got n_objects={self.n_objects!r}")
+        if self.split not in SPLITS:
+            raise ConfigError(f"split must be one of {SPLITS}, got {self.split!r}")
+        if self.split != "train" and self.task != "pour-hard":
+            raise ConfigError(f"split={self.split!r} applies to pour-hard only (task {self.task!r})")
 
     @property
     def max_steps(self) -> int:
@@ -75,6 +87,8 @@ class TaskConfig:
         """A JSON-serialisable copy."""
         out = dataclasses.asdict(self)
         out["cameras"] = list(self.cameras)
+        if self.task != "pour-hard":
+            del out["split"]  # always "train": configs recorded before splits stay equal
         return out
 
     @classmethod
@@ -91,7 +105,7 @@ class TaskConfig:
 
 
 def default_config(task: str, **overrides: Any) -> TaskConfig:
-    """The default config of `task` (pour: 10 s; push: 3 objects' worth of pushes)."""
+    """The default config of `task` (pour, pour-hard: 10 s; push: 3 objects' worth of pushes)."""
     base: dict[str, Any] = {"task": task}
     if task == "push":
         n_objects = int(overrides.get("n_objects", 2))

@@ -1,4 +1,4 @@
-"""The gymnasium environment around a Panda task (`rolldeck/Pour-v0`, `rolldeck/Push-v0`).
+"""The gymnasium environment around a Panda task (`rolldeck/Pour-v0`, `rolldeck/Push-v0`, ...).
 
 Observation: joint state and, per camera, RGB and depth. The info dict carries the true
 segmentation per camera, the reward terms, events, success and the sim time.
@@ -155,7 +155,7 @@ class PandaTaskEnv(gym.Env):
         return self.task.make_expert(self.physics, self.np_random)
 
     def object_infos(self) -> tuple[ObjectInfo, ...]:
-        """Every object instance, with the segmentation id its pixels carry."""
+        """Every object instance of the episode, with the segmentation id its pixels carry."""
         from recorder.records import FIRST_OBJECT_ID
 
         return tuple(
@@ -167,7 +167,7 @@ class PandaTaskEnv(gym.Env):
                 affordances=spec.kind.affordances,
                 rgba=spec.colour,
             )
-            for i, spec in enumerate(self.scene_xml.objects)
+            for i, spec in self.task.present_objects(self.scene_xml)
         )
 
     def camera_infos(self) -> tuple[CameraInfo, ...]:
@@ -184,9 +184,10 @@ class PandaTaskEnv(gym.Env):
         return BodyPoses(position=self.data.xpos[1:].copy(), wxyz=self.data.xquat[1:].copy())
 
     def scene_bundle(self) -> SceneBundle:
-        """The scene as a viewer rebuilds it: collision meshes stand in for visual ones."""
+        """The episode's scene as a viewer rebuilds it: collision meshes stand in for visual
+        ones."""
         return SceneBundle(
-            mjcf_xml=self.scene_xml.viewer_xml(),
+            mjcf_xml=self.task.episode_scene(self.scene_xml).viewer_xml(),
             assets=self.scene_xml.assets(mesh="collision"),
             body_names=self.body_names(),
         )

@@ -21,8 +21,10 @@ class ObjectKind:
         name: Kind name, e.g. "cup".
         affordances: 0/1 per affordance, in AFFORDANCES order.
         rgba: Default colour.
-        shape: MuJoCo geom type of its main geom ("box", "cylinder", "sphere", "cup").
-        size: MuJoCo geom size (half-sizes / radius, half-height), metres.
+        shape: MuJoCo geom type of its main geom ("box", "cylinder", "sphere"), or "cup" /
+            "mug" (an open vessel built from walls, a mug with a handle).
+        size: MuJoCo geom size (half-sizes / radius, half-height), metres; for vessels the
+            inner radius and half height of a nominal one.
         mass: Mass in kg.
     """
 
@@ -68,6 +70,11 @@ _KINDS: tuple[ObjectKind, ...] = (
     ),
     # The pour task's beads: small rigid spheres that roll.
     ObjectKind(10, "sphere", (0, 1, 0, 0, 0), (0.15, 0.65, 0.25, 1.0), "sphere", (0.009,), 0.005),
+    # Cup-like vessels of `pour-hard` (size: inner radius, half height). A ceramic mug with a
+    # handle, a drinking glass and a bowl hold things; rigid, none rolls on its base.
+    ObjectKind(11, "mug", (0, 0, 0, 1, 0), (0.90, 0.90, 0.86, 1.0), "mug", (0.045, 0.040), 0.30),
+    ObjectKind(12, "glass", (0, 0, 0, 1, 0), (0.75, 0.85, 0.90, 1.0), "cup", (0.040, 0.050), 0.20),
+    ObjectKind(13, "bowl", (0, 0, 0, 1, 0), (0.80, 0.30, 0.25, 1.0), "cup", (0.065, 0.028), 0.25),
 )
 
 KINDS: dict[str, ObjectKind] = {kind.name: kind for kind in _KINDS}

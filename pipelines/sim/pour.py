@@ -48,13 +48,31 @@ class PourTask(Task):
     def __init__(self, config: Any) -> None:
         super().__init__(config)
         self._target_xy = np.zeros(2)
+        self._target_body = "target_cup"
+        self._target_radius = TARGET_INNER_RADIUS
+        """Inner radius of the target cup, metres (what counts as in it)."""
+        self._target_half_height = TARGET_HALF_HEIGHT
         self._in_target = np.zeros(N_SPHERES, bool)
         self._in_held = np.ones(N_SPHERES, bool)
 
     # -- scene -------------------------------------------------------------------------
     def scene(self) -> SceneXml:
         cup = get_kind("cup")
-        sphere = get_kind("sphere")
+        hand, spheres, sphere_specs = self._held_cup_and_spheres()
+        target = scene_lib.cup_geoms(
+            "target_cup", TARGET_COLOUR, TARGET_INNER_RADIUS, TARGET_HALF_HEIGHT
+        )
+        world = [
+            f'<body name="target_cup" pos="0.55 0 {TARGET_HALF_HEIGHT + 0.004}">{target}</body>',
+            *spheres,
+        ]
+        objects = [ObjectSpec("held_cup", cup), ObjectSpec("target_cup", cup, TARGET_COLOUR)]
+        return self._build_scene(world, hand, [*objects, *sphere_specs])
+
+    @staticmethod
+    def _held_cup_and_spheres() -> tuple[str, list[str], list[ObjectSpec]]:
+        """The held cup (a hand body), the sphere bodies and the spheres' instances."""
+        cup = get_kind("cup")
         held = scene_lib.cup_geoms("held_cup", cup.rgba, HELD_INNER_RADIUS, HELD_HALF_HEIGHT)
         hand = (
             '<body name="held_cup" pos="0 0 0.225" zaxis="0.7071068 -0.7071068 0">'
@@ -63,20 +81,14 @@ class PourTask(Task):
             f'<site name="cup_lip" pos="{HELD_INNER_RADIUS} 0 {HELD_HALF_HEIGHT}" size="0.003" group="5"/>'
             "</body>"
         )
-        target = scene_lib.cup_geoms(
-            "target_cup", TARGET_COLOUR, TARGET_INNER_RADIUS, TARGET_HALF_HEIGHT
-        )
-        world = [
-            f'<body name="target_cup" pos="0.55 0 {TARGET_HALF_HEIGHT + 0.004}">{target}</body>'
-        ]
-        objects = [ObjectSpec("held_cup", cup), ObjectSpec("target_cup", cup, TARGET_COLOUR)]
+        bodies, specs = [], []
         for name in sphere_names():
-            spec = ObjectSpec(name, sphere)
-            world.append(
+            spec = ObjectSpec(name, get_kind("sphere"))
+            bodies.append(
                 f'<body name="{name}" pos="0 0 -0.5"><freejoint/>{scene_lib.object_geoms(spec)}</body>'
             )
-            objects.append(spec)
-        return self._build_scene(world, hand, objects)
+            specs.append(spec)
+        return hand, bodies, specs
 
     # -- episode -----------------------------------------------------------------------
     def initialize_episode(self, physics: PandaPhysics, rng: np.random.Generator) -> None:
@@ -84,7 +96,6 @@ class PourTask(Task):
         ik = self._solver(model)
         (x0, x1), (y0, y1) = TARGET_REGION
         self._target_xy = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
-        model.body("target_cup").pos[:2] = self._target_xy
         # Initial joints: IK for a random upright cup pose around the home pose.
         _, R_home = ik.site_pose(HOME_QPOS)
         yaw = rng.uniform(-0.25, 0.25)
@@ -95,6 +106,7 @@ class PourTask(Task):
         q0 = q0 + rng.normal(0.0, 0.01, 7)  # joint-level jitter on top of the pose
         physics.set_joint_pos(q0, gripper=GRIPPER_ON_CUP)
         physics.set_command(q0, GRIPPER_ON_CUP)
+        self._arrange_table(physics, rng, start)
         mujoco.mj_forward(model, data)
         # Spheres in three layers of four inside the held cup.
         cup_pos, cup_mat = physics.site_pose("cup_frame")
@@ -116,19 +128,26 @@ class PourTask(Task):
         self._in_target = self._spheres_in_target(physics)
         self._in_held = self._spheres_in_held(physics)
 
+    def _arrange_table(
+        self, physics: PandaPhysics, rng: np.random.Generator, start: np.ndarray
+    ) -> None:
+        """Places what stands on the table (here the target cup at `_target_xy`); `start`
+        is the held cup's start position. Draws nothing from `rng` here."""
+        physics.model.body(self._target_body).pos[:2] = self._target_xy
+
     def sphere_positions(self, physics: PandaPhysics) -> np.ndarray:
         """(12, 3) sphere centres in the world frame."""
         return np.stack([physics.data.body(n).xpos for n in sphere_names()])
 
     def _spheres_in_target(self, physics: PandaPhysics) -> np.ndarray:
         pos = self.sphere_positions(physics)
-        centre = physics.data.body("target_cup").xpos
+        centre = physics.data.body(self._target_body).xpos
         radial = np.linalg.norm(pos[:, :2] - centre[:2], axis=1)
         height = pos[:, 2] - centre[2]
         return (
-            (radial < TARGET_INNER_RADIUS)
-            & (height > -TARGET_HALF_HEIGHT)
-            & (height < TARGET_HALF_HEIGHT + 0.01)
+            (radial < self._target_radius)
+            & (height > -self._target_half_height)
+            & (height < self._target_half_height + 0.01)
         )
 
     def _spheres_in_held(self, physics: PandaPhysics) -> np.ndarray:
@@ -180,7 +199,8 @@ class PourExpert(PlannedExpert):
     TILT = 2.3
     """Wrist rotation at full pour, rad."""
     OFFSET = 0.035
-    """Horizontal distance of the held cup's centre from the target's, against the lip."""
+    """Horizontal distance of the held cup's centre from the target's, against the lip (for
+    the pour target's radius; proportional to the radius of another target)."""
     CLEARANCE = 0.045
     """Height of the held cup's bottom above the target rim before tilting."""
 
@@ -200,11 +220,12 @@ class PourExpert(PlannedExpert):
         ik.site_pose(q_probe)
         swing = ik.data.site("cup_lip").xpos[:2] - lip0[:2]
         swing /= max(np.linalg.norm(swing), 1e-9)
-        target = physics.data.body("target_cup").xpos
-        rim = target[2] + TARGET_HALF_HEIGHT
+        target = physics.data.body(task._target_body).xpos
+        rim = target[2] + task._target_half_height
+        offset = cls.OFFSET * task._target_radius / TARGET_INNER_RADIUS
         jitter = rng.uniform(-0.005, 0.005, 2)
         goal = np.array(
-            [*(target[:2] - cls.OFFSET * swing + jitter), rim + cls.CLEARANCE + HELD_HALF_HEIGHT]
+            [*(target[:2] - offset * swing + jitter), rim + cls.CLEARANCE + HELD_HALF_HEIGHT]
         )
 
         n_wait, n_move, n_tilt, n_hold, n_back = (

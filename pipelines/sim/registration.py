@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-ENV_IDS: dict[str, str] = {"rolldeck/Pour-v0": "pour", "rolldeck/Push-v0": "push"}
+ENV_IDS: dict[str, str] = {
+    "rolldeck/Pour-v0": "pour",
+    "rolldeck/Push-v0": "push",
+    "rolldeck/PourHard-v0": "pour-hard",
+}
 """Gymnasium id -> task name."""
 
 

@@ -76,10 +76,19 @@ def _fmt(values: object) -> str:
 
 
 def cup_geoms(
-    name: str, rgba: tuple[float, ...], inner_radius: float, half_height: float, *, walls: int = 14
+    name: str,
+    rgba: tuple[float, ...],
+    inner_radius: float,
+    half_height: float,
+    *,
+    walls: int = 14,
+    thickness: float = 0.004,
 ) -> str:
-    """MJCF geoms of an open cylindrical cup centred at its body origin (axis +Z)."""
-    thickness = 0.004
+    """MJCF geoms of an open cylindrical cup centred at its body origin (axis +Z).
+
+    Every dimension scales with its arguments: the geoms of (s r, s h, thickness s t) are
+    those of (r, h, t) scaled by s about the origin.
+    """
     radius = inner_radius + thickness / 2
     seg_half = math.pi * radius / walls * 1.15
     parts = [

@@ -97,6 +97,17 @@ class Task(abc.ABC):
         """Episode facts for the record (target position, goals, ...), JSON-serialisable."""
         return {}
 
+    def present_objects(self, scene: SceneXml) -> tuple[tuple[int, ObjectSpec], ...]:
+        """(index in `scene.objects`, instance as it is this episode) of every object in
+        the episode; the instance id is FIRST_OBJECT_ID + index. Default: all, as built.
+        A task whose scene holds a pool of objects lists only those it placed."""
+        return tuple(enumerate(scene.objects))
+
+    def episode_scene(self, scene: SceneXml) -> SceneXml:
+        """The scene as this episode looks (for viewers that rebuild it): same bodies, with
+        the episode's colours and sizes. Default: `scene` itself."""
+        return scene
+
 
 class Expert(abc.ABC):
     """A scripted policy with privileged access to the simulation."""
@@ -154,7 +165,7 @@ def task_names() -> tuple[str, ...]:
 def _load_builtin_tasks() -> None:
     import importlib
 
-    for module in ("pour", "push"):
+    for module in ("pour", "push", "pour_hard"):
         try:
             importlib.import_module(f"pipelines.sim.{module}")
         except ModuleNotFoundError as err:

@@ -18,6 +18,7 @@ from pipelines.sim.task import task_names
 from recorder.records import FIRST_OBJECT_ID, ROBOT_ID, TABLE_ID
 
 CHEAP = {"resolution": 32, "cameras": ("top",)}
+TASKS = ["pour", "push", "pour-hard"]
 
 
 def _env(task: str, **kw: object) -> PandaTaskEnv:
@@ -25,10 +26,10 @@ def _env(task: str, **kw: object) -> PandaTaskEnv:
 
 
 def test_tasks_are_registered() -> None:
-    assert set(task_names()) == {"pour", "push"}
+    assert set(task_names()) == set(TASKS)
 
 
-@pytest.mark.parametrize("task", ["pour", "push"])
+@pytest.mark.parametrize("task", TASKS)
 def test_check_env_passes(task: str) -> None:
     env = _env(task, episode_seconds=1.0)
     check_env(env, skip_render_check=True)
@@ -42,14 +43,17 @@ def test_gymnasium_ids_register_on_import_in_a_fresh_interpreter() -> None:
         "env = gymnasium.make('rolldeck/Pour-v0', resolution=32, cameras=('front',),"
         " episode_seconds=1.0)\n"
         "obs, _ = env.reset(seed=0)\n"
-        "ids = sorted(gymnasium.registry.keys() & {'rolldeck/Pour-v0', 'rolldeck/Push-v0'})\n"
+        "ids = sorted(gymnasium.registry.keys() & {'rolldeck/Pour-v0', 'rolldeck/Push-v0',"
+        " 'rolldeck/PourHard-v0'})\n"
         "print(ids, obs['images']['front']['rgb'].shape)\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
     )
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "['rolldeck/Pour-v0', 'rolldeck/Push-v0'] (32, 32, 3)"
+    assert out.stdout.strip() == (
+        "['rolldeck/Pour-v0', 'rolldeck/PourHard-v0', 'rolldeck/Push-v0'] (32, 32, 3)"
+    )
 
 
 def test_gymnasium_ids() -> None:
@@ -62,9 +66,13 @@ def test_gymnasium_ids() -> None:
     env = gym.make("rolldeck/Push-v0", resolution=32, cameras=("top",), n_objects=1)
     env.reset(seed=0)
     env.close()
+    env = gym.make("rolldeck/PourHard-v0", resolution=32, cameras=("top",), split="ood")
+    _, info = env.reset(seed=0)
+    assert info["task"]["split"] == "ood" and "bowl" in info["task"]["distractor_kinds"]
+    env.close()
 
 
-@pytest.mark.parametrize("task", ["pour", "push"])
+@pytest.mark.parametrize("task", TASKS)
 def test_observations_match_spec_and_are_finite(task: str) -> None:
     env = _env(task, cameras=("front", "top"))
     obs, info = env.reset(seed=1)
@@ -95,14 +103,14 @@ def _trajectory(task: str, seed: int, steps: int) -> list[np.ndarray]:
     return states
 
 
-@pytest.mark.parametrize("task", ["pour", "push"])
+@pytest.mark.parametrize("task", TASKS)
 def test_same_seed_same_trajectory_bit_for_bit(task: str) -> None:
     a = _trajectory(task, seed=7, steps=12)
     b = _trajectory(task, seed=7, steps=12)
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
-@pytest.mark.parametrize("task", ["pour", "push"])
+@pytest.mark.parametrize("task", TASKS)
 def test_initial_state_is_randomised(task: str) -> None:
     env = _env(task)
     env.reset(seed=0)
@@ -138,7 +146,7 @@ def _spread_objects_on_table(env: PandaTaskEnv) -> None:
     mujoco.mj_forward(model, data)
 
 
-@pytest.mark.parametrize("task", ["pour", "push"])
+@pytest.mark.parametrize("task", TASKS)
 def test_rendered_frame_is_not_blank_and_segments_everything(task: str) -> None:
     env = PandaTaskEnv(default_config(task, resolution=96, cameras=("front", "top"), n_objects=3))
     env.reset(seed=0)
@@ -150,11 +158,11 @@ def test_rendered_frame_is_not_blank_and_segments_everything(task: str) -> None:
         assert hit.size > 0.9 * frame.depth.size
         assert 0.05 < float(hit.min()) < float(hit.max()) < 25.0
     seen = set().union(*(set(np.unique(f.segmentation).tolist()) for f in frames))
-    expected = {ROBOT_ID, TABLE_ID} | {
-        FIRST_OBJECT_ID + i for i in range(len(env.scene_xml.objects))
-    }
-    assert expected <= seen, f"missing ids {sorted(expected - seen)}"
     infos = {o.instance_id: o for o in env.object_infos()}
+    assert min(infos) >= FIRST_OBJECT_ID
+    expected = {ROBOT_ID, TABLE_ID} | set(infos)
+    assert expected <= seen, f"missing ids {sorted(expected - seen)}"
+    assert seen <= expected | {0}, f"ids of no listed object {sorted(seen - expected - {0})}"
     for instance_id in expected - {ROBOT_ID, TABLE_ID}:
         assert len(infos[instance_id].affordances) == 5
     env.close()
