@@ -44,6 +44,9 @@ class PourTask(Task):
 
     name = "pour"
     ik_site = "cup_frame"
+    expert_offset = 0.035
+    """Horizontal distance the expert keeps the held cup's centre from the target's, against
+    the lip, metres."""
 
     def __init__(self, config: Any) -> None:
         super().__init__(config)
@@ -198,9 +201,6 @@ class PourExpert(PlannedExpert):
 
     TILT = 2.3
     """Wrist rotation at full pour, rad."""
-    OFFSET = 0.035
-    """Horizontal distance of the held cup's centre from the target's, against the lip (for
-    the pour target's radius; proportional to the radius of another target)."""
     CLEARANCE = 0.045
     """Height of the held cup's bottom above the target rim before tilting."""
 
@@ -222,7 +222,7 @@ class PourExpert(PlannedExpert):
         swing /= max(np.linalg.norm(swing), 1e-9)
         target = physics.data.body(task._target_body).xpos
         rim = target[2] + task._target_half_height
-        offset = cls.OFFSET * task._target_radius / TARGET_INNER_RADIUS
+        offset = task.expert_offset
         jitter = rng.uniform(-0.005, 0.005, 2)
         goal = np.array(
             [*(target[:2] - offset * swing + jitter), rim + cls.CLEARANCE + HELD_HALF_HEIGHT]

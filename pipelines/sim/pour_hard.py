@@ -81,6 +81,10 @@ class PourHardTask(PourTask):
     """Pour the held cup's 12 spheres into the target vessel, ignoring the distractors."""
 
     name = "pour-hard"
+    expert_offset = 0.045
+    """Farther from the target's centre than pour's 0.035 m: over seeds 20-59 the expert's
+    mean reward was 91.5 at 0.035, 98.5 at 0.045, 99.2 at 0.051 (at 0.035 the spheres
+    overshoot the narrower glasses and mugs). Seeds 0-19 are bench/sim_bench.py's."""
 
     def __init__(self, config: Any) -> None:
         super().__init__(config)

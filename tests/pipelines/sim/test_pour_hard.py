@@ -211,3 +211,28 @@ def test_split_is_recorded_for_pour_hard_only() -> None:
     cfg = default_config("pour-hard", split="ood-kind")
     assert cfg.as_dict()["split"] == "ood-kind"
     assert TaskConfig.from_dict(cfg.as_dict()) == cfg
+
+
+def test_a_recorded_episode_lists_and_segments_the_distractors(tmp_path) -> None:
+    """Through the recorder and back: object infos, true segmentation ids, facts, scene."""
+    from analysis.replay import open_episode
+    from pipelines import rollout
+
+    env = PandaTaskEnv(default_config("pour-hard", resolution=64, cameras=("close",),
+                                      episode_seconds=0.5, split="ood"))
+    result = rollout.run_episode(env, seed=1, path=tmp_path / "episode_0000.mcap")
+    facts = env.task.facts()
+    env.close()
+    with open_episode(result.path) as ep:
+        objects = {o.name: o for o in ep.info.objects}
+        placed = [facts["target"], *facts["distractors"]]
+        for p in placed:
+            assert objects[p["name"]].kind == p["kind"] and objects[p["name"]].rgba == tuple(p["rgba"])
+        assert ep.info.config["task_facts"]["distractor_kinds"] == facts["distractor_kinds"]
+        assert ep.info.config["split"] == "ood"
+        seen = set(np.unique(ep.frame("close", step=0).segmentation).tolist())
+        for p in placed:  # each placed object shows with its own id, parked ones never
+            assert objects[p["name"]].instance_id in seen, p["name"]
+        assert seen - {0, 1, 2} <= {o.instance_id for o in objects.values()}
+        target_rgba = 'rgba="' + " ".join(f"{v:.6g}" for v in facts["target"]["rgba"])
+        assert target_rgba in ep.scene.mjcf_xml
