@@ -25,6 +25,7 @@ ENCODERS: tuple[str, ...] = ("slots", "vae")
 TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard")
 CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
 MESH_MODES: tuple[str, ...] = ("visual", "collision")
+SPLITS: tuple[str, ...] = ("train", "ood", "ood-colour", "ood-kind")
 
 Builder = Callable[[argparse.Namespace], Any]
 
@@ -109,6 +110,9 @@ def _add_record(sub: Any) -> None:
                    help="meshes the cameras render (collision: ~5x cheaper)")  # fmt: skip
     p.add_argument("--objects", type=int, default=None, help="push: number of objects (1-3)")
     p.add_argument("--seconds", type=float, default=None, help="simulated episode length")
+    p.add_argument("--split", choices=SPLITS, default=None,
+                   help="pour-hard: scene distribution (train; ood-colour, ood-kind, ood: held-out "
+                        "colours, a held-out distractor kind, both)")  # fmt: skip
     p.add_argument("--image-format", choices=("png", "jpeg"), default="jpeg",
                    help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)")  # fmt: skip
     p.add_argument("--frame-every", type=_positive, default=1, metavar="K",

@@ -83,6 +83,7 @@ class RecordOptions:
         mesh: Meshes the cameras render, "visual" or "collision" (None: visual).
         objects: push: number of objects, 1-3 (None: the task's default).
         seconds: Simulated episode length (None: the task's default).
+        split: pour-hard: the scene distribution (`pipelines.sim.config.SPLITS`; None: train).
         image_format: RGB encoding, "jpeg" or "png".
         frame_every: Keep camera frames (and perception outputs) on every k-th step and the
             last; the others are neither rendered nor recorded (their state is).
@@ -105,6 +106,7 @@ class RecordOptions:
     mesh: str | None = None
     objects: int | None = None
     seconds: float | None = None
+    split: str | None = None
     image_format: str = "jpeg"
     frame_every: int = 1
     encoders: EncoderOptions = EncoderOptions()
@@ -138,7 +140,8 @@ class RecordOptions:
         """
         overrides: dict[str, Any] = {}
         for name, value in (("cameras", self.cameras), ("resolution", self.resolution), ("mesh", self.mesh),
-                            ("n_objects", self.objects), ("episode_seconds", self.seconds)):  # fmt: skip
+                            ("n_objects", self.objects), ("episode_seconds", self.seconds),
+                            ("split", self.split)):  # fmt: skip
             if value is not None:
                 overrides[name] = value
         config = default_config(self.task, **overrides)
