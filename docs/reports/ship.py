@@ -24,8 +24,8 @@ def main(exp_dir: str, out: str) -> int:
         "<p style='background:#fff4d6;border:1px solid #e0c060;padding:8px;font-size:13px'>"
         f"The report of a full <code>{html.escape(manifest['experiment'])}</code> run (code "
         f"{html.escape(str(manifest.get('code_version')))}, {minutes:.0f} min on 2 shared cores), shipped "
-        f"without its recordings ({size:.1f} GB of MCAP). Episode links open a viewer serving that run "
-        f"(<code>rolldeck view EXP_DIR/eval</code>) and work only where it exists; to regenerate it: "
+        f"without its recordings ({size:.1f} GB of MCAP). Episode links open a viewer serving the run's "
+        f"folders (<code>rolldeck view EXP_DIR/...</code>) and work only where they exist; to regenerate it: "
         f"<code>rolldeck experiment {html.escape(manifest['experiment'])} --out EXP_DIR</code>.</p>"
     )
     if "<body>" not in text:
