@@ -21,7 +21,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mcap.reader import make_reader  # noqa: E402
 from mcap.writer import CompressionType, Writer  # noqa: E402
-from mcap_protobuf.decoder import DecoderFactory  # noqa: E402
 
 from analysis.replay import open_episode  # noqa: E402
 from recorder import convert  # noqa: E402
@@ -166,8 +165,8 @@ def main() -> int:
         f"open + frame, median: {statistics.median(cold) * 1e3:.2f} ms"
     )
 
-    print("3) replay decode vs raw mcap iteration (the 1,000-step file; raw decodes no image here: "
-          "bench/open_bench.py compares against raw + protobuf + image decode)")
+    print("3) replay steps vs raw mcap iteration (the 1,000-step file; decoding everything against "
+          "raw + protobuf + image decode: bench/open_bench.py)")
 
     def raw_steps() -> None:
         with open(ep, "rb") as f:
@@ -179,35 +178,12 @@ def main() -> int:
             for _ in e.steps():
                 pass
 
-    def raw_all_decoded() -> None:
-        with open(ep, "rb") as f:
-            for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-                pass
-
-    def ours_all() -> None:
-        with open_episode(ep) as e:
-            for _ in e.steps():
-                pass
-            for i in range(e.num_steps):
-                e.poses(i)
-            for _ in e.iter_frames("front"):
-                pass
-            for _ in e.iter_latents("mlp_vae"):
-                pass
-
     _row(
         "steps() -> Step records",
         _median(ours_steps, args.repeats),
         _median(raw_steps, args.repeats),
         "s",
         "raw iter bytes",
-    )
-    _row(
-        "everything -> records (incl. JPEG decode)",
-        _median(ours_all, args.repeats),
-        _median(raw_all_decoded, args.repeats),
-        "s",
-        "raw iter+proto",
     )
 
     print("4) what verifying CRCs costs (the 1,000-step file; interleaved, medians)")

@@ -283,6 +283,15 @@ class RerunSink(Closing):
     def _send(self, entity: str, index: list[object], columns: object) -> None:
         self._rr.send_columns(entity, indexes=index, columns=columns, recording=self.rec)
 
+    def _send_images(self, entity: str, index: list[object], archetype: type, images: np.ndarray,
+                     color_model: str, datatype: str, **fields: object) -> None:
+        """(n, H, W[, C]) images as one buffer column of `archetype` (Image, DepthImage,
+        SegmentationImage), their format (and `fields`, e.g. depth's `meter`) logged static."""
+        n, h, w = images.shape[:3]
+        fmt = self._rr.components.ImageFormat(width=w, height=h, color_model=color_model, channel_datatype=datatype)
+        self._rr.log(entity, archetype.from_fields(format=fmt, **fields), static=True, recording=self.rec)
+        self._send(entity, index, archetype.columns(buffer=_byte_rows(_bytes(images, n))))
+
     def _send_encoded(self, entity: str, index: list[object], frames: list[EncodedFrame]) -> None:
         """The recorded image bytes as an `EncodedImage` column (its media type logged once
         when every frame has the same format)."""
@@ -329,55 +338,19 @@ class RerunSink(Closing):
             frames, n = [frames[i] for i in framed], len(framed)
         for c, cam in enumerate(self.info.cameras if n else ()):
             base = f"world/cameras/{cam.name}"
-            fmt = rr.components.ImageFormat
             column = [f[c] for f in frames]
             if self._encoded.get(cam.name):
                 self._send_encoded(f"{base}/rgb", idx, column)  # type: ignore[arg-type]
             else:
                 rgb = np.stack([f.rgb for f in column])  # type: ignore[union-attr]  # (n, H, W, 3)
-                h, w = rgb.shape[1:3]
-                rr.log(
-                    f"{base}/rgb",
-                    rr.Image.from_fields(
-                        format=fmt(width=w, height=h, color_model="RGB", channel_datatype="U8")
-                    ),
-                    static=True,
-                    recording=self.rec,
-                )
-                self._send(
-                    f"{base}/rgb", idx, rr.Image.columns(buffer=_byte_rows(rgb.reshape(n, -1)))
-                )
+                self._send_images(f"{base}/rgb", idx, rr.Image, rgb, "RGB", "U8")
             if all(f.depth is not None for f in column):
                 depth = depth_mm(np.stack([f.depth for f in column]))  # (n, H, W)
-                h, w = depth.shape[1:3]
-                rr.log(
-                    f"{base}/depth",
-                    rr.DepthImage.from_fields(
-                        format=fmt(width=w, height=h, color_model="L", channel_datatype="U16"),
-                        meter=DEPTH_UNITS_PER_METRE,
-                    ),
-                    static=True,
-                    recording=self.rec,
-                )
-                self._send(
-                    f"{base}/depth", idx, rr.DepthImage.columns(buffer=_byte_rows(_bytes(depth, n)))
-                )
+                self._send_images(f"{base}/depth", idx, rr.DepthImage, depth, "L", "U16",
+                                  meter=DEPTH_UNITS_PER_METRE)
             if all(f.segmentation is not None for f in column):
                 seg = np.stack([f.segmentation for f in column]).astype(np.uint16)
-                h, w = seg.shape[1:3]
-                rr.log(
-                    f"{base}/segmentation",
-                    rr.SegmentationImage.from_fields(
-                        format=fmt(width=w, height=h, color_model="L", channel_datatype="U16")
-                    ),
-                    static=True,
-                    recording=self.rec,
-                )
-                self._send(
-                    f"{base}/segmentation",
-                    idx,
-                    rr.SegmentationImage.columns(buffer=_byte_rows(_bytes(seg, n))),
-                )
+                self._send_images(f"{base}/segmentation", idx, rr.SegmentationImage, seg, "L", "U16")
         events = [(s.index, s.sim_time_ns, "; ".join(s.events)) for s in steps if s.events]
         if events:
             ev = self._index(np.array([e[0] for e in events]), np.array([e[1] for e in events]))

@@ -102,11 +102,10 @@ def log_episode(ep: Episode, **sink_options: Any) -> int:
         parts = extract_meshes(ep.scene).parts
     n = 0
     with RerunSink(ep.info, ep.scene, meshes=parts, flush_every=250, **sink_options) as sink:
-        frame_iters = [_encoded_frames(ep, c) for c in cams]
-        has_frames = np.zeros(ep.num_steps, bool)
-        has_frames[framed] = True
+        frame_iters = [_encoded_frames(ep, c, framed) for c in cams]
+        has_frames = set(framed.tolist())
         for i, step in enumerate(ep.steps()):
-            frames = tuple(next(it) for it in frame_iters) if has_frames[i] else ()
+            frames = tuple(next(it) for it in frame_iters) if i in has_frames else ()
             sink.write_step(step, ep.poses(i), frames)
             n += 1
         for t, slots in ep.iter_slots():
@@ -131,7 +130,7 @@ def _aligned(ep: Episode, topic: str, times: np.ndarray) -> Iterator[np.ndarray 
         yield image if t == want else None
 
 
-def _encoded_frames(ep: Episode, camera: str) -> Iterator[Any]:
+def _encoded_frames(ep: Episode, camera: str, framed: np.ndarray) -> Iterator[Any]:
     """Yields each frame of a camera as an `EncodedFrame`: the recorded RGB bytes as they
     are, with the depth and segmentation recorded at the same time."""
     from recorder.rerun_sink import EncodedFrame
@@ -139,7 +138,7 @@ def _encoded_frames(ep: Episode, camera: str) -> Iterator[Any]:
     times = ep.message_times(schema.camera_topic(camera, schema.RGB))
     depths = _aligned(ep, schema.camera_topic(camera, schema.DEPTH), times)
     segs = _aligned(ep, schema.camera_topic(camera, schema.SEGMENTATION), times)
-    for k, (depth, seg) in zip(ep.frame_steps(), zip(depths, segs, strict=True), strict=True):
+    for k, (depth, seg) in zip(framed, zip(depths, segs, strict=True), strict=True):
         fmt, data = ep.encoded_rgb(camera, step=int(k))
         yield EncodedFrame(camera, fmt, data, depth, seg)
 
