@@ -286,8 +286,16 @@ class Episode:
         return value if isinstance(value, int) and value >= 1 else 1
 
     def frame_steps(self) -> np.ndarray:
-        """Positions of the steps that carry camera frames (all of them unless `frame_every`)."""
+        """Positions of the steps that carry camera frames: all of them, unless recorded with
+        `frame_every` > 1; then the steps whose times the first camera's RGB frames carry
+        (every k-th and the last, and those a controller decided on, e.g. a macro push)."""
         n, k = self.num_steps, self.frame_every
+        if k > 1 and self.info.cameras:
+            idx = self._mcap.channel_index(schema.camera_topic(self.info.cameras[0].name, schema.RGB))
+            if len(idx.times):
+                times = self.step_times()
+                pos = np.searchsorted(times, idx.times)
+                return np.unique(pos[(pos < n) & (times[np.minimum(pos, n - 1)] == idx.times)])
         keep = np.arange(n) % k == 0
         if n:
             keep[-1] = True

@@ -40,6 +40,8 @@ class PerceptionOutput:
     slots: SlotSet | None
     affordances: AffordancePrediction | None
     latent: Latent | None
+    latents: tuple[Latent, ...] = ()
+    """Further latents (a latent controller's current, goal and predicted latents)."""
 
 
 class Perception:

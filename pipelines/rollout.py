@@ -91,6 +91,8 @@ def record_step(sinks: Sequence[Sink], step: Step, poses: BodyPoses, frames: Seq
             sink.write_affordances(step.sim_time_ns, out.affordances)
         if out.latent is not None:
             sink.write_latent(step.sim_time_ns, out.latent)
+        for latent in out.latents:
+            sink.write_latent(step.sim_time_ns, latent)
 
 
 def scene_parts(scene: SceneBundle) -> tuple[MeshPart, ...]:
@@ -194,8 +196,12 @@ def run_episode(
         while True:
             done = terminated or truncated
             command, outputs = (None, None) if done else controller.act(env)
+            if command is not None and command.events:
+                step = dataclasses.replace(step, events=step.events + command.events)
             if sinks:
-                keep = done or step.index % frame_every == 0
+                # The frames a controller decided from are kept with what it decided.
+                keep = done or step.index % frame_every == 0 or outputs is not None or bool(
+                    command is not None and command.events)
                 record_step(sinks, step, env.body_poses(), env.frames() if keep else (),
                             perception if keep else None, outputs=outputs if keep else None)
             if on_step is not None:

@@ -21,6 +21,7 @@ from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
 from pipelines.models.torch_files import CheckpointError as CheckpointError
 from pipelines.models.torch_files import load_tensors
+from pipelines.models.transition import LatentTransition, TransitionConfig
 from pipelines.models.vae import MLPVAE, ConvVAE, ConvVAEConfig, MLPVAEConfig
 
 CHECKPOINT_FORMAT = "rolldeck-checkpoint"
@@ -32,6 +33,7 @@ MODELS: dict[str, tuple[type[nn.Module], type[Any]]] = {
     "mlp_vae": (MLPVAE, MLPVAEConfig),
     "conv_vae": (ConvVAE, ConvVAEConfig),
     "bc": (BCPolicy, BCConfig),
+    "transition": (LatentTransition, TransitionConfig),
 }
 """Model name -> (module class, config dataclass)."""
 

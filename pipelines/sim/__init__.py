@@ -1,7 +1,8 @@
 """Simulated Franka Panda tasks (MuJoCo) with a gymnasium API.
 
 Importing this package selects MuJoCo's headless EGL renderer unless MUJOCO_GL is set, and
-registers the gymnasium ids `rolldeck/Pour-v0`, `rolldeck/Push-v0` and `rolldeck/PourHard-v0`.
+registers the gymnasium ids `rolldeck/Pour-v0`, `rolldeck/Push-v0`, `rolldeck/PourHard-v0` and
+`rolldeck/PushMacro-v0` (one step = one push, `pipelines.sim.push_macro`).
 """
 
 import os as _os

@@ -150,6 +150,11 @@ class PandaTaskEnv(gym.Env):
                                       segmentation=got.get("segmentation")))
         return frames
 
+    def render_state(self, data: mujoco.MjData, camera: str, passes: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """Renders `passes` of `camera` for another state of this model (a scratch `MjData`,
+        e.g. a goal arrangement); the episode's own images are untouched."""
+        return self._rig.render_passes(data, camera, passes)
+
     def expert(self) -> Expert:
         """The task's scripted expert for the episode just reset."""
         return self.task.make_expert(self.physics, self.np_random)

@@ -31,6 +31,10 @@ R_DOWN = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 """Fingertip frame pointing straight down (approach = -Z world)."""
 HOVER = np.array([0.5, 0.0, 0.20])
 """Fingertip position of the start pose."""
+PARK = np.array([0.2, 0.0, 0.5])
+"""Fingertip position once every object is at its goal: outside the top camera's view (at
+HOVER the hand hides objects near the table centre; over the last-pushed object it hid that
+one, and the goal comparison with it)."""
 SCORE_LENGTH = 0.10
 SUCCESS_SCORE = 0.5
 
@@ -162,6 +166,10 @@ class PushExpert(Expert):
     action is a Cartesian path (above A, down, slide to B, up) turned into joint targets
     with IK, one per control step.
 
+    Each push is announced as the step's event `push:<object>:-:<path length>:<ax>,<ay>:<bx>,<by>`
+    (`pipelines.latent_controllers.parse_push` reads it). When no object is left to push, the arm retreats to `PARK`, out of the top camera's
+    view, and stays there.
+
     Attributes:
         macro_actions: The (A, B) table points of each push so far, metres.
     """
@@ -179,6 +187,8 @@ class PushExpert(Expert):
         self.ik = task._solver(physics.model)
         self.macro_actions: list[tuple[np.ndarray, np.ndarray]] = []
         self._queue = np.zeros((0, 7))
+        self._parked = False
+        self._object = -1
         self._last = physics.joint_pos()
         self._tip, _ = self.ik.site_pose(self._last)
 
@@ -208,16 +218,18 @@ class PushExpert(Expert):
                 t = np.clip(np.dot(positions[j] - a, b - a) / max(np.dot(b - a, b - a), 1e-9), 0, 1)
                 clearance = min(clearance, float(np.linalg.norm(positions[j] - (a + t * (b - a)))))
             if clearance > best_clearance:
-                best, best_clearance = (a, b), clearance
+                best, best_clearance, self._object = (a, b), clearance, i
         return best
 
     def _plan_macro(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        path = [
+        return self._plan([
             (np.array([*a, self.SAFE_Z]), 1.2),
             (np.array([*a, self.PUSH_Z]), 0.7),
             (np.array([*b, self.PUSH_Z]), float(np.linalg.norm(b - a)) / self.SPEED),
             (np.array([*b, self.SAFE_Z]), 0.7),
-        ]
+        ])  # fmt: skip
+
+    def _plan(self, path: list[tuple[np.ndarray, float]]) -> np.ndarray:
         q, tip, out = self._last, self._tip, []
         for waypoint, seconds in path:
             for w in min_jerk(max(int(round(seconds * self.hz)), 1)):
@@ -229,11 +241,17 @@ class PushExpert(Expert):
         return np.clip(np.array(out), low, high)
 
     def act(self, physics: PandaPhysics, step: int) -> ActionChunk:
+        events: tuple[str, ...] = ()
         if len(self._queue) == 0:
             push = self._next_push(physics)
             if push is not None:
                 self.macro_actions.append(push)
                 self._queue = self._plan_macro(*push)
+                (ax, ay), (bx, by) = push
+                events = (f"push:{self._object}:-:{np.hypot(bx - ax, by - ay):.3f}:{ax:.4f},{ay:.4f}:{bx:.4f},{by:.4f}",)
+            elif not self._parked:
+                self._parked = True
+                self._queue = self._plan([(PARK, 1.5)])
         if len(self._queue) == 0:
             chunk = np.repeat(self._last[None], CHUNK, axis=0)
         else:
@@ -241,4 +259,4 @@ class PushExpert(Expert):
             chunk = self._queue[idx]
             self._last = self._queue[0]
             self._queue = self._queue[1:]
-        return ActionChunk(action=np.concatenate([chunk[0], [0.0]]), chunk=chunk.copy())
+        return ActionChunk(action=np.concatenate([chunk[0], [0.0]]), chunk=chunk.copy(), events=events)

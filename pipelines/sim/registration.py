@@ -15,10 +15,12 @@ ENV_IDS: dict[str, str] = {
     "rolldeck/PourHard-v0": "pour-hard",
 }
 """Gymnasium id -> task name."""
+MACRO_ENV_IDS: dict[str, str] = {"rolldeck/PushMacro-v0": "pipelines.sim.push_macro:PushMacroEnv"}
+"""Gymnasium ids of macro-action environments -> their entry points."""
 
 
 def register_envs() -> None:
-    """Registers every id of `ENV_IDS` with gymnasium (idempotent)."""
+    """Registers every id of `ENV_IDS` and `MACRO_ENV_IDS` with gymnasium (idempotent)."""
     for env_id, task in ENV_IDS.items():
         if env_id not in gym.registry:
             gym.register(
@@ -27,3 +29,6 @@ def register_envs() -> None:
                 kwargs={"task": task},
                 disable_env_checker=True,
             )
+    for env_id, entry_point in MACRO_ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point, disable_env_checker=True)

@@ -43,10 +43,13 @@ class ActionChunk:
     Attributes:
         action: (8,) 7 joint targets (rad) and the gripper opening (m).
         chunk: (CHUNK, 7) joint targets for this and the next CHUNK - 1 steps.
+        events: What the policy decided at this step (recorded with the step's events),
+            e.g. a macro push.
     """
 
     action: np.ndarray
     chunk: np.ndarray
+    events: tuple[str, ...] = ()
 
 
 class Task(abc.ABC):
