@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from analysis.studies.manifest import BC_POUR, VAE_OBJECTS
+from analysis.studies.manifest import BC_POUR, LATENT_CONTROL, VAE_OBJECTS
 
 # Copies of `pipelines.encoders.ENCODERS` and `pipelines.sim.config`'s names (equal, tested in
 # tests/pipelines/test_cli_imports.py): importing those modules here would load torch and
@@ -99,7 +99,8 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--task", required=True, choices=TASK_NAMES)
     p.add_argument("--episodes", type=_positive, default=1, help="number of episodes")
     p.add_argument("--policy", default="expert",
-                   help="expert (default) or bc:<checkpoint.pt>, a trained behaviour-cloning policy")  # fmt: skip
+                   help="expert (default); bc:<checkpoint.pt>, a trained behaviour-cloning policy; push macro "
+                        "policies random-push[@seed], plan:<transition.pt>[@seed], rl:<agent.zip>")  # fmt: skip
     p.add_argument("--out", required=True, type=Path, help="run folder to create")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0; episode i uses seed+i")
     p.add_argument("--workers", type=_positive, default=1, help="parallel worker processes")
@@ -201,6 +202,7 @@ def _add_experiment(sub: Any) -> None:
     for name, module, text in (
         (BC_POUR, "bc_pour", "study A: BC policies on slot and baseline encoders (pour)"),
         (VAE_OBJECTS, "vae_objects", "study B: VAEs on push scenes with 1, 2, 3 objects"),
+        (LATENT_CONTROL, "latent_control", "study B: a CEM planner and PPO agents pushing on VAE latents"),
     ):
         p = studies.add_parser(name, help=text)
         p.add_argument("--out", required=True, type=Path, help="experiment folder (rerun to resume)")

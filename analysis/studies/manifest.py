@@ -27,6 +27,8 @@ BC_POUR = "bc-pour"
 """Study A's policy-table experiment."""
 VAE_OBJECTS = "vae-objects"
 """Study B's object-count experiment."""
+LATENT_CONTROL = "latent-control"
+"""Study B's control experiment: planner and RL agents on VAE latents."""
 
 
 class ExperimentManifestError(AnalysisError):
@@ -224,9 +226,83 @@ class VAEObjectsLayout:
         return cls(camera=str(doc["camera"]), resolution=int(doc["resolution"]), counts=counts)
 
 
-Layout = BCPourLayout | VAEObjectsLayout
-LAYOUTS: dict[str, type[BCPourLayout] | type[VAEObjectsLayout]] = {BC_POUR: BCPourLayout,
-                                                                   VAE_OBJECTS: VAEObjectsLayout}
+# -- latent-control ---------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class LatentControlCount:
+    """The runs and models of one object count.
+
+    Attributes:
+        collect: Random-push episodes the VAE and the transition model learn from.
+        frames: The VAE's frames file (train and validation frames by episode file and step).
+        vae: Study B's MLP VAE checkpoint (its `.train.mcap` beside it).
+        transition: The latent transition model checkpoint.
+        agents: Row ("rl-latent", "rl-oracle") -> seed -> its agent (`.zip`, `.json`, `.train.mcap`).
+        runs: Row (`LatentControlLayout.ROWS`) -> seed -> its evaluation run folder.
+    """
+
+    collect: str
+    frames: str
+    vae: str
+    transition: str
+    agents: dict[str, dict[int, str]]
+    runs: dict[str, dict[int, str]]
+
+
+@dataclasses.dataclass(frozen=True)
+class LatentControlLayout:
+    """Where a latent-control folder keeps its runs, models and agents.
+
+    Attributes:
+        counts: Object count -> its runs and models, in increasing count.
+    """
+
+    EXPERIMENT: ClassVar[str] = LATENT_CONTROL
+    READY: ClassVar[str] = "trained models"
+    ROWS: ClassVar[tuple[str, ...]] = ("planner", "rl-latent", "rl-oracle", "expert", "random")
+    """Table rows: CEM planner, PPO on the latent reward, PPO on the true reward, the
+    scripted expert (privileged), random pushes."""
+    AGENTS: ClassVar[dict[str, str]] = {"rl-latent": "latent", "rl-oracle": "oracle"}
+    """RL row -> its reward."""
+
+    counts: dict[int, LatentControlCount]
+
+    @classmethod
+    def build(cls, object_counts: Iterable[int], *, seeds: int) -> LatentControlLayout:
+        """The layout of every count with `seeds` seeds per row (the expert: one, it is deterministic)."""
+        counts = {}
+        for n in object_counts:
+            tag = f"{n}obj"
+            counts[n] = LatentControlCount(
+                collect=f"runs/collect_{tag}", frames=f"datasets/frames_{tag}.json", vae=f"models/mlp_vae_{tag}.pt",
+                transition=f"models/transition_{tag}.pt",
+                agents={row: {s: f"agents/{row}_{tag}/seed{s}.zip" for s in range(seeds)} for row in cls.AGENTS},
+                runs={row: {s: f"eval/{row}_{tag}/seed{s}" for s in range(1 if row == "expert" else seeds)}
+                      for row in cls.ROWS})
+        return cls(counts=counts)
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object stored under the manifest's `layout`."""
+        return {"counts": {str(n): {
+            "collect": c.collect, "frames": c.frames, "vae": c.vae, "transition": c.transition,
+            "agents": {r: {str(s): p for s, p in a.items()} for r, a in c.agents.items()},
+            "runs": {r: {str(s): p for s, p in a.items()} for r, a in c.runs.items()}}
+            for n, c in self.counts.items()}}
+
+    @classmethod
+    def from_json(cls, doc: Mapping[str, Any]) -> LatentControlLayout:
+        """Parses `to_json`'s object (KeyError/TypeError/ValueError if malformed)."""
+        return cls(counts={n: LatentControlCount(
+            collect=str(c["collect"]), frames=str(c["frames"]), vae=str(c["vae"]), transition=str(c["transition"]),
+            agents={r: _int_keys(a) for r, a in c["agents"].items()},
+            runs={r: _int_keys(a) for r, a in c["runs"].items()})
+            for n, c in _int_keys(doc["counts"]).items()})
+
+
+Layout = BCPourLayout | VAEObjectsLayout | LatentControlLayout
+LAYOUTS: dict[str, type[BCPourLayout] | type[VAEObjectsLayout] | type[LatentControlLayout]] = {
+    BC_POUR: BCPourLayout, VAE_OBJECTS: VAEObjectsLayout, LATENT_CONTROL: LatentControlLayout}
 """Experiment name -> its layout type."""
 
 
@@ -304,7 +380,7 @@ class ExperimentManifest:
             raise ValueError(f"malformed ({err})") from None
 
 
-L = TypeVar("L", BCPourLayout, VAEObjectsLayout)
+L = TypeVar("L", BCPourLayout, VAEObjectsLayout, LatentControlLayout)
 
 
 def read_experiment(root: Path) -> ExperimentManifest:

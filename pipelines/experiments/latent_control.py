@@ -1,0 +1,286 @@
+"""`rolldeck experiment latent-control`: study B's title, done: pushing on VAE latents.
+
+Stages (each resumable; rerun the command on the same folder to finish an interrupted run),
+for every object count n:
+
+1. collect: random-push episodes (`pipelines.latent_controllers`, frames on the decision
+   steps only): `runs/collect_<n>obj/`.
+2. frames: the VAE's train and validation frames (whole episodes held out):
+   `datasets/frames_<n>obj.json`.
+3. vae: study B's MLP VAE (latent 7n) on those masks: `models/mlp_vae_<n>obj.pt`.
+4. transition: the latent transition model on the recorded (pre-image, push, post-image)
+   transitions: `models/transition_<n>obj.pt`, its errors in `models/transition_<n>obj.json`.
+5. rl: PPO agents (stable-baselines3) with the latent and the oracle reward, one per seed:
+   `agents/rl-{latent,oracle}_<n>obj/seed<k>.zip` with their learning curves.
+6. evaluate: every row (planner, both RL agents, the expert, random pushes) on the same
+   `eval_episodes` scene seeds, `seeds` seeds each: `eval/<row>_<n>obj/seed<k>/`.
+7. report: `analysis.studies.latent_control` replays the runs: `report.html`, `results.json`.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as futures
+import dataclasses
+import json
+import pathlib
+from typing import Any
+
+import numpy as np
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from analysis.batch import worker_context
+from analysis.replay import open_run
+from analysis.studies.manifest import LATENT_CONTROL, LatentControlLayout
+from pipelines.errors import UsageError
+from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
+from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
+from pipelines.sim.config import TaskConfig
+from pipelines.sim.push_macro import CAMERA, macro_config
+from pipelines.training.rl import RLConfig
+from recorder.run import RunWriter
+
+FRAME_EVERY = 100_000
+"""Recorded macro episodes keep the frames of decision steps (and the first and last) only."""
+
+
+@dataclasses.dataclass(frozen=True)
+class LatentControlConfig:
+    """The experiment's settings (the full preset is the default; `--quick` shrinks it).
+
+    Attributes:
+        object_counts: Object counts (push supports 1 to 3).
+        collect_episodes: Random-push episodes per count for the VAE and the transition model.
+        collect_seed: Scene seed of collect episode 0.
+        resolution: Top camera image side = mask side.
+        val_fraction: Fraction of collect episodes held out (VAE and transition validation).
+        vae_epochs: MLP VAE epochs (study B: 30).
+        vae_batch: VAE batch size (study B: 128).
+        transition_epochs: Transition model epochs.
+        rl_timesteps: PPO training pushes per agent.
+        rl_n_steps: Pushes per PPO rollout.
+        seeds: Seeds per row (agents: training seeds; planner, random: their sampling seeds).
+        eval_episodes: Evaluation scenes per seed (the same scene seeds for every row).
+        eval_seed: Scene seed of evaluation episode 0.
+    """
+
+    object_counts: tuple[int, ...] = (1, 2, 3)
+    collect_episodes: int = 80
+    collect_seed: int = 40_000
+    resolution: int = 64
+    val_fraction: float = 0.2
+    vae_epochs: int = 30
+    vae_batch: int = 128
+    transition_epochs: int = 300
+    rl_timesteps: int = 3000
+    rl_n_steps: int = 200
+    seeds: int = 5
+    eval_episodes: int = 100
+    eval_seed: int = 50_000
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "object_counts", tuple(int(n) for n in self.object_counts))
+        counts = self.object_counts
+        if not counts or len(set(counts)) != len(counts) or not set(counts) <= {1, 2, 3}:
+            raise ValueError(f"object_counts must be distinct values of 1, 2, 3, got {list(counts)}")
+        if self.collect_episodes < 2:
+            raise ValueError(f"collect_episodes must be >= 2 (whole episodes are held out), got {self.collect_episodes}")
+        if self.resolution % 8 or not 16 <= self.resolution <= 128:
+            raise ValueError(f"resolution must be a multiple of 8 in [16, 128], got {self.resolution}")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        for key in ("vae_epochs", "vae_batch", "transition_epochs", "rl_timesteps", "rl_n_steps", "seeds",
+                    "eval_episodes"):
+            if int(getattr(self, key)) < 1:
+                raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+
+    def task_config(self, n: int) -> TaskConfig:
+        return macro_config(n, resolution=self.resolution)
+
+    def rl(self) -> RLConfig:
+        return RLConfig(timesteps=self.rl_timesteps, n_steps=self.rl_n_steps,
+                        batch_size=min(50, self.rl_n_steps))
+
+    def layout(self) -> LatentControlLayout:
+        return LatentControlLayout.build(self.object_counts, seeds=self.seeds)
+
+
+QUICK: dict[str, Any] = {"object_counts": [1, 2], "collect_episodes": 6, "vae_epochs": 15, "vae_batch": 32,
+                         "transition_epochs": 60, "rl_timesteps": 64, "rl_n_steps": 32, "seeds": 1,
+                         "eval_episodes": 3}
+"""The `--quick` preset: a few minutes on 2 cores (tests, the demo)."""
+
+
+# -- the VAE's frames -------------------------------------------------------------------------
+
+
+def draw_frames(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, n: int) -> None:
+    """The frames file of count n: every recorded frame of the collect episodes (decisions:
+    the arm parked), whole episodes held out for validation, in vae-objects' format."""
+    entry = lay.counts[n]
+    out = root / entry.frames
+    if out.is_file():
+        return
+    paths = open_run(root / entry.collect).episode_paths
+    rng = np.random.default_rng([cfg.collect_seed, n])
+    n_val = min(max(1, round(cfg.val_fraction * len(paths))), len(paths) - 1)
+    val = set(int(i) for i in rng.permutation(len(paths))[:n_val])
+    from analysis.replay import open_episode
+
+    frames: dict[str, list[list[Any]]] = {"train": [], "val": []}
+    for e, path in enumerate(paths):
+        with open_episode(path) as ep:
+            for k in ep.frame_steps():
+                frames["val" if e in val else "train"].append([path.name, int(k)])
+    doc = {"run": entry.collect, "camera": CAMERA, "every": 1, "val_episodes": sorted(val),
+           "available": {s: len(f) for s, f in frames.items()}, "frames": frames}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(doc) + "\n")
+
+
+def _val_episodes(root: pathlib.Path, lay: LatentControlLayout, n: int) -> set[int]:
+    return set(json.loads((root / lay.counts[n].frames).read_text())["val_episodes"])
+
+
+def train_vae_count(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, n: int) -> None:
+    """Study B's MLP VAE of count n (resumes an unfinished one)."""
+    from pipelines.experiments.vae_objects import load_split
+    from pipelines.models.registry import read_checkpoint
+    from pipelines.training.common import LoopConfig
+    from pipelines.training.vae import train_vae
+
+    out = root / lay.counts[n].vae
+    done = int(read_checkpoint(out).get("epoch", 0)) if out.is_file() else 0
+    if done >= cfg.vae_epochs:
+        return
+    frames = root / lay.counts[n].frames
+    train, val = load_split(root, frames, "train"), load_split(root, frames, "val")
+    loop = LoopConfig(epochs=cfg.vae_epochs, batch_size=cfg.vae_batch, lr=1e-3, warmup=50, seed=0)
+    train_vae(train, val, kind="mlp", resolution=cfg.resolution, n_objects=n, latent_dim=7 * n, loop=loop,
+              out=out, resume=out if done else None)
+
+
+def train_transition_count(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, n: int) -> None:
+    """The transition model of count n and its errors (train, validation) beside it."""
+    from pipelines.latent_env import LatentCodec
+    from pipelines.training.transition import read_transitions, train_transition
+
+    entry = lay.counts[n]
+    out = root / entry.transition
+    report = out.with_suffix(".json")
+    if out.is_file() and report.is_file():
+        return
+    codec = LatentCodec(root / entry.vae)
+    data = read_transitions(open_run(root / entry.collect).episode_paths, codec)
+    val = np.isin(data.episode, sorted(_val_episodes(root, lay, n)))
+    errors = train_transition(data.subset(~val), data.subset(val), codec=codec, out=out,
+                              epochs=cfg.transition_epochs)
+    report.write_text(json.dumps(errors, indent=2) + "\n")
+    console.print(f"transition {n}obj: validation mse {errors['val']['mse']:.3g} "
+                  f"(no change {errors['val']['no_change_mse']:.3g})")
+
+
+def _train_agent(task: tuple[str, str, int, str, int, dict[str, Any]]) -> str:
+    import torch
+
+    from pipelines.training.rl import RLConfig, train_agent
+
+    vae, out, n, reward, seed, rl = task
+    torch.set_num_threads(1)
+    train_agent(pathlib.Path(vae), n, reward=reward, seed=seed, out=pathlib.Path(out), cfg=RLConfig(**rl))
+    return pathlib.Path(out).parent.name + "/" + pathlib.Path(out).stem
+
+
+def train_agents(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, workers: int) -> None:
+    """Every missing agent, on `workers` processes of one thread."""
+    tasks = []
+    for n in sorted(cfg.object_counts, reverse=True):  # the slowest first
+        entry = lay.counts[n]
+        for row, reward in LatentControlLayout.AGENTS.items():
+            for seed, agent in entry.agents[row].items():
+                if not (root / agent).with_suffix(".json").is_file():
+                    tasks.append((str(root / entry.vae), str(root / agent), n, reward, seed,
+                                  dataclasses.asdict(cfg.rl())))
+    if not tasks:
+        console.print("every agent is trained already")
+        return
+    with Progress(TextColumn("[bold]train agents"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TextColumn("{task.fields[last]}"), console=console) as progress:
+        bar = progress.add_task("", total=len(tasks), last="")
+        if workers == 1 or len(tasks) == 1:
+            for task in tasks:
+                progress.update(bar, advance=1, last=_train_agent(task))
+        else:
+            with futures.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=worker_context()) as pool:
+                for future in futures.as_completed([pool.submit(_train_agent, t) for t in tasks]):
+                    progress.update(bar, advance=1, last=future.result())
+
+
+def policy_of(root: pathlib.Path, lay: LatentControlLayout, n: int, row: str, seed: int) -> str:
+    """The `record --policy` name of one row's seed."""
+    entry = lay.counts[n]
+    if row == "planner":
+        return f"plan:{root / entry.transition}@{seed}"
+    if row in LatentControlLayout.AGENTS:
+        return f"rl:{root / entry.agents[row][seed]}"
+    if row == "random":
+        return f"random-push@{seed}"
+    return "expert"
+
+
+def evaluate(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, workers: int,
+             ray: str | None) -> None:
+    """Records every row's evaluation episodes (identical scene seeds across rows)."""
+    for n in sorted(cfg.object_counts, reverse=True):
+        writers: dict[str, RunWriter] = {}
+        jobs: list[EpisodeJob] = []
+        for row in LatentControlLayout.ROWS:
+            for seed, run in lay.counts[n].runs[row].items():
+                policy = policy_of(root, lay, n, row, seed)
+                key = f"{row}/seed{seed}"
+                writers[key] = RunWriter(root / run, {
+                    "experiment": LATENT_CONTROL, "row": row, "seed_of_row": seed, "n_objects": n, "policy": policy,
+                    "task_config": cfg.task_config(n).as_dict(), "episodes": cfg.eval_episodes,
+                    "seed": cfg.eval_seed, "frame_every": FRAME_EVERY}, resume=True)
+                jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, policy, key=key)
+        run_jobs(cfg.task_config(n), writers, jobs, workers=workers, ray_address=ray,
+                 options={"image_format": "png", "frame_every": FRAME_EVERY},
+                 description=f"evaluate {n} object(s)", log_episodes=False)
+
+
+def run(args: ExperimentOptions) -> int:
+    """Runs (or resumes) the experiment; returns the exit code."""
+    if args.backbone is not None:
+        raise UsageError("--backbone is a bc-pour option")
+    preset = dict(QUICK) if args.quick else {}
+    cfg: LatentControlConfig = load_config(LatentControlConfig, preset, args.config, {})
+    exp = ExperimentDir(args.out, LATENT_CONTROL, {**dataclasses.asdict(cfg), "preset": args.preset})
+    root, lay = exp.path, cfg.layout()
+    with exp.stage("collect"):
+        for n in cfg.object_counts:
+            record_run(root / lay.counts[n].collect, cfg.task_config(n), episodes=cfg.collect_episodes,
+                       seed=cfg.collect_seed, policy="random-push@0", workers=args.workers, ray_address=args.ray,
+                       options={"image_format": "png", "frame_every": FRAME_EVERY},
+                       run_config={"experiment": LATENT_CONTROL, "role": "collect", "n_objects": n,
+                                   "frame_every": FRAME_EVERY},
+                       description=f"collect {n} object(s)")
+    with exp.stage("frames"):
+        for n in cfg.object_counts:
+            draw_frames(root, cfg, lay, n)
+    with exp.stage("vae"):
+        for n in cfg.object_counts:
+            train_vae_count(root, cfg, lay, n)
+    with exp.stage("transition"):
+        for n in cfg.object_counts:
+            train_transition_count(root, cfg, lay, n)
+    exp.set_layout(lay)
+    with exp.stage("rl"):
+        train_agents(root, cfg, lay, args.workers)
+    with exp.stage("evaluate"):
+        evaluate(root, cfg, lay, args.workers, args.ray)
+    with exp.stage("report"):
+        from analysis.studies.latent_control import print_table, write_report
+
+        results = write_report(root)
+    print_table(results)
+    console.print(f"report: {root / 'report.html'}")
+    return 0

@@ -1,0 +1,102 @@
+"""Training study B's RL agent: stable-baselines3 PPO on `rolldeck/PushMacro-v0` latents.
+
+The agent sees [z, z_goal, object centroids] (`pipelines.latent_env.LatentPushEnv`) and is
+rewarded by the decrease of the latent distance to the goal ("latent") or of the true
+object-to-goal distance ("oracle"). The learning curve is recorded as a training run
+(`<agent>.train.mcap`, one entry per PPO rollout: episode return, success, final true and
+latent distances, pushes); the agent is `<agent>.zip` with `<agent>.json` naming its VAE.
+PPO rather than DQN: it needs no replay buffer tuning and was stable on every count here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipelines.latent_env import LatentCodec, LatentPushEnv
+from pipelines.sim.push_macro import PushMacroEnv
+from recorder.training_run import TrainingRunWriter
+
+
+@dataclasses.dataclass(frozen=True)
+class RLConfig:
+    """Attributes:
+        timesteps: Macro steps (pushes) of training.
+        n_steps: Pushes per PPO rollout (one training-run entry each).
+        batch_size: PPO minibatch.
+        epochs: PPO epochs per rollout.
+        lr: Adam learning rate.
+        gamma: Discount per push.
+        hidden: Width of the two hidden layers of policy and value nets.
+    """
+
+    timesteps: int = 3000
+    n_steps: int = 200
+    batch_size: int = 50
+    epochs: int = 10
+    lr: float = 3e-4
+    gamma: float = 0.95
+    hidden: int = 128
+
+
+def _callback(log: TrainingRunWriter) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Curve(BaseCallback):
+        """Logs the episodes that ended during each rollout."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.rollout = 0
+            self.episodes: list[dict[str, float]] = []
+            self.current = 0.0
+
+        def _on_step(self) -> bool:
+            self.current += float(self.locals["rewards"][0])
+            if self.locals["dones"][0]:
+                info = self.locals["infos"][0]
+                self.episodes.append({"return": self.current, "success": float(info["success"]),
+                                      "final_distance": float(info["mean_distance"]),
+                                      "latent_distance": float(info["latent_distance"]),
+                                      "pushes": float(info["pushes"])})
+                self.current = 0.0
+            return True
+
+        def _on_rollout_end(self) -> None:
+            self.rollout += 1
+            row: dict[str, float] = {"timesteps": float(self.num_timesteps), "episodes": float(len(self.episodes))}
+            for key in ("return", "success", "final_distance", "latent_distance", "pushes"):
+                row[f"train/{key}"] = float(np.mean([e[key] for e in self.episodes])) if self.episodes else float("nan")
+            log.log(self.rollout, row)
+            self.episodes = []
+
+    return Curve()
+
+
+def train_agent(vae: pathlib.Path, n_objects: int, *, reward: str, seed: int, out: pathlib.Path,
+                cfg: RLConfig = RLConfig(), quiet: bool = True) -> pathlib.Path:
+    """Trains one PPO agent and writes `out` (.zip), its .json and .train.mcap."""
+    from stable_baselines3 import PPO
+
+    torch.manual_seed(seed)
+    codec = LatentCodec(vae)
+    env = LatentPushEnv(PushMacroEnv(n_objects, resolution=codec.resolution), codec, reward)
+    agent = PPO("MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.epochs,
+                learning_rate=cfg.lr, gamma=cfg.gamma, seed=seed, device="cpu", verbose=0,
+                policy_kwargs={"net_arch": [cfg.hidden, cfg.hidden]})
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"vae": os.path.relpath(vae, out.parent), "vae_sha256": codec.sha256, "reward": reward, "seed": seed,
+            "n_objects": n_objects, "config": dataclasses.asdict(cfg)}
+    with TrainingRunWriter(out.with_suffix(".train.mcap"), {"model": "ppo", **meta}) as log:
+        agent.learn(total_timesteps=cfg.timesteps, callback=_callback(log), progress_bar=False)
+        log.finish()
+    agent.save(str(out.with_suffix("")))
+    out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+    env.close()
+    return out
