@@ -54,8 +54,8 @@ def push_event(action: int, n_objects: int, a: np.ndarray | None = None, b: np.n
     choice = describe(action, n_objects)
     if choice is None or a is None or b is None:
         return f"{PUSH_EVENT}:stop"
-    k, d, l = choice
-    return f"{PUSH_EVENT}:{k}:{d}:{LENGTHS[l]:.3f}:{a[0]:.4f},{a[1]:.4f}:{b[0]:.4f},{b[1]:.4f}"
+    k, d, j = choice
+    return f"{PUSH_EVENT}:{k}:{d}:{LENGTHS[j]:.3f}:{a[0]:.4f},{a[1]:.4f}:{b[0]:.4f},{b[1]:.4f}"
 
 
 def parse_push(event: str) -> dict[str, Any] | None:
@@ -132,8 +132,8 @@ class MacroController:
         if choice is None:
             self.done = True
         else:
-            k, d, l = choice
-            a, b = push_points(self.centroids[k], float(radii[k]), d, LENGTHS[l])
+            k, d, j = choice
+            a, b = push_points(self.centroids[k], float(radii[k]), d, LENGTHS[j])
             self.queue = list(self.pushes.push(a, b))
             self.count += 1
         out = PerceptionOutput(None, None, None, latents=tuple(latents)) if latents else None
@@ -199,12 +199,13 @@ class RLController(MacroController):
         meta = json.loads(meta_path.read_text())
         super().__init__(LatentCodec(pathlib.Path(path).parent / meta["vae"]), int(meta.get("seed", 0)))
         self.agent = PPO.load(str(path), device="cpu")
+        self.offset = 0 if meta.get("stop", True) else 1  # an agent without the stop action
         self.name = f"rl:{pathlib.Path(path).stem}"
 
     def choose(self, mask: np.ndarray, z: np.ndarray | None, radii: np.ndarray) -> tuple[int, list[Latent]]:
         assert z is not None and self.z_goal is not None and self.centroids is not None
         action, _ = self.agent.predict(observation_vector(z, self.z_goal, self.centroids), deterministic=True)
-        return int(action), []
+        return int(action) + self.offset, []
 
 
 def make_macro_controller(policy: str) -> MacroController | None:

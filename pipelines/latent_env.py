@@ -82,13 +82,18 @@ class LatentPushEnv(gym.Wrapper):
         env: The macro environment.
         codec: The VAE of its object count.
         reward: "latent" or "oracle" (see the module docstring).
+        stop: Keep the stop action; without it action a is the macro action a + 1 and every
+            episode makes all its pushes (an agent that may stop learned to stop at once here:
+            early random pushes make things worse more often than better).
     """
 
-    def __init__(self, env: PushMacroEnv, codec: LatentCodec, reward: str = "latent") -> None:
+    def __init__(self, env: PushMacroEnv, codec: LatentCodec, reward: str = "latent", stop: bool = True) -> None:
         super().__init__(env)
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
-        self.codec, self.reward_kind = codec, reward
+        self.codec, self.reward_kind, self.stop = codec, reward, stop
+        if not stop:
+            self.action_space = gym.spaces.Discrete(int(env.action_space.n) - 1)
         size = 2 * codec.latent_dim + 2 * env.n_objects
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
         self._z_goal = np.zeros(codec.latent_dim, np.float32)
@@ -106,7 +111,7 @@ class LatentPushEnv(gym.Wrapper):
         return vec, {**info, "latent_distance": self._latent_distance}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, oracle, terminated, truncated, info = self.env.step(action)
+        obs, oracle, terminated, truncated, info = self.env.step(int(action) + (0 if self.stop else 1))
         before = self._latent_distance
         vec = self._vector(obs)
         reward = before - self._latent_distance if self.reward_kind == "latent" else 10.0 * oracle

@@ -59,13 +59,13 @@ def _pushes(actions: np.ndarray, centroids: np.ndarray, radii: np.ndarray,
     moved = centroids.copy()
     per_object = DIRECTIONS * len(LENGTHS)
     k, rest = np.divmod(np.maximum(actions - 1, 0), per_object)
-    d, l = np.divmod(rest, len(LENGTHS))
+    d, j = np.divmod(rest, len(LENGTHS))
     for i in np.flatnonzero(pushing):
         c = centroids[i, k[i]]
-        a, b = push_points(c, float(radii[k[i]]), int(d[i]), LENGTHS[l[i]])
+        a, b = push_points(c, float(radii[k[i]]), int(d[i]), LENGTHS[j[i]])
         pts[i] = (*a, *b)
         angle = 2.0 * np.pi * d[i] / DIRECTIONS
-        moved[i, k[i]] = c + LENGTHS[l[i]] * np.array([np.cos(angle), np.sin(angle)])
+        moved[i, k[i]] = c + LENGTHS[j[i]] * np.array([np.cos(angle), np.sin(angle)])
     assert n_objects == centroids.shape[1]
     return pts, pushing, moved
 

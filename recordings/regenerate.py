@@ -2,6 +2,7 @@
 
     python recordings/regenerate.py            # writes recordings/<name>/ (refuses to overwrite)
     python recordings/regenerate.py --force    # replaces the current fixtures' folders
+    python recordings/regenerate.py --force --only push_1obj   # one fixture (repeatable)
 
 Fixtures are small (48 px, both cameras) real expert episodes of each task, written by the
 current code. `expected.json` records what replaying each must give. Old fixtures that
@@ -83,9 +84,17 @@ rewrites their reference from the new recordings (`regress --update`)."""
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--force", action="store_true", help="replace existing fixture folders")
+    parser.add_argument("--only", action="append", choices=sorted(FIXTURES), default=None,
+                        help="regenerate this fixture only (repeatable); the others' expected entries are kept")
     args = parser.parse_args()
     expected: dict[str, dict] = {}
+    names = args.only or list(FIXTURES)
+    if args.only:
+        old = json.loads((HERE / "expected.json").read_text())
+        expected = {k: v for k, v in old.items() if k.split("/", 1)[0] not in names}
     for name, flags in FIXTURES.items():
+        if name not in names:
+            continue
         out = HERE / name
         if out.exists():
             if not args.force:

@@ -15,7 +15,7 @@ import numpy as np
 import viser
 
 from analysis.replay import Episode
-from recorder.records import CameraFrame
+from recorder.records import CameraFrame, Latent
 from recorder.scene_meshes import SceneMeshes
 from viewer import overlay
 from viewer.image_panel import ImagePanel
@@ -29,6 +29,17 @@ GHOST_COLOURS: tuple[tuple[int, int, int], ...] = ((235, 120, 20), (30, 130, 230
 GHOST_NAMES = dict(zip(GHOST_COLOURS, ("orange", "blue", "purple"), strict=True))
 GHOST_OPACITY = 0.35
 FOLLOW = "as the viewer"
+PREDICTED, GOAL = "_predicted", "_goal"
+"""Name suffixes of a latent controller's predicted next latent and goal latent."""
+
+
+def recon_label(name: str) -> str:
+    """What a latent's image shows: the frame beside the reconstruction it stands for."""
+    if name.endswith(PREDICTED):
+        return "frame | prediction of it (made at the push before)"
+    if name.endswith(GOAL):
+        return "frame | goal's reconstruction"
+    return "input | reconstruction"
 """A camera panel's mode option "show what the viewer-wide image mode says"."""
 
 
@@ -142,6 +153,7 @@ class EpisodeView:
         self._panel_picks: dict[str, viser.GuiDropdownHandle[str]] = {}
         self._panel_modes: dict[str, str] = {}  # per camera, overriding `mode`
         self._recon: dict[str, viser.GuiImageHandle] = {}
+        self._framed: np.ndarray | None = None
         label = f"Cameras {ep.path.parent.name}/{ep.path.name}"
         if self.ghost is not None:
             label += f" (ghost {GHOST_NAMES.get(self.ghost, 'colour')})"
@@ -160,7 +172,7 @@ class EpisodeView:
             for name in self.latent_names:
                 self._recon[name] = server.gui.add_image(
                     np.zeros((8, 17, 3), np.uint8),
-                    label=f"VAE {name}: input | reconstruction",
+                    label=f"VAE {name}: {recon_label(name)}",
                     format="png",
                     visible=False,
                 )
@@ -212,13 +224,26 @@ class EpisodeView:
             if self._slot_table is not None:
                 self._show_slot_table(step)
             for name, handle in self._recon.items():
-                lat = self.ep.latent(name, step=step, latest=True)
+                lat = self._latent_shown(name, step)
                 if lat is None or lat.reconstruction is None:
                     handle.visible = False
                     continue
                 seen = frames.get(lat.camera) or next(iter(frames.values()))  # the frame it encoded
                 handle.image = overlay.upscale(overlay.side_by_side(seen.rgb, lat.reconstruction))
                 handle.visible = True
+
+    def _latent_shown(self, name: str, step: int) -> Latent | None:
+        """The latent of `name` shown at a step: the latest at or before it; for a planner's
+        `<vae>_predicted`, the prediction made at the frame before the shown one, i.e. the
+        prediction *of* the frame now on screen."""
+        if not name.endswith(PREDICTED):
+            return self.ep.latent(name, step=step, latest=True)
+        if self._framed is None:
+            self._framed = self.ep.frame_steps()
+        shown = int(np.searchsorted(self._framed, step, side="right")) - 1
+        if shown < 1:
+            return None
+        return self.ep.latent(name, step=int(self._framed[shown - 1]), latest=True)
 
     def show_textures(self) -> None:
         """Gives the camera frustums the current step's images (the app rate-limits this

@@ -235,6 +235,7 @@ class LatentControlCount:
 
     Attributes:
         collect: Random-push episodes the VAE and the transition model learn from.
+        scenes: One-step episodes of random arrangements (more frames for the VAE).
         frames: The VAE's frames file (train and validation frames by episode file and step).
         vae: Study B's MLP VAE checkpoint (its `.train.mcap` beside it).
         transition: The latent transition model checkpoint.
@@ -243,6 +244,7 @@ class LatentControlCount:
     """
 
     collect: str
+    scenes: str
     frames: str
     vae: str
     transition: str
@@ -275,7 +277,7 @@ class LatentControlLayout:
         for n in object_counts:
             tag = f"{n}obj"
             counts[n] = LatentControlCount(
-                collect=f"runs/collect_{tag}", frames=f"datasets/frames_{tag}.json", vae=f"models/mlp_vae_{tag}.pt",
+                collect=f"runs/collect_{tag}", scenes=f"runs/scenes_{tag}", frames=f"datasets/frames_{tag}.json", vae=f"models/mlp_vae_{tag}.pt",
                 transition=f"models/transition_{tag}.pt",
                 agents={row: {s: f"agents/{row}_{tag}/seed{s}.zip" for s in range(seeds)} for row in cls.AGENTS},
                 runs={row: {s: f"eval/{row}_{tag}/seed{s}" for s in range(1 if row == "expert" else seeds)}
@@ -285,7 +287,7 @@ class LatentControlLayout:
     def to_json(self) -> dict[str, Any]:
         """The JSON object stored under the manifest's `layout`."""
         return {"counts": {str(n): {
-            "collect": c.collect, "frames": c.frames, "vae": c.vae, "transition": c.transition,
+            "collect": c.collect, "scenes": c.scenes, "frames": c.frames, "vae": c.vae, "transition": c.transition,
             "agents": {r: {str(s): p for s, p in a.items()} for r, a in c.agents.items()},
             "runs": {r: {str(s): p for s, p in a.items()} for r, a in c.runs.items()}}
             for n, c in self.counts.items()}}
@@ -294,7 +296,7 @@ class LatentControlLayout:
     def from_json(cls, doc: Mapping[str, Any]) -> LatentControlLayout:
         """Parses `to_json`'s object (KeyError/TypeError/ValueError if malformed)."""
         return cls(counts={n: LatentControlCount(
-            collect=str(c["collect"]), frames=str(c["frames"]), vae=str(c["vae"]), transition=str(c["transition"]),
+            collect=str(c["collect"]), scenes=str(c["scenes"]), frames=str(c["frames"]), vae=str(c["vae"]), transition=str(c["transition"]),
             agents={r: _int_keys(a) for r, a in c["agents"].items()},
             runs={r: _int_keys(a) for r, a in c["runs"].items()})
             for n, c in _int_keys(doc["counts"]).items()})

@@ -19,19 +19,18 @@ from pipelines.sim.cameras import CameraRig
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.env import PandaTaskEnv
 from pipelines.sim.panda import ARM_JOINTS
+from pipelines.sim.push import ARM_AWAY
 from pipelines.sim.scene import segmentation_lut
 from recorder.mcap_sink import EpisodeWriter
 from recorder.records import EpisodeInfo, EpisodeSummary, Step
 from recorder.run import RunWriter
 
-ARM_AWAY = np.array([2.8, -0.5, 0.0, -2.5, 0.0, 2.0, 0.785])
-"""Arm joints of the goal image: swung behind the base, outside the top camera's view."""
 
-
-def record_goals(out: pathlib.Path, config: TaskConfig, *, episodes: int, seed: int) -> None:
+def record_goals(out: pathlib.Path, config: TaskConfig, *, episodes: int, seed: int,
+                 experiment: str = VAE_OBJECTS, role: str = "goal") -> None:
     """One-step episodes 0..episodes-1 (seed + i) of the goal arrangement (skips finished ones)."""
     writer = RunWriter(out, {"task_config": config.as_dict(), "policy": "goal-state", "episodes": episodes,
-                             "seed": seed, "experiment": VAE_OBJECTS, "role": "goal"}, resume=True)
+                             "seed": seed, "experiment": experiment, "role": role}, resume=True)
     missing = writer.missing(episodes)
     if not missing:
         return

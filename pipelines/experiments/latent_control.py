@@ -5,16 +5,18 @@ for every object count n:
 
 1. collect: random-push episodes (`pipelines.latent_controllers`, frames on the decision
    steps only): `runs/collect_<n>obj/`.
-2. frames: the VAE's train and validation frames (whole episodes held out):
-   `datasets/frames_<n>obj.json`.
-3. vae: study B's MLP VAE (latent 7n) on those masks: `models/mlp_vae_<n>obj.pt`.
-4. transition: the latent transition model on the recorded (pre-image, push, post-image)
+2. scenes: one-step episodes of random arrangements (the goal images' kind, arm away):
+   `runs/scenes_<n>obj/`.
+3. frames: the VAE's train and validation frames, those of the decisions of the collect
+   episodes and the scene frames (whole episodes held out): `datasets/frames_<n>obj.json`.
+4. vae: study B's MLP VAE (latent 7n) on those masks: `models/mlp_vae_<n>obj.pt`.
+5. transition: the latent transition model on the recorded (pre-image, push, post-image)
    transitions: `models/transition_<n>obj.pt`, its errors in `models/transition_<n>obj.json`.
-5. rl: PPO agents (stable-baselines3) with the latent and the oracle reward, one per seed:
+6. rl: PPO agents (stable-baselines3) with the latent and the oracle reward, one per seed:
    `agents/rl-{latent,oracle}_<n>obj/seed<k>.zip` with their learning curves.
-6. evaluate: every row (planner, both RL agents, the expert, random pushes) on the same
+7. evaluate: every row (planner, both RL agents, the expert, random pushes) on the same
    `eval_episodes` scene seeds, `seeds` seeds each: `eval/<row>_<n>obj/seed<k>/`.
-7. report: `analysis.studies.latent_control` replays the runs: `report.html`, `results.json`.
+8. report: `analysis.studies.latent_control` replays the runs: `report.html`, `results.json`.
 """
 
 from __future__ import annotations
@@ -22,13 +24,13 @@ from __future__ import annotations
 import concurrent.futures as futures
 import dataclasses
 import json
+import multiprocessing
 import pathlib
 from typing import Any
 
 import numpy as np
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from analysis.batch import worker_context
 from analysis.replay import open_run
 from analysis.studies.manifest import LATENT_CONTROL, LatentControlLayout
 from pipelines.errors import UsageError
@@ -39,6 +41,9 @@ from pipelines.sim.push_macro import CAMERA, macro_config
 from pipelines.training.rl import RLConfig
 from recorder.run import RunWriter
 
+SPAWN = multiprocessing.get_context("spawn")
+"""Training and scene workers start fresh: forked after this process has trained (torch's
+thread pools) or rendered (EGL), workers hung here."""
 FRAME_EVERY = 100_000
 """Recorded macro episodes keep the frames of decision steps (and the first and last) only."""
 
@@ -51,6 +56,8 @@ class LatentControlConfig:
         object_counts: Object counts (push supports 1 to 3).
         collect_episodes: Random-push episodes per count for the VAE and the transition model.
         collect_seed: Scene seed of collect episode 0.
+        scenes: One-step episodes of random arrangements per count (more VAE frames, arm away).
+        scene_seed: Seed of scene episode 0.
         resolution: Top camera image side = mask side.
         val_fraction: Fraction of collect episodes held out (VAE and transition validation).
         vae_epochs: MLP VAE epochs (study B: 30).
@@ -64,8 +71,10 @@ class LatentControlConfig:
     """
 
     object_counts: tuple[int, ...] = (1, 2, 3)
-    collect_episodes: int = 80
+    collect_episodes: int = 200
     collect_seed: int = 40_000
+    scenes: int = 1000
+    scene_seed: int = 60_000
     resolution: int = 64
     val_fraction: float = 0.2
     vae_epochs: int = 30
@@ -88,6 +97,8 @@ class LatentControlConfig:
             raise ValueError(f"resolution must be a multiple of 8 in [16, 128], got {self.resolution}")
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        if self.scenes < 2:
+            raise ValueError(f"scenes must be >= 2 (whole episodes are held out), got {self.scenes}")
         for key in ("vae_epochs", "vae_batch", "transition_epochs", "rl_timesteps", "rl_n_steps", "seeds",
                     "eval_episodes"):
             if int(getattr(self, key)) < 1:
@@ -104,7 +115,7 @@ class LatentControlConfig:
         return LatentControlLayout.build(self.object_counts, seeds=self.seeds)
 
 
-QUICK: dict[str, Any] = {"object_counts": [1, 2], "collect_episodes": 6, "vae_epochs": 15, "vae_batch": 32,
+QUICK: dict[str, Any] = {"object_counts": [1, 2], "collect_episodes": 6, "scenes": 6, "vae_epochs": 15, "vae_batch": 32,
                          "transition_epochs": 60, "rl_timesteps": 64, "rl_n_steps": 32, "seeds": 1,
                          "eval_episodes": 3}
 """The `--quick` preset: a few minutes on 2 cores (tests, the demo)."""
@@ -115,26 +126,71 @@ QUICK: dict[str, Any] = {"object_counts": [1, 2], "collect_episodes": 6, "vae_ep
 
 def draw_frames(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, n: int) -> None:
     """The frames file of count n: every recorded frame of the collect episodes (decisions:
-    the arm parked), whole episodes held out for validation, in vae-objects' format."""
+    the arm parked) and the one frame of every scene episode, whole episodes held out."""
+    from analysis.replay import open_episode
+
     entry = lay.counts[n]
     out = root / entry.frames
     if out.is_file():
         return
-    paths = open_run(root / entry.collect).episode_paths
-    rng = np.random.default_rng([cfg.collect_seed, n])
-    n_val = min(max(1, round(cfg.val_fraction * len(paths))), len(paths) - 1)
-    val = set(int(i) for i in rng.permutation(len(paths))[:n_val])
-    from analysis.replay import open_episode
-
     frames: dict[str, list[list[Any]]] = {"train": [], "val": []}
-    for e, path in enumerate(paths):
-        with open_episode(path) as ep:
-            for k in ep.frame_steps():
-                frames["val" if e in val else "train"].append([path.name, int(k)])
-    doc = {"run": entry.collect, "camera": CAMERA, "every": 1, "val_episodes": sorted(val),
-           "available": {s: len(f) for s, f in frames.items()}, "frames": frames}
+    held: dict[str, list[int]] = {}
+    for role, run in (("collect", entry.collect), ("scenes", entry.scenes)):
+        paths = open_run(root / run).episode_paths
+        rng = np.random.default_rng([cfg.collect_seed, n, len(held)])
+        n_val = min(max(1, round(cfg.val_fraction * len(paths))), len(paths) - 1)
+        held[role] = sorted(int(i) for i in rng.permutation(len(paths))[:n_val])
+        for e, path in enumerate(paths):
+            with open_episode(path) as ep:
+                for k in ep.frame_steps():
+                    frames["val" if e in held[role] else "train"].append([run, path.name, int(k)])
+    doc = {"camera": CAMERA, "val_episodes": held["collect"], "val_scenes": held["scenes"],
+           "frames": frames}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc) + "\n")
+
+
+def load_frames(root: pathlib.Path, frames_file: pathlib.Path, split: str) -> Any:
+    """The frames of one split of a frames file, read through replay (a `FrameSet`)."""
+    from collections import defaultdict
+
+    from analysis.replay import open_episode
+    from pipelines.experiments.vae_objects import frameset
+
+    doc = json.loads(frames_file.read_text())
+    by_file: dict[tuple[str, str], list[int]] = defaultdict(list)
+    for run, name, step in doc["frames"][split]:
+        by_file[run, name].append(int(step))
+    frames, episode, steps, sources = [], [], [], []
+    for e, ((run, name), wanted) in enumerate(sorted(by_file.items())):
+        path = root / run / name
+        sources.append(str(path))
+        with open_episode(path) as ep:
+            for k in wanted:
+                frames.append(ep.frame(doc["camera"], step=k))
+                episode.append(e)
+                steps.append(k)
+    return frameset(frames, episode, steps, sources)
+
+
+def _record_scenes(task: tuple[str, dict[str, Any], int, int]) -> str:
+    from pipelines.experiments.goal_episodes import record_goals
+    from pipelines.sim.config import TaskConfig
+
+    out, config, episodes, seed = task
+    record_goals(pathlib.Path(out), TaskConfig.from_dict(config), episodes=episodes, seed=seed,
+                 experiment=LATENT_CONTROL, role="scenes")
+    return pathlib.Path(out).name
+
+
+def record_scenes(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, workers: int) -> None:
+    """The scene episodes of every count, on fresh (spawned) processes: a renderer made in
+    this process before a later stage forks its workers hangs those workers' renderers."""
+    tasks = [(str(root / lay.counts[n].scenes), cfg.task_config(n).as_dict(), cfg.scenes, cfg.scene_seed)
+             for n in cfg.object_counts]
+    with futures.ProcessPoolExecutor(max_workers=max(1, min(workers, len(tasks))), mp_context=SPAWN) as pool:
+        for name in pool.map(_record_scenes, tasks):
+            console.print(f"scenes: {name}")
 
 
 def _val_episodes(root: pathlib.Path, lay: LatentControlLayout, n: int) -> set[int]:
@@ -143,7 +199,6 @@ def _val_episodes(root: pathlib.Path, lay: LatentControlLayout, n: int) -> set[i
 
 def train_vae_count(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, n: int) -> None:
     """Study B's MLP VAE of count n (resumes an unfinished one)."""
-    from pipelines.experiments.vae_objects import load_split
     from pipelines.models.registry import read_checkpoint
     from pipelines.training.common import LoopConfig
     from pipelines.training.vae import train_vae
@@ -153,7 +208,7 @@ def train_vae_count(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentCon
     if done >= cfg.vae_epochs:
         return
     frames = root / lay.counts[n].frames
-    train, val = load_split(root, frames, "train"), load_split(root, frames, "val")
+    train, val = load_frames(root, frames, "train"), load_frames(root, frames, "val")
     loop = LoopConfig(epochs=cfg.vae_epochs, batch_size=cfg.vae_batch, lr=1e-3, warmup=50, seed=0)
     train_vae(train, val, kind="mlp", resolution=cfg.resolution, n_objects=n, latent_dim=7 * n, loop=loop,
               out=out, resume=out if done else None)
@@ -210,7 +265,7 @@ def train_agents(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentContro
             for task in tasks:
                 progress.update(bar, advance=1, last=_train_agent(task))
         else:
-            with futures.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=worker_context()) as pool:
+            with futures.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=SPAWN) as pool:
                 for future in futures.as_completed([pool.submit(_train_agent, t) for t in tasks]):
                     progress.update(bar, advance=1, last=future.result())
 
@@ -263,6 +318,8 @@ def run(args: ExperimentOptions) -> int:
                        run_config={"experiment": LATENT_CONTROL, "role": "collect", "n_objects": n,
                                    "frame_every": FRAME_EVERY},
                        description=f"collect {n} object(s)")
+    with exp.stage("scenes"):
+        record_scenes(root, cfg, lay, args.workers)
     with exp.stage("frames"):
         for n in cfg.object_counts:
             draw_frames(root, cfg, lay, n)

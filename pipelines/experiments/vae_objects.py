@@ -183,7 +183,7 @@ def draw_frames(root: pathlib.Path, cfg: VAEObjectsConfig, lay: VAEObjectsLayout
         path.write_text(json.dumps(doc) + "\n")
 
 
-def _frameset(frames: list[CameraFrame], episode: list[int], steps: list[int], sources: list[str]) -> FrameSet:
+def frameset(frames: list[CameraFrame], episode: list[int], steps: list[int], sources: list[str]) -> FrameSet:
     """A FrameSet of top-camera frames (no depth recorded: zeros stand in, unused by the VAEs)."""
     rgb = np.stack([f.rgb for f in frames])
     seg = np.stack([f.segmentation for f in frames]).astype(np.int64)  # type: ignore[misc]
@@ -207,7 +207,7 @@ def load_split(root: pathlib.Path, frames_file: pathlib.Path, split: str) -> Fra
                 frames.append(ep.frame(doc["camera"], step=k))
                 episode.append(e)
                 steps.append(k)
-    return _frameset(frames, episode, steps, sources)
+    return frameset(frames, episode, steps, sources)
 
 
 def _train_one(task: tuple[str, dict[str, Any], int, str, VAEModel, bool]) -> str:
@@ -300,7 +300,7 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str,
             steps = list(ep.steps())
             if len(frames) != len(steps):
                 raise PipelineError(f"{path}: {len(frames)} {CAMERA} frames for {len(steps)} steps")
-            latents = _latents(models, _frameset(frames, [0] * len(frames), list(range(len(frames))),
+            latents = _latents(models, frameset(frames, [0] * len(frames), list(range(len(frames))),
                                                  [str(path)]), resolution, hashes)
             info = dataclasses.replace(ep.info, encoder="+".join(name for name, _ in models.values()))
             index = ep.info.episode_index

@@ -35,6 +35,8 @@ PARK = np.array([0.2, 0.0, 0.5])
 """Fingertip position once every object is at its goal: outside the top camera's view (at
 HOVER the hand hides objects near the table centre; over the last-pushed object it hid that
 one, and the goal comparison with it)."""
+ARM_AWAY = np.array([2.8, -0.5, 0.0, -2.5, 0.0, 2.0, 0.785])
+"""Arm joints of a goal image: swung behind the base, outside the top camera's view."""
 SCORE_LENGTH = 0.10
 SUCCESS_SCORE = 0.5
 

@@ -35,13 +35,11 @@ from pipelines.sim.config import TaskConfig, default_config
 from pipelines.sim.env import PandaTaskEnv
 from pipelines.sim.ik import SiteIK
 from pipelines.sim.panda import PandaPhysics
-from pipelines.sim.push import PARK, R_DOWN, PushTask
+from pipelines.sim.push import ARM_AWAY, DOWN_SEED, PARK, R_DOWN, PushTask
 from pipelines.sim.task import min_jerk
 from recorder.records import FIRST_OBJECT_ID, CameraInfo
 
 CAMERA = "top"
-ARM_AWAY = np.array([2.8, -0.5, 0.0, -2.5, 0.0, 2.0, 0.785])
-"""Arm joints of a goal image: swung behind the base, outside the top camera's view."""
 DIRECTIONS = 16
 """Push directions, evenly spaced from +x (away from the robot)."""
 LENGTHS = (0.03, 0.06, 0.12, 0.24)
@@ -54,6 +52,9 @@ PLANE_Z = 0.03
 """Height at which mask centroids are projected onto the table (about the objects' middle)."""
 SPEED = 0.12
 """Sliding speed, m/s."""
+PARK_SECONDS, SETTLE = 1.5, 1.0
+"""Seconds of the joint-space move to the park pose, and of holding it before the camera
+looks: the joints lag their targets by about a second on this move."""
 CLEARANCE = 0.035
 """The fingertips start this far behind the object's edge."""
 
@@ -69,7 +70,7 @@ def macro_config(n_objects: int, *, resolution: int = 64, mesh: str = "collision
     `max_pushes` pushes of the longest kind (a recorded rollout truncates where this env does)."""
     pushes = default_pushes(n_objects) if max_pushes is None else max_pushes
     return default_config("push", cameras=(CAMERA,), resolution=resolution, mesh=mesh, n_objects=n_objects,
-                          depth=False, episode_seconds=2.0 + 5.5 * pushes)
+                          depth=False, episode_seconds=2.0 + 7.0 * pushes)
 
 
 def n_actions(n_objects: int) -> int:
@@ -84,8 +85,8 @@ def describe(action: int, n_objects: int) -> tuple[int, int, int] | None:
     if action == 0:
         return None
     k, rest = divmod(action - 1, DIRECTIONS * len(LENGTHS))
-    d, l = divmod(rest, len(LENGTHS))
-    return k, d, l
+    d, j = divmod(rest, len(LENGTHS))
+    return k, d, j
 
 
 def push_points(centre: np.ndarray, radius: float, direction: int, length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -134,31 +135,41 @@ class MacroPushes:
         self.q = np.asarray(start, dtype=float).copy()
         self.tip, _ = self.ik.site_pose(self.q)
         self.low, self.high = PandaPhysics(model, mujoco.MjData(model)).joint_limits()
+        self.park_q, _ = self.ik.solve(DOWN_SEED, PARK, R_DOWN, iterations=200)
 
     def _path(self, waypoints: list[tuple[np.ndarray, float]]) -> np.ndarray:
         out = []
         for waypoint, seconds in waypoints:
             tip = self.tip
             for w in min_jerk(max(int(round(seconds * self.hz)), 1)):
-                self.q, _ = self.ik.solve(self.q, tip + w * (waypoint - tip), R_DOWN, iterations=30)
+                q, _ = self.ik.solve(self.q, tip + w * (waypoint - tip), R_DOWN, iterations=30)
+                self.q = np.clip(q, self.low, self.high)  # solve on from a reachable pose
                 out.append(self.q)
             self.tip = waypoint
-        return np.clip(np.array(out), self.low, self.high)
+        return np.array(out)
 
     def park(self) -> np.ndarray:
-        """To the park pose, out of the top camera's view."""
-        return self._path([(PARK, 1.0)])
+        """To the park pose, out of the top camera's view, in joint space (one arm
+        configuration every time: a Cartesian path there ended in configurations that sag
+        back into view), then held for `SETTLE` seconds."""
+        start = self.q
+        moves = [start + w * (self.park_q - start) for w in min_jerk(max(int(round(PARK_SECONDS * self.hz)), 1))]
+        hold = [self.park_q] * max(int(round(SETTLE * self.hz)), 1)
+        self.q, self.tip = self.park_q.copy(), PARK.copy()
+        return np.array(moves + hold)
 
     def push(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Above A, down, slide to B, up, back to the park pose."""
         a, b = np.asarray(a, float), np.asarray(b, float)
+        return np.concatenate([self._push(a, b), self.park()])
+
+    def _push(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return self._path([
             (np.array([*a, SAFE_Z]), 1.0),
             (np.array([*a, PUSH_Z]), 0.7),
             (np.array([*b, PUSH_Z]), max(float(np.linalg.norm(b - a)) / SPEED, 0.3)),
             (np.array([*b, PUSH_Z]), 0.3),
             (np.array([*b, SAFE_Z]), 0.5),
-            (PARK, 1.0),
         ])  # fmt: skip
 
 
@@ -232,8 +243,8 @@ class PushMacroEnv(gym.Env):
         choice = describe(int(action), self.n_objects)
         if choice is None:
             return self._observe(render=False), 0.0, True, False, self._info(None)
-        k, d, l = choice
-        a, b = push_points(self.centroids[k], self.radii[k], d, LENGTHS[l])
+        k, d, j = choice
+        a, b = push_points(self.centroids[k], self.radii[k], d, LENGTHS[j])
         truncated = self._run(self.pushes.push(a, b))
         self.count += 1
         before, self._distance = self._distance, float(true_distances(self.env).mean())

@@ -5,7 +5,8 @@ rewarded by the decrease of the latent distance to the goal ("latent") or of the
 object-to-goal distance ("oracle"). The learning curve is recorded as a training run
 (`<agent>.train.mcap`, one entry per PPO rollout: episode return, success, final true and
 latent distances, pushes); the agent is `<agent>.zip` with `<agent>.json` naming its VAE.
-PPO rather than DQN: it needs no replay buffer tuning and was stable on every count here.
+PPO rather than DQN: it needs no replay buffer tuning. The agent has no stop action: it makes
+every push of the episode (`LatentPushEnv`'s `stop`).
 """
 
 from __future__ import annotations
@@ -86,12 +87,13 @@ def train_agent(vae: pathlib.Path, n_objects: int, *, reward: str, seed: int, ou
 
     torch.manual_seed(seed)
     codec = LatentCodec(vae)
-    env = LatentPushEnv(PushMacroEnv(n_objects, resolution=codec.resolution), codec, reward)
+    env = LatentPushEnv(PushMacroEnv(n_objects, resolution=codec.resolution), codec, reward, stop=False)
     agent = PPO("MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.epochs,
                 learning_rate=cfg.lr, gamma=cfg.gamma, seed=seed, device="cpu", verbose=0,
                 policy_kwargs={"net_arch": [cfg.hidden, cfg.hidden]})
     out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"vae": os.path.relpath(vae, out.parent), "vae_sha256": codec.sha256, "reward": reward, "seed": seed,
+            "stop": False,
             "n_objects": n_objects, "config": dataclasses.asdict(cfg)}
     with TrainingRunWriter(out.with_suffix(".train.mcap"), {"model": "ppo", **meta}) as log:
         agent.learn(total_timesteps=cfg.timesteps, callback=_callback(log), progress_bar=False)

@@ -1,0 +1,113 @@
+"""`rolldeck experiment latent-control` end to end (quick preset, one object count), its
+table recomputed from the MCAP files with the mcap reader and the protobuf classes only."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from analysis.compare_stats import wilson
+from analysis.studies.manifest import LatentControlLayout, read_layout
+from pipelines.experiments.latent_control import QUICK, LatentControlConfig
+from recorder.proto import rolldeck_pb2
+
+
+def _rolldeck(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pipelines.cli", *args], capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("latent")
+    (tmp / "one.json").write_text(json.dumps({"object_counts": [1]}))
+    out = tmp / "exp"
+    proc = _rolldeck("experiment", "latent-control", "--quick", "--out", str(out), "--config", str(tmp / "one.json"))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def _raw_outcome(path: Path) -> tuple[int, bool, float, int, list[str]]:
+    """(scene seed, success, final mean distance, pushes, latent topics) with mcap + protobuf alone."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        seed = int(next(m for m in reader.iter_metadata() if m.name == "rolldeck.episode").metadata["seed"])
+        last, pushes, topics = None, 0, set()
+        for _, channel, message in reader.iter_messages():
+            if channel.topic == "/rolldeck/step":
+                step = rolldeck_pb2.Step.FromString(message.data)
+                last = step
+                pushes += sum(1 for e in step.events if e.startswith("push:") and e != "push:stop")
+            elif channel.topic.startswith("/perception/latent/"):
+                topics.add(channel.topic)
+    assert last is not None
+    dist = np.array([v for k, v in last.reward_terms.items() if k.startswith("distance:")])
+    return seed, bool(np.all(dist <= 0.05)), float(dist.mean()), pushes, sorted(topics)
+
+
+def test_table_is_recomputed_from_the_mcap_files(experiment: Path) -> None:
+    cfg = LatentControlConfig(**{**QUICK, "object_counts": [1]})
+    results = json.loads((experiment / "results.json").read_text())
+    _, lay = read_layout(experiment, LatentControlLayout)
+    (count,) = results["counts"]
+    for row in LatentControlLayout.ROWS:
+        outcomes = []
+        for run in lay.counts[1].runs[row].values():
+            files = sorted((experiment / run).glob("episode_*.mcap"))
+            assert len(files) == cfg.eval_episodes
+            outcomes += [_raw_outcome(p) for p in files]
+        seeds = sorted({o[0] for o in outcomes})
+        assert seeds == [cfg.eval_seed + i for i in range(cfg.eval_episodes)]  # the same scenes for every row
+        k = sum(o[1] for o in outcomes)
+        summary = count["rows"][row]
+        assert summary["success_rate"] == pytest.approx(k / len(outcomes))
+        assert summary["success_wilson"] == pytest.approx(list(wilson(k, len(outcomes))))
+        assert summary["final_distance"] == pytest.approx(np.mean([o[2] for o in outcomes]))
+        assert summary["pushes"] == pytest.approx(np.mean([o[3] for o in outcomes]))
+        latent = {"/perception/latent/mlp_vae_1obj", "/perception/latent/mlp_vae_1obj_goal"}
+        if row == "planner":
+            assert set(outcomes[0][4]) == latent | {"/perception/latent/mlp_vae_1obj_predicted"}
+        elif row.startswith("rl-"):
+            assert set(outcomes[0][4]) == latent
+        else:
+            assert outcomes[0][4] == []
+    assert count["transition"]["val"]["transitions"] >= 1
+    assert count["learning"]["rl-latent"] and "train/final_distance" in count["learning"]["rl-latent"][0][0]
+    html = (experiment / "report.html").read_text()
+    assert "Control table" in html and html.count("<img class='plot'") >= 4
+
+
+def test_recorded_frames_are_the_decisions(experiment: Path) -> None:
+    from analysis.replay import open_episode, open_run
+
+    _, lay = read_layout(experiment, LatentControlLayout)
+    (path, *_) = open_run(experiment / lay.counts[1].runs["planner"][0]).episode_paths
+    with open_episode(path) as ep:
+        decisions = [i for i, s in enumerate(ep.steps()) if any(e.startswith("push:") for e in s.events)]
+        framed = set(ep.frame_steps().tolist())
+        assert set(decisions) <= framed and framed <= set(decisions) | {0, ep.num_steps - 1}
+        for i in decisions:  # the arm is parked out of the top camera's view when a decision is made
+            assert not (ep.segmentation("top", step=i) == 2).any()
+
+
+def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
+    files = sorted(experiment.rglob("*.mcap")) + sorted(experiment.rglob("*.pt")) + sorted(experiment.rglob("*.zip"))
+    before = {p: p.stat().st_mtime_ns for p in files}
+    (experiment.parent / "one.json").write_text(json.dumps({"object_counts": [1]}))
+    proc = _rolldeck("experiment", "latent-control", "--quick", "--out", str(experiment),
+                     "--config", str(experiment.parent / "one.json"))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert {p: p.stat().st_mtime_ns for p in files} == before
+
+
+def test_bad_config_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "bad.json").write_text(json.dumps({"object_counts": [4]}))
+    proc = _rolldeck("experiment", "latent-control", "--quick", "--out", str(tmp_path / "x"),
+                     "--config", str(tmp_path / "bad.json"))
+    assert proc.returncode != 0 and "object_counts" in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
