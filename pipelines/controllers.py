@@ -76,4 +76,4 @@ def make_controller(policy: str) -> Controller:
     if macro is not None:
         return macro
     raise UsageError(f"unknown policy {policy!r} (known: expert, bc:<checkpoint.pt>, random-push[@seed], "
-                     "plan:<transition.pt>[@seed], rl:<agent.zip>)")
+                     "plan:<transition.pt>[@seed], plan-oracle[@seed], rl:<agent.zip>)")

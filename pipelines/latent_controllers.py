@@ -13,7 +13,8 @@ step it decides:
   its decoded mask as the reconstruction.
 
 Policies: `random-push[@seed]` (uniform over the pushes), `plan:<transition.pt>[@seed]`
-(CEM over the latent transition model; its checkpoint names its VAE) and
+(CEM over the latent transition model; its checkpoint names its VAE), `plan-oracle[@seed]`
+(the same CEM on true goal positions, privileged) and
 `rl:<agent.zip>` (a stable-baselines3 agent trained by `pipelines.training.rl`; its
 `<agent>.json` names its VAE).
 """
@@ -187,6 +188,26 @@ class PlannerController(MacroController):
                                                  source=self.source)]
 
 
+class OraclePlannerController(MacroController):
+    """The same CEM over the same pushes, on the true goal positions and the guessed object
+    centres (privileged, like the expert): what the action set and the planner reach when
+    the representation is not in the way."""
+
+    def __init__(self, seed: int = 0) -> None:
+        super().__init__(None, seed)
+        self.name = f"plan-oracle@{seed}"
+
+    def reset(self, env: PandaTaskEnv) -> None:
+        super().reset(env)
+        self.goals = np.asarray(env.task.goals, float).copy()  # type: ignore[attr-defined]
+
+    def choose(self, mask: np.ndarray, z: np.ndarray | None, radii: np.ndarray) -> tuple[int, list[Latent]]:
+        from pipelines.latent_planner import plan
+
+        assert self.centroids is not None
+        return plan(None, np.zeros(0), self.goals, self.centroids, radii, self.rng).action, []
+
+
 class RLController(MacroController):
     """A stable-baselines3 agent on [z, z_goal, centroids] (deterministic actions)."""
 
@@ -211,11 +232,10 @@ class RLController(MacroController):
 def make_macro_controller(policy: str) -> MacroController | None:
     """The macro controller `policy` names, or None if it names none."""
     kind, sep, rest = policy.partition(":")
-    if policy.startswith("random-push"):
-        head, seed = _seeded(policy)
-        if head != "random-push":
-            return None
-        return RandomPushController(seed)
+    for name, cls in (("random-push", RandomPushController), ("plan-oracle", OraclePlannerController)):
+        if policy.startswith(name):
+            head, seed = _seeded(policy)
+            return cls(seed) if head == name else None
     if kind == "plan" and sep and rest:
         path, seed = _seeded(rest)
         return PlannerController(pathlib.Path(path), seed)

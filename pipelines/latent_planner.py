@@ -29,6 +29,10 @@ class CEMConfig:
         elites: Best sequences a refit uses.
         smoothing: Weight of the elites' frequencies in a refit (the rest: the old distribution).
         push_cost: Added to a sequence's cost per push (prefers fewer pushes on near ties).
+        bounds: ((x0, x1), (y0, y1)) table area, metres: a sequence that would push an
+            object's guessed centre outside is discarded (a table edge the latent cannot tell:
+            an object pushed off the table leaves an empty mask, whose latent can be nearer
+            the goal's than the object's own).
     """
 
     horizon: int = 2
@@ -37,6 +41,7 @@ class CEMConfig:
     elites: int = 24
     smoothing: float = 0.7
     push_cost: float = 0.01
+    bounds: tuple[tuple[float, float], tuple[float, float]] = ((0.30, 0.72), (-0.28, 0.28))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,9 +76,14 @@ def _pushes(actions: np.ndarray, centroids: np.ndarray, radii: np.ndarray,
 
 
 @torch.no_grad()
-def plan(model: torch.nn.Module, z: np.ndarray, z_goal: np.ndarray, centroids: np.ndarray,
+def plan(model: torch.nn.Module | None, z: np.ndarray, z_goal: np.ndarray, centroids: np.ndarray,
          radii: np.ndarray, rng: np.random.Generator, cfg: CEMConfig = CEMConfig()) -> Plan:
-    """The CEM plan from latent `z` towards `z_goal` (see the module docstring)."""
+    """The CEM plan from latent `z` towards `z_goal` (see the module docstring).
+
+    With `model` None it plans on positions instead, the privileged control row: `z_goal`
+    is then the (n, 2) true goal positions, the cost the mean distance of the guessed
+    object centres to them, and `z` is unused (the plan's `predicted` holds the guessed
+    centres after the first push)."""
     n = len(centroids)
     size = n_actions(n)
     probs = np.full((cfg.horizon, size), 1.0 / size)
@@ -83,7 +93,7 @@ def plan(model: torch.nn.Module, z: np.ndarray, z_goal: np.ndarray, centroids: n
         cdf = np.cumsum(probs, axis=1)
         u = rng.random((cfg.samples, cfg.horizon))
         seqs = np.stack([np.minimum((u[:, h, None] > cdf[h]).sum(1), size - 1) for h in range(cfg.horizon)], 1)
-        zs = torch.as_tensor(np.repeat(z[None], cfg.samples, 0), dtype=torch.float32)
+        zs = None if model is None else torch.as_tensor(np.repeat(z[None], cfg.samples, 0), dtype=torch.float32)
         cents = np.repeat(centroids[None], cfg.samples, 0)
         alive = np.ones(cfg.samples, bool)
         first = None
@@ -91,14 +101,21 @@ def plan(model: torch.nn.Module, z: np.ndarray, z_goal: np.ndarray, centroids: n
         for h in range(cfg.horizon):
             acts = np.where(alive, seqs[:, h], 0)
             pts, pushing, cents = _pushes(acts, cents, radii, n)
-            nxt = model(zs, torch.as_tensor(pts, dtype=torch.float32))
-            zs = torch.where(torch.as_tensor(pushing)[:, None], nxt, zs)
+            if zs is not None and model is not None:
+                nxt = model(zs, torch.as_tensor(pts, dtype=torch.float32))
+                zs = torch.where(torch.as_tensor(pushing)[:, None], nxt, zs)
             if h == 0:
-                first = zs.numpy().copy()
+                first = cents.reshape(cfg.samples, -1).copy() if zs is None else zs.numpy().copy()
             pushes += pushing
             alive &= pushing
             seqs[:, h] = acts
-        cost = torch.linalg.vector_norm(zs - goal, dim=1).numpy() + cfg.push_cost * pushes
+        (x0, x1), (y0, y1) = cfg.bounds
+        outside = ((cents[..., 0] < x0) | (cents[..., 0] > x1) | (cents[..., 1] < y0) | (cents[..., 1] > y1)).any(1)
+        if zs is None:
+            reach = np.linalg.norm(cents - z_goal[None], axis=-1).mean(1)
+        else:
+            reach = torch.linalg.vector_norm(zs - goal, dim=1).numpy()
+        cost = reach + cfg.push_cost * pushes + np.where(outside, np.inf, 0.0)
         order = np.argsort(cost)
         assert first is not None
         if best is None or cost[order[0]] < best[0]:
@@ -107,7 +124,11 @@ def plan(model: torch.nn.Module, z: np.ndarray, z_goal: np.ndarray, centroids: n
         freq = np.stack([np.bincount(elite[:, h], minlength=size) / len(elite) for h in range(cfg.horizon)])
         probs = cfg.smoothing * freq + (1.0 - cfg.smoothing) * probs
     assert best is not None
-    distance = float(np.linalg.norm(z - z_goal))
+    if model is None:
+        distance = float(np.linalg.norm(centroids - z_goal, axis=-1).mean())
+        now = centroids.reshape(-1)
+    else:
+        distance, now = float(np.linalg.norm(z - z_goal)), z
     if best[0] >= distance:  # no sequence is predicted to get closer: stop
-        return Plan(0, np.asarray(z, np.float32), distance, distance)
+        return Plan(0, np.asarray(now, np.float32), distance, distance)
     return Plan(best[1], best[2].astype(np.float32), best[0], distance)

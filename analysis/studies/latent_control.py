@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 from rich.table import Table
+from scipy.stats import spearmanr
 
 from analysis.compare_stats import judge, paired_success, paired_values, wilson
 from analysis.formatting import esc, json_safe
@@ -39,7 +40,7 @@ from analysis.training_runs import read_training_run
 GOAL_TOLERANCE = 0.05
 """Metres: an object is at its goal within this distance (per-object score >= 0.5)."""
 COMPARISONS = (("random", "planner"), ("planner", "rl-latent"), ("rl-latent", "rl-oracle"),
-               ("random", "rl-latent"), ("planner", "expert"))
+               ("random", "rl-latent"), ("planner", "planner-oracle"), ("planner-oracle", "expert"))
 """(A, B) pairs tested per object count (difference = B - A)."""
 
 
@@ -112,6 +113,7 @@ def _summary(per_seed: dict[int, list[dict[str, Any]]]) -> dict[str, Any]:
             "success_wilson": list(wilson(int(k), len(episodes))),
             "task_success_rate": float(np.mean([e["task_success"] for e in episodes])),
             "final_distance": float(np.mean(dists)),
+            "final_distance_median": float(np.median([e["final_distance"] for e in episodes])),
             "final_distance_std": float(np.std(dists, ddof=1)) if len(dists) > 1 else 0.0,
             "start_distance": float(np.mean([e["start_distance"] for e in episodes])),
             "pushes": float(np.mean([e["pushes"] for e in episodes]))}
@@ -155,6 +157,18 @@ def comparisons(rows: dict[str, dict[int, list[dict[str, Any]]]]) -> list[dict[s
     return out
 
 
+def latent_metric(episodes: list[dict[str, Any]], near: float = GOAL_TOLERANCE) -> dict[str, Any]:
+    """How well the latent distance to the goal tracks the true mean distance, over every
+    recorded decision: Spearman's rho over all of them and over those nearer than `near`."""
+    lat = np.array([x for e in episodes for x in e.get("latent_distance", [])])
+    true = np.array([x for e in episodes for x in e.get("true_distance", [])])
+    out: dict[str, Any] = {"decisions": int(len(lat)), "near_decisions": int(np.sum(true < near))}
+    for key, sel in (("spearman_all", np.ones(len(lat), bool)), ("spearman_near", true < near)):
+        ok = sel.sum() > 2 and np.ptp(lat[sel]) > 0 and np.ptp(true[sel]) > 0
+        out[key] = float(spearmanr(lat[sel], true[sel]).statistic) if ok else None
+    return out
+
+
 def _vae(root: Path, checkpoint: str) -> dict[str, Any]:
     facts, rows = read_training_run(root / Path(checkpoint).with_suffix(".train.mcap"))
     return {"epochs": len(rows), "val_loss": rows[-1].get("val/loss") if rows else None,
@@ -181,10 +195,12 @@ def compute(root: Path) -> dict[str, Any]:
         transition_file = root / Path(entry.transition).with_suffix(".json")
         planner_eps = [e for eps in rows.get("planner", {}).values() for e in eps]
         sq = [x for e in planner_eps for x in e.get("prediction_sq_error", [])]
+        latent_eps = [e for row in ("planner", "rl-latent", "rl-oracle") for eps in rows.get(row, {}).values() for e in eps]
         counts.append({
             "n_objects": n, "vae": _vae(root, entry.vae),
             "transition": json.loads(transition_file.read_text()) if transition_file.is_file() else None,
             "on_policy_prediction_mse": float(np.mean(sq)) if sq else None,
+            "latent_metric": latent_metric(latent_eps),
             "rows": {row: _summary(per_seed) for row, per_seed in rows.items()},
             "episodes": {row: {str(s): eps for s, eps in per_seed.items()} for row, per_seed in rows.items()},
             "comparisons": comparisons(rows),
@@ -198,6 +214,7 @@ _CSS = ("body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px}table
         "margin:1em 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f3f3f3}"
         ".note{color:#444;max-width:950px}img.plot{max-width:100%;display:block;margin:1em 0}")
 LABELS = {"planner": "CEM planner (latent model)", "rl-latent": "PPO, latent reward", "rl-oracle": "PPO, true reward",
+          "planner-oracle": "CEM on true positions (privileged)",
           "expert": "scripted expert (privileged)", "random": "random pushes"}
 
 
@@ -207,7 +224,7 @@ def _f(x: Any, digits: int = 2) -> str:
 
 def _table(doc: dict[str, Any]) -> str:
     head = ("<tr><th>objects</th><th>row</th><th>success (all within 5 cm)</th><th>95% Wilson</th>"
-            "<th>task success</th><th>final distance, cm</th><th>start, cm</th><th>pushes</th><th>episodes</th></tr>")
+            "<th>task success</th><th>final distance, cm</th><th>median, cm</th><th>start, cm</th><th>pushes</th><th>episodes</th></tr>")
     body = []
     for c in doc["counts"]:
         for row in doc["rows"]:
@@ -219,7 +236,7 @@ def _table(doc: dict[str, Any]) -> str:
                         f"<td>{_f(r['success_rate'])} ± {_f(r['success_std'])}</td><td>{_f(lo)}–{_f(hi)}</td>"
                         f"<td>{_f(r['task_success_rate'])}</td>"
                         f"<td>{_f(100 * r['final_distance'], 1)} ± {_f(100 * r['final_distance_std'], 1)}</td>"
-                        f"<td>{_f(100 * r['start_distance'], 1)}</td><td>{_f(r['pushes'], 1)}</td>"
+                        f"<td>{_f(100 * r['final_distance_median'], 1)}</td><td>{_f(100 * r['start_distance'], 1)}</td><td>{_f(r['pushes'], 1)}</td>"
                         f"<td>{r['episodes']} ({r['seeds']} seed{'s' if r['seeds'] > 1 else ''})</td></tr>")
     return f"<table>{head}{''.join(body)}</table>"
 
@@ -241,11 +258,15 @@ def _models_table(doc: dict[str, Any]) -> str:
     rows = []
     for c in doc["counts"]:
         t = (c.get("transition") or {}).get("val") or {}
+        m = c.get("latent_metric") or {}
         rows.append(f"<tr><td>{c['n_objects']}</td><td>{_f(c['vae']['val_loss'], 1)}</td>"
+                    f"<td>{_f(m.get('spearman_all'))} ({m.get('decisions', 0)})</td>"
+                    f"<td>{_f(m.get('spearman_near'))} ({m.get('near_decisions', 0)})</td>"
                     f"<td>{c['vae']['train_frames']}/{c['vae']['val_frames']}</td><td>{_f(t.get('mse'), 4)}</td>"
                     f"<td>{_f(t.get('no_change_mse'), 4)}</td><td>{_f(t.get('ratio'))}</td>"
                     f"<td>{int(t.get('transitions') or 0)}</td><td>{_f(c['on_policy_prediction_mse'], 4)}</td></tr>")
-    return ("<table><tr><th>objects</th><th>VAE val loss</th><th>VAE frames train/val</th><th>transition mse "
+    return ("<table><tr><th>objects</th><th>VAE val loss</th><th>ρ(latent, true distance), all decisions</th>"
+            "<th>ρ within 5 cm</th><th>VAE frames train/val</th><th>transition mse "
             "(held out)</th><th>no-change mse</th><th>ratio</th><th>held-out pushes</th><th>on-policy mse "
             f"(planner)</th></tr>{''.join(rows)}</table>")
 
@@ -288,7 +309,10 @@ def render_html(root: Path, doc: dict[str, Any]) -> str:
         f"<h2>Study B's claim, restated</h2><p class='note'>{esc(claim(doc))}</p>{img(plots.claim_plot(doc), 'claim')}"
         f"<h2>Models</h2>{_models_table(doc)}<p class='note'>Transition mse: squared error of the predicted next latent "
         f"mean, summed over dimensions, on held-out collect episodes; no-change: the same for predicting z_next = z; "
-        f"on-policy: the planner's recorded predictions against the next recorded latent.</p>"
+        f"on-policy: the planner's recorded predictions against the next recorded latent. ρ: Spearman correlation "
+        f"of the latent distance to the goal with the true mean object-to-goal distance at every recorded decision "
+        f"of the latent rows (decisions in brackets): the planner and the latent reward can only work where it is "
+        f"high.</p>"
         f"<h2>RL learning curves</h2>{img(plots.learning_curves(doc), 'learning curves')}"
         f"<h2>Latent distance per push (planner)</h2>{img(plots.distance_curves(doc), 'distance curves')}"
         f"<h2>Planner: predicted vs achieved latent distance</h2>{img(plots.planner_costs(doc), 'planner costs')}"

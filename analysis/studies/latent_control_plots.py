@@ -12,7 +12,8 @@ from analysis.plots import plt, to_base64
 from analysis.replay import open_episode
 from recorder.records import FIRST_OBJECT_ID
 
-COLOURS = {"planner": "C0", "rl-latent": "C1", "rl-oracle": "C2", "expert": "C3", "random": "C7"}
+COLOURS = {"planner": "C0", "rl-latent": "C1", "rl-oracle": "C2", "planner-oracle": "C4", "expert": "C3",
+           "random": "C7"}
 
 
 def outcome_bars(doc: dict[str, Any]) -> str | None:

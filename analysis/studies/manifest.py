@@ -262,9 +262,9 @@ class LatentControlLayout:
 
     EXPERIMENT: ClassVar[str] = LATENT_CONTROL
     READY: ClassVar[str] = "trained models"
-    ROWS: ClassVar[tuple[str, ...]] = ("planner", "rl-latent", "rl-oracle", "expert", "random")
-    """Table rows: CEM planner, PPO on the latent reward, PPO on the true reward, the
-    scripted expert (privileged), random pushes."""
+    ROWS: ClassVar[tuple[str, ...]] = ("planner", "rl-latent", "rl-oracle", "planner-oracle", "expert", "random")
+    """Table rows: CEM planner, PPO on the latent reward, PPO on the true reward, the same
+    CEM on true positions (privileged), the scripted expert (privileged), random pushes."""
     AGENTS: ClassVar[dict[str, str]] = {"rl-latent": "latent", "rl-oracle": "oracle"}
     """RL row -> its reward."""
 

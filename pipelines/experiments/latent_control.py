@@ -279,6 +279,8 @@ def policy_of(root: pathlib.Path, lay: LatentControlLayout, n: int, row: str, se
         return f"rl:{root / entry.agents[row][seed]}"
     if row == "random":
         return f"random-push@{seed}"
+    if row == "planner-oracle":
+        return f"plan-oracle@{seed}"
     return "expert"
 
 
