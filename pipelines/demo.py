@@ -1,6 +1,6 @@
 """`make demo`: record expert episodes of each task (the pour run with perception outputs
 from the shipped checkpoints), write a report and a Rerun file, then serve the viewer
-(about a minute and a half on 2 cores). `make demo-full` (`--experiments 1`) first runs both
+(about a minute and a half on 2 cores). `make demo-full` (`--experiments 1`) first runs the
 study pipelines with their quick presets too (a few more minutes; their small tables are
 not the studies' results: the full runs' reports are under `docs/reports/`).
 
@@ -23,7 +23,7 @@ DEMO_RUNS: tuple[tuple[str, list[str]], ...] = (
     ("push-3obj", ["--task", "push", "--objects", "3", "--episodes", "2", "--seed", "0"]),
 )
 
-EXPERIMENTS: tuple[str, ...] = ("bc-pour", "vae-objects")
+EXPERIMENTS: tuple[str, ...] = ("bc-pour", "vae-objects", "latent-control")
 """Study pipelines the demo runs with their `--quick` preset."""
 
 
