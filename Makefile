@@ -72,6 +72,7 @@ bench: $(STAMP)
 	$(PY) bench/catalog_bench.py
 	$(PY) bench/eval_render_bench.py
 	$(PY) bench/merge_bench.py
+	$(PY) bench/push_macro_bench.py
 
 clean-venv:
 	rm -rf $(VENV)
