@@ -163,6 +163,8 @@ def reconstructions(root: Path, count: dict[str, Any], columns: int = 6) -> str 
     for ax in axes.ravel():
         ax.set_xticks([])
         ax.set_yticks([])
+        if not ax.images:  # nothing there: no prediction before the first push, no goal mask
+            ax.set_frame_on(False)
     for r, label in enumerate(("mask", "reconstruction", "predicted")):
         axes[r, 0].set_ylabel(label, fontsize=8)
     fig.suptitle(f"{count['n_objects']} object(s): {files[0].name}", fontsize=9)
