@@ -2,7 +2,7 @@
 
 The check behind `tests/pipelines/test_fixture_resim.py` (and anyone asking "does this
 recording still reproduce?"). The tolerance depends on what produced the recording: with
-the versions of `recorder.provenance.COMPARED` equal to this process's, a re-simulation
+the versions and the CPU of `recorder.provenance.SIMULATED` equal to this process's, a re-simulation
 must match to `SAME_VERSIONS`; when any differs (or the file predates provenance), a
 one-line notice names the differences and `CROSS_VERSIONS` applies.
 
@@ -50,8 +50,8 @@ class Tolerance:
 
 
 SAME_VERSIONS = Tolerance(joint_pos_rad=1e-6, reward=1e-6, events_equal=True)
-"""Same Python, mujoco, numpy, torch, protobuf and mcap: the trajectory repeats (measured
-bit for bit; 1e-6 leaves room for another CPU's floating point)."""
+"""Same Python, mujoco, numpy, torch, protobuf, mcap and CPU: the trajectory repeats
+(measured bit for bit; another CPU is not: see `recorder.provenance.SIMULATED`)."""
 CROSS_VERSIONS = Tolerance(joint_pos_rad=1e-2, reward=None, events_equal=False)
 """Any of those differs: the robot's path within 1e-2 rad and the same success (see above)."""
 
@@ -121,7 +121,7 @@ def resimulate(path: str | Path) -> ResimResult:
         recorded_success = bool(ep.summary.success) if ep.summary else None
         recorded_prov = ep.provenance or manifest.get("provenance")
         seed = ep.info.seed
-    differences = tuple(prov.differences(recorded_prov, prov.provenance()))
+    differences = tuple(prov.differences(recorded_prov, prov.provenance(), keys=prov.SIMULATED))
     env = PandaTaskEnv(TaskConfig.from_dict(manifest["config"]["task_config"]))
     steps: list = []
     try:

@@ -19,6 +19,11 @@ PACKAGES: tuple[str, ...] = ("mujoco", "numpy", "torch", "protobuf", "mcap")
 COMPARED: tuple[str, ...] = ("python", *PACKAGES)
 """Keys two provenances must agree on for an exact comparison (code and platform excluded:
 the code is what a regression check is about, and the platform string names the kernel)."""
+SIMULATED: tuple[str, ...] = (*COMPARED, "cpu")
+"""Keys two provenances must agree on for a bit-exact re-simulation: also the CPU. MuJoCo on
+another CPU (same versions) drifts by floating-point rounding that contacts amplify:
+measured 2026-12-21 on an AMD EPYC against fixtures recorded on the earlier machines,
+3.0e-5 rad and a sphere event a step off (pour), 3.9e-3 rad (push, 3 objects)."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -51,6 +56,18 @@ def _version(dist: str) -> str:
         return "absent"
 
 
+def _cpu() -> str:
+    """The CPU's vendor and model name (from /proc/cpuinfo; `platform.machine()` elsewhere)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        return platform.machine() or "unknown"
+    fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    name = " ".join(v for v in (fields.get("vendor_id"), fields.get("model name")) if v)
+    return name or platform.machine() or "unknown"
+
+
 @functools.lru_cache(maxsize=1)
 def _provenance() -> tuple[tuple[str, str], ...]:
     # computed once per process: every episode writer asks, and versions do not change
@@ -59,16 +76,18 @@ def _provenance() -> tuple[tuple[str, str], ...]:
         *((dist, _version(dist)) for dist in PACKAGES),
         ("rolldeck", code_version()),
         ("platform", platform.platform()),
+        ("cpu", _cpu()),
     )
 
 
 def provenance() -> dict[str, str]:
-    """This process's provenance: `python`, one key per `PACKAGES`, `rolldeck`, `platform`."""
+    """This process's provenance: `python`, one key per `PACKAGES`, `rolldeck`, `platform`, `cpu`."""
     return dict(_provenance())
 
 
-def differences(recorded: Mapping[str, str] | None, current: Mapping[str, str]) -> list[str]:
-    """The `COMPARED` keys on which two provenances differ, as "mujoco 4.0.1 -> 4.1.0".
+def differences(recorded: Mapping[str, str] | None, current: Mapping[str, str], *,
+                keys: tuple[str, ...] = COMPARED) -> list[str]:
+    """The `keys` (default `COMPARED`) on which two provenances differ, as "mujoco 4.0.1 -> 4.1.0".
 
     A recording without provenance (written before schema 2) differs in everything:
     every key reads "unknown -> <current>".
@@ -76,6 +95,6 @@ def differences(recorded: Mapping[str, str] | None, current: Mapping[str, str]) 
     recorded = recorded or {}
     return [
         f"{key} {recorded.get(key, 'unknown')} -> {current.get(key, 'unknown')}"
-        for key in COMPARED
+        for key in keys
         if recorded.get(key, "unknown") != current.get(key, "unknown")
     ]
