@@ -4,7 +4,8 @@ A controller sees the environment (the expert uses its privileged state; a learn
 reads the camera frames it needs through `env.frames()`, which renders them only then), and returns the command for this step as an `ActionChunk`, plus the
 perception outputs it computed on the way (a learned policy encodes its camera's frame;
 those outputs are what the episode records). Policy names: "expert", or
-"bc:<checkpoint.pt>" for a behaviour-cloning policy (`pipelines.models.bc`), and study B's
+"bc:<checkpoint.pt>" for a behaviour-cloning policy (`pipelines.models.bc`; "bc-ensemble:
+<checkpoint.pt>[@k]" executes its chunks with temporal ensembling), and study B's
 macro-push controllers "random-push[@seed]", "plan:<transition.pt>[@seed]" and
 "rl:<agent.zip>" (`pipelines.latent_controllers`).
 """
@@ -70,10 +71,18 @@ def make_controller(policy: str) -> Controller:
         from pipelines.bc_controller import BCController
 
         return BCController(pathlib.Path(path))
+    if kind == "bc-ensemble" and sep and path:
+        from pipelines.bc_controller import BCController
+
+        head, at, every = path.rpartition("@")
+        if at and every.isdigit() and int(every) >= 1:
+            return BCController(pathlib.Path(head), replan=int(every), ensemble=True)
+        return BCController(pathlib.Path(path), ensemble=True)
     from pipelines.latent_controllers import make_macro_controller
 
     macro = make_macro_controller(policy)
     if macro is not None:
         return macro
-    raise UsageError(f"unknown policy {policy!r} (known: expert, bc:<checkpoint.pt>, random-push[@seed], "
+    raise UsageError(f"unknown policy {policy!r} (known: expert, bc:<checkpoint.pt>, bc-ensemble:<checkpoint.pt>[@k], "
+                     "random-push[@seed], "
                      "plan:<transition.pt>[@seed], plan-oracle[@seed], rl:<agent.zip>)")

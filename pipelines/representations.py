@@ -5,9 +5,14 @@ A representation is a flat vector per camera frame. Families and the presets bui
 - slots: the slot model's K = 8 slots merged to exactly M (agglomerative, cosine, complete
   linkage; merged vectors area-weighted, merged slots ordered by mask area). Per merged
   slot "what" is its vector (128) and "where" its mask averaged down to 10 x 10 and
-  sharpened by a scaled softmax across the slots (scale 10): M x (128 + 100), 912 for
+  sharpened as study A does: a softmax over each slot's own 100 cells, scale 100 (a
+  heat-map peaked where the slot is; `where_mode="slot"`): M x (128 + 100), 912 for
   M = 4 as in the study. Presets: `slots` (4, what+where), `slots_what` (4, what only),
-  `slots6`, `slots8` (the slot-count ablation).
+  `slots6`, `slots8` (the slot-count ablation) and the "where" ablations:
+  `slots_where_across` (the earlier design: a softmax across the merged slots per cell,
+  scale 10), `slots_where_unmerged` (merged "what", "where" of the K unmerged masks,
+  ordered by area: 4 x 128 + 8 x 100) and `slots_occupied` (the merge that sets empty
+  slots aside and mixes in mask overlap, `analysis.slot_merge_options`).
 - conv_vae: the convolutional VAE's posterior mean.
 - random_cnn: the slot model's CNN, randomly initialised (seed 0) and frozen, average-pooled
   to 4 x 4 (a floor: what a policy gets from an untrained encoder of similar size).
@@ -28,15 +33,21 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from analysis.slot_merge import merge_slot_set
+from analysis.slot_merge import MergedSlots, merge_by_labels, merge_slot_set, slot_set_arrays
+from analysis.slot_merge_options import cluster_occupied
 from pipelines.encoders import Perception, PerceptionOutput
 from pipelines.errors import UsageError
 from recorder.records import CameraFrame, SlotSet
 
 WHERE_SIDE = 10
 """Side of the "where" grid each merged mask is averaged down to."""
-WHERE_SCALE = 10.0
-"""Scale of the softmax (across slots) that sharpens the "where" grids."""
+WHERE_SCALES = {"slot": 100.0, "across": 10.0}
+"""Softmax scale per "where" design: "slot" (study A: over each slot's own cells), "across"
+(the earlier design here: over the slots, per cell)."""
+WHERE_SOURCES = ("merged", "unmerged")
+MERGES = ("vector", "occupied")
+OCCUPIED_OVERLAP = 0.5
+"""Weight of mask overlap in the "occupied" merge's distance (`bench/merge_bench.py`)."""
 FAMILIES = ("slots", "conv_vae", "random_cnn", "backbone", "proprio")
 
 
@@ -48,17 +59,34 @@ class RepresentationSpec:
         name: Its name in tables and folders.
         family: One of FAMILIES.
         merge_to: slots: merge the K slots to this many.
-        where: slots: append each merged slot's 10 x 10 "where" grid.
+        where: slots: append a 10 x 10 "where" grid per slot.
+        where_mode: "slot" (study A's per-slot spatial softmax, scale 100) or "across" (a
+            softmax across the slots per cell, scale 10: the design before).
+        where_from: "merged" (a grid per merged slot) or "unmerged" (per slot of the K).
+        merge: "vector" (cosine on the slot vectors: the merge the metrics score) or
+            "occupied" (empty slots set aside, cosine mixed with mask overlap).
     """
 
     name: str
     family: str
     merge_to: int = 4
     where: bool = True
+    where_mode: str = "slot"
+    where_from: str = "merged"
+    merge: str = "vector"
 
     def __post_init__(self) -> None:
         if self.family not in FAMILIES:
             raise UsageError(f"unknown representation family {self.family!r} (known: {', '.join(FAMILIES)})")
+        for key, known in (("where_mode", tuple(WHERE_SCALES)), ("where_from", WHERE_SOURCES), ("merge", MERGES)):
+            if getattr(self, key) not in known:
+                raise UsageError(f"{key} must be one of {', '.join(known)}, got {getattr(self, key)!r}")
+
+    @classmethod
+    def from_checkpoint(cls, facts: dict[str, Any]) -> RepresentationSpec:
+        """The spec a BC checkpoint stored; one trained before the "where" designs existed
+        used the across-slots "where"."""
+        return cls(**{"where_mode": "across", **facts})
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -71,6 +99,9 @@ PRESETS: dict[str, RepresentationSpec] = {
         RepresentationSpec("slots_what", "slots", 4, False),
         RepresentationSpec("slots6", "slots", 6, True),
         RepresentationSpec("slots8", "slots", 8, True),
+        RepresentationSpec("slots_where_across", "slots", 4, True, where_mode="across"),
+        RepresentationSpec("slots_where_unmerged", "slots", 4, True, where_from="unmerged"),
+        RepresentationSpec("slots_occupied", "slots", 4, True, merge="occupied"),
         RepresentationSpec("conv_vae", "conv_vae"),
         RepresentationSpec("random_cnn", "random_cnn"),
         RepresentationSpec("backbone", "backbone"),
@@ -92,16 +123,42 @@ def get_spec(name: str) -> RepresentationSpec:
         raise UsageError(f"unknown encoder {name!r} (known: {', '.join(PRESETS)})") from None
 
 
-def slot_vector(slots: SlotSet, merge_to: int, where: bool) -> np.ndarray:
-    """The flat "what (+ where)" vector of a recorded slot set, merged to `merge_to`."""
-    merged = merge_slot_set(slots, merge_to)  # the merge the segmentation metrics score
+def where_grids(masks: np.ndarray, mode: str) -> np.ndarray:
+    """(M, 100) "where" grids of masks (M, H, W): each averaged down to 10 x 10, then
+    sharpened by `mode`'s softmax (`WHERE_SCALES`)."""
+    grid = F.adaptive_avg_pool2d(torch.from_numpy(masks.astype(np.float32))[None], WHERE_SIDE)[0]
+    grid = grid.reshape(len(grid), -1)
+    return torch.softmax(WHERE_SCALES[mode] * grid, dim=1 if mode == "slot" else 0).numpy()
+
+
+def merge_for(slots: SlotSet, merge_to: int, merge: str = "vector") -> MergedSlots:
+    """A recorded slot set merged to `min(merge_to, K)` by the named merge (`MERGES`)."""
+    if merge == "vector":
+        return merge_slot_set(slots, merge_to)
+    vectors, masks = slot_set_arrays(slots)
+    labels = cluster_occupied(vectors, masks, num=min(merge_to, len(vectors)), overlap_weight=OCCUPIED_OVERLAP)
+    return merge_by_labels(vectors, masks, labels)
+
+
+def slot_vector(slots: SlotSet, merge_to: int, where: bool, *, where_mode: str = "slot",
+                where_from: str = "merged", merge: str = "vector") -> np.ndarray:
+    """The flat "what (+ where)" vector of a recorded slot set, merged to `merge_to`
+    (the arguments are `RepresentationSpec`'s)."""
+    merged = merge_for(slots, merge_to, merge)
     what = merged.slots.astype(np.float32)
     if not where:
         return what.reshape(-1)
-    grid = F.adaptive_avg_pool2d(torch.from_numpy(merged.masks.astype(np.float32))[None],
-                                 WHERE_SIDE)[0]  # (M, 10, 10)
-    grid = torch.softmax(WHERE_SCALE * grid, dim=0).reshape(len(grid), -1).numpy()
-    return np.concatenate([what, grid], axis=1).reshape(-1).astype(np.float32)
+    if where_from == "merged":  # per merged slot: its vector, then its grid
+        return np.concatenate([what, where_grids(merged.masks, where_mode)], axis=1).reshape(-1).astype(np.float32)
+    _, masks = slot_set_arrays(slots)  # the K unmerged masks, largest first (slot order is arbitrary)
+    masks = masks[np.argsort(-masks.reshape(len(masks), -1).sum(axis=1), kind="stable")]
+    return np.concatenate([what.reshape(-1), where_grids(masks, where_mode).reshape(-1)]).astype(np.float32)
+
+
+def spec_vector(spec: RepresentationSpec, slots: SlotSet) -> np.ndarray:
+    """`slot_vector` with a spec's settings."""
+    return slot_vector(slots, spec.merge_to, spec.where, where_mode=spec.where_mode,
+                       where_from=spec.where_from, merge=spec.merge)
 
 
 class Encoded(NamedTuple):
@@ -191,7 +248,7 @@ def vector(spec: RepresentationSpec, encoded: Encoded) -> np.ndarray:
     """The representation vector of an encoded frame."""
     if spec.family == "slots":
         assert encoded.output is not None and encoded.output.slots is not None
-        return slot_vector(encoded.output.slots, spec.merge_to, spec.where)
+        return spec_vector(spec, encoded.output.slots)
     if spec.family == "conv_vae":
         assert encoded.output is not None and encoded.output.latent is not None
         return encoded.output.latent.mean.astype(np.float32)

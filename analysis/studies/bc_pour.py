@@ -6,7 +6,10 @@ sphere in the target cup, reward = % of the 12 spheres in it) and from the agent
 form: per encoder its representation size, success rate and mean reward as mean +- std
 over the agents (seeds), a Wilson 95% interval of the pooled success rate and a t 95%
 interval of the mean reward over agents. Each cell links to the runs behind it. Beside it,
-the merged-mask figures of the demos (`analysis.studies.bc_pour_merge`).
+the merged-mask figures of the demos (`analysis.studies.bc_pour_merge`), and every row
+compared with the reference row (`slots`) on the same scenes: pairs are (agent seed, scene
+seed), exact McNemar on success and a paired t interval on reward
+(`analysis.studies.paired`).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from analysis.replay import open_episode, open_run
 from analysis.studies import bc_pour_plots
 from analysis.studies.bc_pour_merge import merge_figures, merge_table_html
 from analysis.studies.manifest import BC_POUR, BCPourLayout, read_layout
+from analysis.studies.paired import compare_rows, resolved
 from analysis.training_runs import read_training_run
 
 
@@ -43,6 +47,22 @@ def run_episodes(run_dir: Path) -> list[dict[str, Any]]:
                         "success": bool(ep.summary.success), "reward": float(ep.summary.reward),
                         "spheres": float(ep.summary.extra.get("spheres_in_target", float("nan"))),
                         "length": int(ep.summary.length), "policy": ep.info.policy})
+    return out
+
+
+REFERENCE = "slots"
+"""The row every other row is compared with (study A's design: 4 merged slots, what+where)."""
+
+
+def comparisons(encoders: list[dict[str, Any]], reference: str = REFERENCE) -> list[dict[str, Any]]:
+    """Each row against `reference` (difference = row - reference), paired on the same scenes."""
+    rows = {e["name"]: {s["seed"]: s["episodes"] for s in e["seeds"]} for e in encoders}
+    if reference not in rows:
+        return []
+    out = []
+    for name, row in rows.items():
+        if name != reference:
+            out += [{"a": reference, "b": name, **c} for c in compare_rows(rows[reference], row, value="reward", better=1)]
     return out
 
 
@@ -86,7 +106,8 @@ def compute(root: Path) -> dict[str, Any]:
     demo_summary = policy_summary([e["success"] for e in demos], [e["reward"] for e in demos]) if demos else None
     return {"experiment": BC_POUR, "config": manifest.config, "stages": manifest.stages_json(),
             "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
-            "merge": merge_figures(root / layout.demos), "encoders": encoders}
+            "merge": merge_figures(root / layout.demos), "encoders": encoders,
+            "comparisons": comparisons(encoders)}
 
 
 def _pm(mean: float, std: float, digits: int) -> str:
@@ -122,6 +143,22 @@ def _table_html(encoders: list[dict[str, Any]]) -> str:
             _cell(_pm(t["reward_mean"], t["reward_std"], 2), a), _cell(_ci(t["reward_ci95"]), a),
             _cell(f"{sum(vals) / len(vals):.3f}" if vals else "-", a)]) + "</tr>")
     return f"<table>{head}{''.join(rows)}</table>"
+
+
+def _comparison_html(rows: list[dict[str, Any]]) -> str:
+    if not rows:
+        return "<p class='note'>No paired comparison (the reference row did not run).</p>"
+    head = ("<tr><th>row − reference</th><th>figure</th><th>pairs</th><th>reference</th><th>row</th>"
+            "<th>difference</th><th>95% interval</th><th>p (Holm)</th><th>test</th><th>verdict</th></tr>")
+    body = "".join(
+        f"<tr><td>{esc(c['b'])} − {esc(c['a'])}</td><td>{esc(c['figure'])}</td><td>{c['n']}</td>"
+        f"<td>{c['mean_a']:.3f}</td><td>{c['mean_b']:.3f}</td><td>{c['diff']:+.3f}</td>"
+        f"<td>[{c['low']:+.3f}, {c['high']:+.3f}]</td><td>{c['p_holm']:.3g}</td><td>{esc(c['test'])}</td>"
+        f"<td>{esc(c['verdict'])}{' (resolved)' if resolved(c) else ''}</td></tr>" for c in rows)
+    return (f"<h2>Paired comparisons</h2><p class='note'>Every row against <code>{esc(rows[0]['a'])}</code> on the "
+            "same scenes: pairs are (agent seed, scene seed); exact McNemar on success, paired t on reward, Holm "
+            "within each row. Resolved: the 95% interval of the difference excludes 0.</p>"
+            f"<table>{head}{body}</table>")
 
 
 def _view(root: Path, run: str, ep: dict[str, Any]) -> str:
@@ -192,7 +229,7 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
-        f"{merge_table_html(doc.get('merge'))}"
+        f"{_comparison_html(doc.get('comparisons') or [])}{merge_table_html(doc.get('merge'))}"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}</body></html>")
 
 
@@ -228,3 +265,7 @@ def print_table(doc: dict[str, Any]) -> None:
                       _pm(t["success_mean"], t["success_std"], 2), _ci(t["success_ci95"]),
                       _pm(t["reward_mean"], t["reward_std"], 2), _ci(t["reward_ci95"]))
     Console().print(table)
+    for c in doc.get("comparisons") or []:
+        if resolved(c):
+            Console().print(f"resolved: {c['b']} − {c['a']} {c['figure']} {c['diff']:+.3f} "
+                            f"[{c['low']:+.3f}, {c['high']:+.3f}] ({c['verdict']})")

@@ -30,31 +30,43 @@ def outcome_bars(encoders: list[dict[str, Any]], title: str) -> str | None:
     return to_base64(fig)
 
 
+ABLATIONS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
+    ("number of merged slots", (("slots", "4"), ("slots6", "6"), ("slots8", "8"))),
+    ("what vs what+where (4 slots)", (("slots_what", "what"), ("slots", "what+where"))),
+    ('"where" design', (("slots", "per slot, x100"), ("slots_where_across", "across slots, x10"))),
+    ('"where" masks', (("slots", "merged"), ("slots_where_unmerged", "unmerged (8)"))),
+    ("merge", (("slots", "cosine"), ("slots_occupied", "occupied + overlap"))),
+    ("chunk execution", (("slots", "open loop"), ("slots+ensemble", "temporal ensemble"))),
+)
+"""Ablation panels: (title, ((row, label), ...)); a panel is drawn when two of its rows ran."""
+
+
 def ablation_plots(encoders: list[dict[str, Any]]) -> str | None:
-    """Study A's ablations: slot count (4/6/8, what+where) and what vs what+where (4 slots)."""
+    """Study A's ablations, one panel each (`ABLATIONS`): success rate and mean reward / 100,
+    mean ± std over agents."""
     by = {e["name"]: e for e in encoders}
-    counts = [(n, by[k]) for n, k in ((4, "slots"), (6, "slots6"), (8, "slots8")) if k in by]
-    where = [(k, by[k]) for k in ("slots_what", "slots") if k in by]
-    if len(counts) < 2 and len(where) < 2:
+    panels = [(title, [(label, by[k]) for k, label in items if k in by]) for title, items in ABLATIONS]
+    panels = [(title, items) for title, items in panels if len(items) >= 2]
+    if not panels:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
-    for ax, items, xlabel in ((axes[0], counts, "merged slots"), (axes[1], where, "representation")):
-        if len(items) < 2:
-            ax.set_visible(False)
-            continue
-        labels = [str(n) if isinstance(n, int) else ("what" if n == "slots_what" else "what+where") for n, _ in items]
+    cols = min(3, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.1 * rows), squeeze=False)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax, (title, items) in zip(axes.flat, panels, strict=False):
         xs = np.arange(len(items))
         for key, colour, offset in (("success", "#4a7", -0.18), ("reward", "#c84", 0.18)):
             scale = 1.0 if key == "success" else 0.01
             means = [e["table"][f"{key}_mean"] * scale for _, e in items]
-            stds = [e["table"][f"{key}_std"] * scale for _, e in items]
+            stds = [np.nan_to_num(e["table"][f"{key}_std"]) * scale for _, e in items]
             ax.bar(xs + offset, means, 0.34, yerr=stds, capsize=3, color=colour,
                    label="success rate" if key == "success" else "mean reward / 100")
-        ax.set_xticks(xs, labels)
-        ax.set_xlabel(xlabel)
+        ax.set_xticks(xs, [label for label, _ in items], fontsize=8)
+        ax.set_ylim(0, 1.05)
+        ax.set_title(f"ablation: {title}", fontsize=9)
         ax.legend(fontsize=7)
-    axes[0].set_title("ablation: number of slots", fontsize=9)
-    axes[1].set_title("ablation: what vs what+where (4 slots)", fontsize=9)
+    fig.tight_layout()
     return to_base64(fig)
 
 

@@ -29,12 +29,13 @@ from rich.console import Console
 from rich.table import Table
 from scipy.stats import spearmanr
 
-from analysis.compare_stats import judge, paired_success, paired_values, wilson
+from analysis.compare_stats import wilson
 from analysis.formatting import esc, json_safe
 from analysis.output_files import replace_files
 from analysis.replay import Episode, open_episode, open_run
 from analysis.studies import latent_control_plots as plots
 from analysis.studies.manifest import LatentControlLayout, read_layout
+from analysis.studies.paired import compare_rows
 from analysis.training_runs import read_training_run
 
 GOAL_TOLERANCE = 0.05
@@ -119,41 +120,12 @@ def _summary(per_seed: dict[int, list[dict[str, Any]]]) -> dict[str, Any]:
             "pushes": float(np.mean([e["pushes"] for e in episodes]))}
 
 
-def _paired(a: dict[int, list[dict[str, Any]]], b: dict[int, list[dict[str, Any]]]) -> tuple[np.ndarray, ...] | None:
-    """Aligned (success A, success B, distance A, distance B) over (seed index, scene seed);
-    a side with one seed (the expert) is paired with every seed of the other."""
-    seeds = sorted(set(a) | set(b))
-    xs: list[tuple[bool, bool, float, float]] = []
-    for s in seeds:
-        ea = a.get(s, a.get(0) if len(a) == 1 else None)
-        eb = b.get(s, b.get(0) if len(b) == 1 else None)
-        if not ea or not eb:
-            continue
-        by_seed = {e["seed"]: e for e in eb}
-        xs += [(x["success"], by_seed[x["seed"]]["success"], x["final_distance"], by_seed[x["seed"]]["final_distance"])
-               for x in ea if x["seed"] in by_seed]
-    if len(xs) < 2:
-        return None
-    arr = np.array(xs, dtype=float)
-    return arr[:, 0] > 0, arr[:, 1] > 0, arr[:, 2], arr[:, 3]
-
-
 def comparisons(rows: dict[str, dict[int, list[dict[str, Any]]]]) -> list[dict[str, Any]]:
     """Paired tests of `COMPARISONS`: exact McNemar on success, paired t on final distance."""
     out = []
     for a, b in COMPARISONS:
-        if a not in rows or b not in rows:
-            continue
-        pair = _paired(rows[a], rows[b])
-        if pair is None:
-            continue
-        sa, sb, da, db = pair
-        s, d = paired_success(sa, sb), paired_values(da, db, "final_distance")
-        s.better, d.better = 1, -1
-        for c in judge([s, d]):
-            out.append({"a": a, "b": b, "figure": c.figure, "n": c.n, "mean_a": c.a, "mean_b": c.b, "diff": c.diff,
-                        "low": c.low, "high": c.high, "p": c.p, "p_holm": c.p_holm, "test": c.test,
-                        "verdict": c.verdict})
+        if a in rows and b in rows:
+            out += [{"a": a, "b": b, **c} for c in compare_rows(rows[a], rows[b], value="final_distance", better=-1)]
     return out
 
 

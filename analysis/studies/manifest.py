@@ -88,13 +88,15 @@ class BCPourLayout:
 
     @classmethod
     def build(cls, encoders: Iterable[str], *, sizes: Mapping[str, int], ablations: Iterable[str],
-              agents: int) -> BCPourLayout:
-        """The layout of `agents` seeds per encoder (in table order); `ablations` are plot-only."""
-        names, extra = tuple(encoders), set(ablations)
+              agents: int, agent_of: Mapping[str, str] | None = None) -> BCPourLayout:
+        """The layout of `agents` seeds per row (in table order); `ablations` are plot-only.
+        `agent_of` maps a row that re-evaluates another row's agents (another chunk
+        execution) to that row; the others evaluate their own."""
+        names, extra, agent_of = tuple(encoders), set(ablations), dict(agent_of or {})
         return cls(demos="demos", order=names, encoders={
-            n: BCPourEncoder(size=int(sizes[n]), ablation=n in extra,
+            n: BCPourEncoder(size=int(sizes[agent_of.get(n, n)]), ablation=n in extra,
                              runs={s: cls.eval_run(n, s) for s in range(agents)},
-                             agents={s: cls.agent_path(n, s) for s in range(agents)})
+                             agents={s: cls.agent_path(agent_of.get(n, n), s) for s in range(agents)})
             for n in names})
 
     def to_json(self) -> dict[str, Any]:

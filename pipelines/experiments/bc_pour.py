@@ -34,6 +34,9 @@ from pipelines.training.bc import DemoPairs, demo_pairs, train_bc
 from pipelines.training.common import LoopConfig
 from recorder.run import RunWriter
 
+ENSEMBLE_SUFFIX = "+ensemble"
+"""Row name suffix of an encoder's agents executed with temporal ensembling."""
+
 
 @dataclasses.dataclass(frozen=True)
 class BCPourConfig:
@@ -52,6 +55,10 @@ class BCPourConfig:
         episode_seconds: Episode length (the expert's pour is over by 9 s).
         epochs, batch_size, lr, hidden, val_fraction: BC training (study: 80 epochs, lr 1e-3).
         replan: Steps between policy queries (10: execute each chunk whole).
+        ensemble: Encoders whose agents are also evaluated with temporal ensembling of
+            overlapping chunks (`bc-ensemble`, replanning every `ensemble_replan` steps): the
+            ablation rows "<encoder>+ensemble" (for those of them that are evaluated).
+        ensemble_replan: Steps between queries when ensembling.
         eval_frame_every: Evaluation episodes keep camera frames (and encoder outputs) on every
             k-th step and the last only; the others are not rendered (10 = replan: exactly the
             frames the policy looks at; 1: every frame, ~5x the evaluation time).
@@ -60,7 +67,7 @@ class BCPourConfig:
     demos: int = 100
     demo_seed: int = 10_000
     encoders: tuple[str, ...] = ("slots", "slots_what", "conv_vae", "random_cnn", "proprio")
-    ablations: tuple[str, ...] = ("slots6", "slots8")
+    ablations: tuple[str, ...] = ("slots6", "slots8", "slots_where_across", "slots_where_unmerged", "slots_occupied")
     backbone: str | None = None
     agents: int = 5
     eval_episodes: int = 100
@@ -76,17 +83,23 @@ class BCPourConfig:
     val_fraction: float = 0.2
     replan: int = 10
     eval_frame_every: int = 10
+    ensemble: tuple[str, ...] = ("slots",)
+    ensemble_replan: int = 2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "encoders", tuple(self.encoders))
         object.__setattr__(self, "ablations", tuple(self.ablations))
+        object.__setattr__(self, "ensemble", tuple(self.ensemble))
         for name in self.all_encoders:
+            get_spec(name)
+        for name in self.ensemble:
             get_spec(name)
         if self.backbone is None and "backbone" in self.all_encoders:
             raise ValueError("encoder 'backbone' needs config key backbone (a local ViT weights file)")
         if self.backbone is not None and not pathlib.Path(self.backbone).is_file():
             raise ValueError(f"{self.backbone}: no such backbone weights file")
-        for key in ("demos", "agents", "eval_episodes", "epochs", "batch_size", "replan", "eval_frame_every"):
+        for key in ("demos", "agents", "eval_episodes", "epochs", "batch_size", "replan", "eval_frame_every",
+                    "ensemble_replan"):
             if int(getattr(self, key)) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
         if self.demos < 2:
@@ -96,6 +109,17 @@ class BCPourConfig:
     def all_encoders(self) -> tuple[str, ...]:
         extra = ("backbone",) if self.backbone is not None and "backbone" not in self.encoders else ()
         return tuple(dict.fromkeys((*self.encoders, *extra, *self.ablations)))
+
+    @property
+    def rows(self) -> dict[str, tuple[str, str]]:
+        """Evaluated row -> (the encoder whose agents it runs, its policy kind)."""
+        out = {n: (n, "bc") for n in self.all_encoders}
+        out.update({f"{n}{ENSEMBLE_SUFFIX}": (n, "bc-ensemble") for n in self.ensemble if n in out})
+        return out
+
+    def policy(self, kind: str, agent: pathlib.Path) -> str:
+        """The `--policy` name of an agent executed as `kind`."""
+        return f"bc:{agent}" if kind == "bc" else f"bc-ensemble:{agent}@{self.ensemble_replan}"
 
     def task_config(self) -> TaskConfig:
         return default_config("pour", cameras=(self.camera,), resolution=self.resolution, mesh=self.mesh,
@@ -170,17 +194,17 @@ def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], work
               ray: str | None) -> None:
     writers: dict[str, RunWriter] = {}
     jobs: list[EpisodeJob] = []
-    for encoder in cfg.all_encoders:
+    for row, (encoder, kind) in cfg.rows.items():
         for seed in range(cfg.agents):
-            run_dir = _eval_dir(exp.path, encoder, seed)
-            agent = _agent_path(exp.path, encoder, seed)
-            key = f"{encoder}/seed{seed}"
+            run_dir = _eval_dir(exp.path, row, seed)
+            policy = cfg.policy(kind, _agent_path(exp.path, encoder, seed))
+            key = f"{row}/seed{seed}"
             writers[key] = RunWriter(run_dir, {
                 "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
-                "policy": f"bc:{agent}", "task_config": cfg.task_config().as_dict(),
+                "policy": policy, "task_config": cfg.task_config().as_dict(),
                 "episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "frame_every": cfg.eval_frame_every},
                 resume=True)
-            jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, f"bc:{agent}", key=key)
+            jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, policy, key=key)
     run_jobs(cfg.task_config(), writers, jobs, workers=workers, ray_address=ray, options={"frame_every": cfg.eval_frame_every},
              description="evaluate agents", log_episodes=False)
 
@@ -208,8 +232,10 @@ def run(args: ExperimentOptions) -> int:
                       + ", ".join(f"{n} {d}" for n, d in sizes.items()))
     with exp.stage("train"):
         _train_agents(exp, cfg, pairs, demos, args.workers)
-    ablations = [n for n in cfg.all_encoders if n not in cfg.encoders and n != "backbone"]
-    exp.set_layout(BCPourLayout.build(cfg.all_encoders, sizes=sizes, ablations=ablations, agents=cfg.agents))
+    rows = cfg.rows
+    ablations = [n for n, (e, kind) in rows.items() if kind != "bc" or (e not in cfg.encoders and e != "backbone")]
+    exp.set_layout(BCPourLayout.build(rows, sizes=sizes, ablations=ablations, agents=cfg.agents,
+                                      agent_of={n: e for n, (e, _) in rows.items()}))
     with exp.stage("evaluate"):
         _evaluate(exp, cfg, sizes, args.workers, args.ray)
     with exp.stage("report"):

@@ -11,7 +11,16 @@ import torch
 from pipelines.models.backbone import VisionTransformer, ViTConfig
 from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.registry import load_checkpoint, save_checkpoint
-from pipelines.representations import WHERE_SIDE, FamilyEncoder, get_spec, slot_vector, vector
+from pipelines.representations import (
+    WHERE_SIDE,
+    FamilyEncoder,
+    RepresentationSpec,
+    get_spec,
+    merge_for,
+    slot_vector,
+    spec_vector,
+    vector,
+)
 from recorder.records import CameraFrame, SlotSet
 
 
@@ -32,9 +41,43 @@ def _slot_set(k: int = 8) -> SlotSet:
 def test_slot_vector_sizes(merge_to: int, where: bool, size: int) -> None:
     vec = slot_vector(_slot_set(), merge_to, where)
     assert vec.shape == (size,) and vec.dtype == np.float32
-    if where:  # the sharpened grids are a softmax across the merged slots at every cell
+    if where:  # study A's "where": each slot's own grid is a spatial softmax (sums to 1 over its cells)
         grids = vec.reshape(merge_to, 128 + WHERE_SIDE**2)[:, 128:]
+        np.testing.assert_allclose(grids.sum(axis=1), 1.0, rtol=1e-5)
+        across = slot_vector(_slot_set(), merge_to, where, where_mode="across")
+        grids = across.reshape(merge_to, 128 + WHERE_SIDE**2)[:, 128:]  # the earlier design: across slots
         np.testing.assert_allclose(grids.sum(axis=0), 1.0, rtol=1e-5)
+
+
+def test_where_designs_and_merges() -> None:
+    slots = _slot_set()
+    # the thesis's scale 100 peaks each grid on the cells where its slot's mask is largest
+    grids8 = spec_vector(get_spec("slots8"), slots).reshape(8, -1)[:, 128:]
+    assert grids8.max(axis=1).min() > 5 * grids8.mean(axis=1).max()
+    # "where" from the unmerged masks: the 4 merged vectors, then the 8 masks' grids by area
+    unmerged = spec_vector(get_spec("slots_where_unmerged"), slots)
+    assert unmerged.shape == (4 * 128 + 8 * WHERE_SIDE**2,)
+    np.testing.assert_array_equal(unmerged[:512], slot_vector(slots, 4, False))
+    np.testing.assert_allclose(unmerged[512:].reshape(8, -1), grids8, rtol=1e-6)  # slots8: 8 slots by area too
+    # three empty slots with one learned vector (as the slot model's): the vector merge
+    # spends a merged slot on them, the occupied merge does not
+    masks = slots.masks.astype(np.float64)
+    masks[5:] = 0
+    masks = np.round(255 * masks / masks.sum(axis=0)).astype(np.uint8)
+    vectors = slots.slots.copy()
+    vectors[5:] = vectors[5]
+    empty = SlotSet("close", vectors, masks)
+    area = {m: merge_for(empty, 4, m).masks.reshape(4, -1).sum(axis=1) for m in ("vector", "occupied")}
+    assert area["vector"].min() == 0 and area["occupied"].min() > 0.05 * area["occupied"].sum()
+    assert spec_vector(get_spec("slots_occupied"), empty).shape == (912,)
+    with pytest.raises(ValueError, match="where_mode"):
+        RepresentationSpec("x", "slots", where_mode="cells")
+
+
+def test_checkpoints_from_before_the_where_designs_keep_their_where() -> None:
+    old = {"name": "slots", "family": "slots", "merge_to": 4, "where": True}
+    assert RepresentationSpec.from_checkpoint(old).where_mode == "across"
+    assert RepresentationSpec.from_checkpoint(get_spec("slots").as_dict()) == get_spec("slots")
 
 
 def test_slot_vector_is_ordered_by_mask_area_not_slot_index() -> None:

@@ -43,7 +43,7 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
     cfg = BCPourConfig(**QUICK)
     results = json.loads((experiment / "results.json").read_text())
     names = [e["name"] for e in results["encoders"]]
-    assert names == list(cfg.all_encoders)
+    assert names == list(cfg.rows) == [*cfg.all_encoders, "slots+ensemble"]
     for entry in results["encoders"]:
         rates, rewards = [], []
         assert len(entry["seeds"]) == cfg.agents
@@ -53,7 +53,9 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
             outcomes = []
             for path in run.episode_paths:
                 with open_episode(path) as ep:
-                    assert ep.info.policy == f"bc:{entry['name']}/seed{seed['seed']}"
+                    encoder, kind = cfg.rows[entry["name"]]
+                    suffix = f"@{cfg.ensemble_replan}" if kind == "bc-ensemble" else ""
+                    assert ep.info.policy == f"{kind}:{encoder}/seed{seed['seed']}{suffix}"
                     outcomes.append((ep.summary.success, ep.summary.reward, ep.info.seed))
             assert sorted(o[2] for o in outcomes) == [cfg.eval_seed + i for i in range(cfg.eval_episodes)]
             rates.append(np.mean([o[0] for o in outcomes]))
@@ -67,23 +69,32 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
         assert table["success_std"] == pytest.approx(mean_std(rates)[1])
     sizes = {e["name"]: e["size"] for e in results["encoders"]}
     assert sizes["slots"] == 912 and sizes["slots_what"] == 512 and sizes["slots6"] == 6 * 228
-    assert sizes["proprio"] == 0 and sizes["conv_vae"] == 32
+    assert sizes["proprio"] == 0 and sizes["conv_vae"] == 32 and sizes["slots+ensemble"] == 912
+    # every row against slots on the same (agent seed, scene seed) pairs
+    by = {e["name"]: e for e in results["encoders"]}
+    comparisons = results["comparisons"]
+    assert {c["b"] for c in comparisons} == set(names) - {"slots"} and {c["a"] for c in comparisons} == {"slots"}
+    for c in comparisons:
+        assert c["n"] == cfg.agents * cfg.eval_episodes
+        if c["figure"] == "success_rate":
+            assert c["mean_a"] == pytest.approx(by["slots"]["table"]["success_mean"])
+            assert c["mean_b"] == pytest.approx(by[c["b"]]["table"]["success_mean"])
 
 
 def test_report_cells_link_to_runs_that_exist(experiment: Path) -> None:
     html = (experiment / "report.html").read_text()
     assert html.count("<img") >= 3
-    anchors = set(re.findall(r'href="#(runs-[\w]+)"', html))
-    assert anchors == {f"runs-{n}" for n in BCPourConfig(**QUICK).all_encoders}
+    anchors = set(re.findall(r'href="#(runs-[\w+]+)"', html))
+    assert anchors == {f"runs-{n}" for n in BCPourConfig(**QUICK).rows}
     for anchor in anchors:
         assert f"id='{anchor}'" in html
-    folders = re.findall(r"<a href='(eval/[\w/]+)/'>", html)
+    folders = re.findall(r"<a href='(eval/[\w/+]+)/'>", html)
     assert folders and all((experiment / f / "run.json").is_file() for f in folders)
     for run, index in re.findall(r"rolldeck view (\S+) --episode (\d+)", html):
         assert any(f"episode_{int(index):04d}" in p.name for p in open_run(run).episode_paths)
     links = re.findall(r"href='(http://127\.0\.0\.1:8080/\?websocket=[^']+)'", html)
     cfg = BCPourConfig(**QUICK)
-    assert len(links) == len(cfg.all_encoders) * cfg.agents * cfg.eval_episodes  # every episode, into the viewer
+    assert len(links) == len(cfg.rows) * cfg.agents * cfg.eval_episodes  # every episode, into the viewer
     for link in links:
         ws = urllib.parse.parse_qs(urllib.parse.urlparse(html_unescape(link)).query)["websocket"][0]
         run, index, step = parse_episode_path(urllib.parse.urlparse(ws).path)
@@ -106,6 +117,28 @@ def test_recorded_slots_reproduce_the_policy_chunk(experiment: Path) -> None:
             chunk = controller.model(torch.from_numpy(rep)[None], torch.from_numpy(steps[0].joint_pos[:7].astype(np.float32))[None])[0]
         np.testing.assert_allclose(steps[1].action_chunk, chunk.numpy(), atol=1e-5)
         assert ep.affordances(step=0) is not None
+
+
+def test_ensembled_actions_are_the_weighted_chunks_of_the_recorded_slots(experiment: Path) -> None:
+    """bc-ensemble: a query every 2 steps, each step's target the exp(-0.01 i) weighted mean
+    of the chunks that cover it, each chunk recomputed from the slot set the episode recorded."""
+    from pipelines.bc_controller import ENSEMBLE_DECAY
+
+    controller = BCController(experiment / "agents" / "slots" / "seed0.pt")
+    path = open_run(experiment / "eval" / "slots+ensemble" / "seed0").episode_paths[0]
+    with open_episode(path) as ep:
+        steps = list(ep.steps())
+        assert len(list(ep.iter_slots())) == -(-(len(steps) - 1) // 2)
+        chunks = []
+        for t in (0, 2, 4):
+            rep = vector(get_spec("slots"), Encoded(PerceptionOutput(ep.slots(step=t), None, None), None))
+            joints = torch.from_numpy(steps[t].joint_pos[:7].astype(np.float32))[None]
+            with torch.no_grad():
+                chunks.append((t, controller.model(torch.from_numpy(rep)[None], joints)[0].numpy()))
+    for t in range(6):
+        cover = [c[t - s] for s, c in chunks if s <= t]
+        w = np.exp(-ENSEMBLE_DECAY * np.arange(len(cover)))
+        np.testing.assert_allclose(steps[t + 1].action_chunk[0], (w[:, None] * cover).sum(0) / w.sum(), atol=1e-5)
 
 
 def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
