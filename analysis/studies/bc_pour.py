@@ -76,15 +76,14 @@ def _final(rows: list[dict[str, Any]], key: str) -> float | None:
     return float(vals[-1]) if vals else None
 
 
-def compute(root: Path) -> dict[str, Any]:
-    """The results document (what results.json holds)."""
-    manifest, layout = read_layout(root, BCPourLayout)
-    demos = run_episodes(root / layout.demos)
+def _rows(root: Path, layout: BCPourLayout, split: str | None) -> list[dict[str, Any]]:
+    """The table's rows on one evaluation split (None: the training distribution)."""
     encoders = []
     for name in layout.order:
         entry = layout.encoders[name]
+        runs = entry.runs if split is None else entry.split_runs.get(split, {})
         per_seed = []
-        for seed, rel in sorted(entry.runs.items()):
+        for seed, rel in sorted(runs.items()):
             episodes = run_episodes(root / rel)
             if not episodes:
                 continue
@@ -101,13 +100,26 @@ def compute(root: Path) -> dict[str, Any]:
         table["episodes"] = sum(s["summary"]["episodes"] for s in per_seed)
         encoders.append({"name": name, "size": entry.size, "ablation": entry.ablation,
                          "table": table, "seeds": per_seed})
+    return encoders
+
+
+def compute(root: Path) -> dict[str, Any]:
+    """The results document (what results.json holds)."""
+    manifest, layout = read_layout(root, BCPourLayout)
+    demos = run_episodes(root / layout.demos)
+    encoders = _rows(root, layout, None)
     if not encoders:
         raise AnalysisError(f"{root}: no evaluated episodes yet")
+    splits = {}
+    for split in layout.splits:
+        rows = _rows(root, layout, split)
+        if rows:
+            splits[split] = {"encoders": rows, "comparisons": comparisons(rows)}
     demo_summary = policy_summary([e["success"] for e in demos], [e["reward"] for e in demos]) if demos else None
     return {"experiment": BC_POUR, "config": manifest.config, "stages": manifest.stages_json(),
             "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
             "merge": merge_figures(root / layout.demos), "encoders": encoders,
-            "comparisons": comparisons(encoders)}
+            "comparisons": comparisons(encoders), "splits": splits}
 
 
 def _pm(mean: float, std: float, digits: int) -> str:
@@ -128,13 +140,13 @@ def _cell(text: str, anchor: str) -> str:
     return f'<td><a href="#{anchor}">{esc(text)}</a></td>'
 
 
-def _table_html(encoders: list[dict[str, Any]]) -> str:
+def _table_html(encoders: list[dict[str, Any]], prefix: str = "") -> str:
     head = ("<tr><th>encoder</th><th>size</th><th>agents</th><th>episodes</th><th>success (mean ± std)</th>"
             "<th>success Wilson 95% (pooled)</th><th>mean reward (mean ± std)</th><th>reward t 95%</th>"
             "<th>BC val loss</th></tr>")
     rows = []
     for e in encoders:
-        t, a = e["table"], f"runs-{e['name']}"
+        t, a = e["table"], f"{prefix}runs-{e['name']}"
         vals = [s["val_loss"] for s in e["seeds"] if s["val_loss"] is not None]
         rows.append("<tr>" + "".join([
             _cell(e["name"] + (" (ablation)" if e["ablation"] else ""), a), _cell(str(e["size"]), a),
@@ -161,6 +173,25 @@ def _comparison_html(rows: list[dict[str, Any]]) -> str:
             f"<table>{head}{body}</table>")
 
 
+SPLIT_NOTES = {"ood-colour": "target and distractors in hues held out of training",
+               "ood-kind": "a bowl (a distractor kind held out of training) in every scene",
+               "ood": "held-out hues and the held-out kind together"}
+
+
+def _splits_html(root: Path, splits: dict[str, Any], viewer: str) -> str:
+    parts = []
+    for split, doc in splits.items():
+        main = [e for e in doc["encoders"] if not e["ablation"]]
+        bars = bc_pour_plots.outcome_bars(main, split)
+        comparison = _comparison_html(doc["comparisons"]).replace("<h2>", "<h3>").replace("</h2>", "</h3>")
+        parts.append(f"<h2>Held-out split: {esc(split)}</h2><p class='note'>The same agents (trained on the train "
+                     f"split's demos) on {esc(split)} scenes: {esc(SPLIT_NOTES.get(split, ''))}.</p>"
+                     f"{_table_html(doc['encoders'], f'{split}-')}{comparison}"
+                     + (f'<img class="plot" src="data:image/png;base64,{bars}">' if bars else "")
+                     + _runs_html(root, doc["encoders"], viewer, f"{split}-"))
+    return "".join(parts)
+
+
 def _view(root: Path, run: str, ep: dict[str, Any]) -> str:
     return f"rolldeck view {root / run} --episode {ep['index']}"
 
@@ -174,13 +205,13 @@ def _episode_links(root: Path, run: str, episodes: list[dict[str, Any]], viewer:
     return " ".join(links)
 
 
-def _runs_html(root: Path, encoders: list[dict[str, Any]], viewer: str) -> str:
-    parts = [f"<h2>Runs behind each row</h2><p class='note'>Each agent's evaluation run. Start the viewer "
+def _runs_html(root: Path, encoders: list[dict[str, Any]], viewer: str, prefix: str = "") -> str:
+    parts = [f"<h2>Runs behind each row{' (' + prefix[:-1] + ')' if prefix else ''}</h2><p class='note'>Each agent's evaluation run. Start the viewer "
              f"with <code>rolldeck view {esc(str(root / 'eval'))}</code> (at {esc(viewer)}); then a click on an episode "
              "number (green: success, red: failure; hover for its reward) opens that episode in it. Folder "
              "links open the run's files; the commands open an episode from a terminal.</p>"]
     for e in encoders:
-        parts.append(f"<h3 id='runs-{esc(e['name'])}'>{esc(e['name'])}</h3><table><tr><th>agent</th><th>run</th>"
+        parts.append(f"<h3 id='{esc(prefix)}runs-{esc(e['name'])}'>{esc(e['name'])}</h3><table><tr><th>agent</th><th>run</th>"
                      "<th>success</th><th>mean reward</th><th>episodes (open in the viewer)</th>"
                      "<th>best and worst episode</th></tr>")
         for s in e["seeds"]:
@@ -220,7 +251,7 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
                  f"{demo['mean_reward']:.1f}" if demo else "no demos")
     return (
         f"<!doctype html><html><head><meta charset='utf-8'><title>bc-pour: {esc(root.name)}</title>"
-        f"<style>{css}</style></head><body><h1>Study A: BC on pour, encoder table</h1>"
+        f"<style>{css}</style></head><body><h1>Study A: BC on {esc(str(cfg.get('task') or 'pour'))}, encoder table</h1>"
         f"<p class='note'>{esc(str(root))}: {esc(cfg.get('preset', ''))} preset, {esc(demo_line)}; "
         f"{cfg.get('agents')} agents per encoder × {cfg.get('eval_episodes')} evaluation rollouts "
         f"(the same scenes for every agent). Success = at least one sphere in the target cup; reward = % "
@@ -229,7 +260,8 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
-        f"{_comparison_html(doc.get('comparisons') or [])}{merge_table_html(doc.get('merge'))}"
+        f"{_comparison_html(doc.get('comparisons') or [])}{_splits_html(root, doc.get('splits') or {}, viewer)}"
+        f"{merge_table_html(doc.get('merge'))}"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}</body></html>")
 
 
@@ -265,7 +297,18 @@ def print_table(doc: dict[str, Any]) -> None:
                       _pm(t["success_mean"], t["success_std"], 2), _ci(t["success_ci95"]),
                       _pm(t["reward_mean"], t["reward_std"], 2), _ci(t["reward_ci95"]))
     Console().print(table)
-    for c in doc.get("comparisons") or []:
-        if resolved(c):
-            Console().print(f"resolved: {c['b']} − {c['a']} {c['figure']} {c['diff']:+.3f} "
-                            f"[{c['low']:+.3f}, {c['high']:+.3f}] ({c['verdict']})")
+    for split, rows in [("train", doc.get("comparisons") or []),
+                        *((s, d["comparisons"]) for s, d in (doc.get("splits") or {}).items())]:
+        for c in rows:
+            if resolved(c):
+                Console().print(f"resolved ({split}): {c['b']} − {c['a']} {c['figure']} {c['diff']:+.3f} "
+                                f"[{c['low']:+.3f}, {c['high']:+.3f}] ({c['verdict']})")
+    for split, d in (doc.get("splits") or {}).items():
+        sub = Table(title=f"bc-pour, held-out split {split}")
+        for col in ("encoder", "success", "Wilson 95%", "mean reward"):
+            sub.add_column(col, justify="left" if col == "encoder" else "right")
+        for e in d["encoders"]:
+            t = e["table"]
+            sub.add_row(e["name"] + (" *" if e["ablation"] else ""), _pm(t["success_mean"], t["success_std"], 2),
+                        _ci(t["success_ci95"]), _pm(t["reward_mean"], t["reward_std"], 2))
+        Console().print(sub)

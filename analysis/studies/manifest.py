@@ -49,14 +49,16 @@ class BCPourEncoder:
     Attributes:
         size: Length of the representation vector the policy sees.
         ablation: True for rows of the ablation plots only (not the main table).
-        runs: Agent seed -> its evaluation run folder.
+        runs: Agent seed -> its evaluation run folder (the training scene distribution).
         agents: Agent seed -> its policy checkpoint.
+        split_runs: Held-out evaluation split (pour-hard) -> agent seed -> its run folder.
     """
 
     size: int
     ablation: bool
     runs: dict[int, str]
     agents: dict[int, str]
+    split_runs: dict[str, dict[int, str]] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,35 +84,45 @@ class BCPourLayout:
         return f"agents/{encoder}/seed{seed}.pt"
 
     @staticmethod
-    def eval_run(encoder: str, seed: int) -> str:
-        """The evaluation run folder of one agent."""
-        return f"eval/{encoder}/seed{seed}"
+    def eval_run(encoder: str, seed: int, split: str | None = None) -> str:
+        """The evaluation run folder of one agent (on a held-out split: `eval-<split>/...`)."""
+        return f"eval/{encoder}/seed{seed}" if split is None else f"eval-{split}/{encoder}/seed{seed}"
+
+    @property
+    def splits(self) -> tuple[str, ...]:
+        """The held-out evaluation splits, in the order they were given."""
+        return tuple(dict.fromkeys(s for e in self.encoders.values() for s in e.split_runs))
 
     @classmethod
     def build(cls, encoders: Iterable[str], *, sizes: Mapping[str, int], ablations: Iterable[str],
-              agents: int, agent_of: Mapping[str, str] | None = None) -> BCPourLayout:
+              agents: int, agent_of: Mapping[str, str] | None = None,
+              splits: Iterable[str] = ()) -> BCPourLayout:
         """The layout of `agents` seeds per row (in table order); `ablations` are plot-only.
         `agent_of` maps a row that re-evaluates another row's agents (another chunk
-        execution) to that row; the others evaluate their own."""
-        names, extra, agent_of = tuple(encoders), set(ablations), dict(agent_of or {})
+        execution) to that row; the others evaluate their own. Every row is also evaluated
+        on each held-out split in `splits`."""
+        names, extra, agent_of, held = tuple(encoders), set(ablations), dict(agent_of or {}), tuple(splits)
         return cls(demos="demos", order=names, encoders={
             n: BCPourEncoder(size=int(sizes[agent_of.get(n, n)]), ablation=n in extra,
                              runs={s: cls.eval_run(n, s) for s in range(agents)},
-                             agents={s: cls.agent_path(agent_of.get(n, n), s) for s in range(agents)})
+                             agents={s: cls.agent_path(agent_of.get(n, n), s) for s in range(agents)},
+                             split_runs={h: {s: cls.eval_run(n, s, h) for s in range(agents)} for h in held})
             for n in names})
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object stored under the manifest's `layout`."""
         return {"demos": self.demos, "order": list(self.order), "encoders": {
             n: {"size": e.size, "ablation": e.ablation, "runs": {str(s): p for s, p in e.runs.items()},
-                "agents": {str(s): p for s, p in e.agents.items()}}
+                "agents": {str(s): p for s, p in e.agents.items()},
+                "split_runs": {h: {str(s): p for s, p in r.items()} for h, r in e.split_runs.items()}}
             for n, e in self.encoders.items()}}
 
     @classmethod
     def from_json(cls, doc: Mapping[str, Any]) -> BCPourLayout:
         """Parses `to_json`'s object (KeyError/TypeError/ValueError if malformed)."""
         encoders = {n: BCPourEncoder(size=int(e["size"]), ablation=bool(e["ablation"]),
-                                     runs=_int_keys(e["runs"]), agents=_int_keys(e["agents"]))
+                                     runs=_int_keys(e["runs"]), agents=_int_keys(e["agents"]),
+                                     split_runs={h: _int_keys(r) for h, r in (e.get("split_runs") or {}).items()})
                     for n, e in doc["encoders"].items()}
         return cls(demos=str(doc["demos"]), order=tuple(doc.get("order") or sorted(encoders)),
                    encoders=encoders)

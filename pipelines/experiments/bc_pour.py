@@ -29,7 +29,7 @@ from pipelines.encoders import DEFAULTS
 from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
 from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
 from pipelines.representations import get_spec
-from pipelines.sim.config import TaskConfig, default_config
+from pipelines.sim.config import SPLITS, TaskConfig, default_config
 from pipelines.training.bc import DemoPairs, demo_pairs, train_bc
 from pipelines.training.common import LoopConfig
 from recorder.run import RunWriter
@@ -43,6 +43,10 @@ class BCPourConfig:
     """The experiment's settings (the full preset is the default; `--quick` shrinks it).
 
     Attributes:
+        task: "pour", or "pour-hard" (the target cup among distractors; demos and the main
+            table on its "train" split).
+        splits: pour-hard's held-out evaluation splits (`pipelines.sim.config.SPLITS`) every
+            agent is also evaluated on, each a table of its own.
         demos: Expert demonstrations recorded (the study had about 100, 82 for training).
         demo_seed: Seed of demo 0 (demo i uses demo_seed + i).
         encoders: Representations of the main table (names in `representations.PRESETS`).
@@ -64,6 +68,8 @@ class BCPourConfig:
             frames the policy looks at; 1: every frame, ~5x the evaluation time).
     """
 
+    task: str = "pour"
+    splits: tuple[str, ...] = ()
     demos: int = 100
     demo_seed: int = 10_000
     encoders: tuple[str, ...] = ("slots", "slots_what", "conv_vae", "random_cnn", "proprio")
@@ -90,6 +96,14 @@ class BCPourConfig:
         object.__setattr__(self, "encoders", tuple(self.encoders))
         object.__setattr__(self, "ablations", tuple(self.ablations))
         object.__setattr__(self, "ensemble", tuple(self.ensemble))
+        object.__setattr__(self, "splits", tuple(self.splits))
+        if self.task not in ("pour", "pour-hard"):
+            raise ValueError(f"task must be pour or pour-hard, got {self.task!r}")
+        if self.splits and self.task != "pour-hard":
+            raise ValueError("splits apply to task pour-hard only")
+        for split in self.splits:
+            if split not in SPLITS or split == "train":
+                raise ValueError(f"splits: {split!r} is not a held-out split ({', '.join(s for s in SPLITS if s != 'train')})")
         for name in self.all_encoders:
             get_spec(name)
         for name in self.ensemble:
@@ -121,9 +135,9 @@ class BCPourConfig:
         """The `--policy` name of an agent executed as `kind`."""
         return f"bc:{agent}" if kind == "bc" else f"bc-ensemble:{agent}@{self.ensemble_replan}"
 
-    def task_config(self) -> TaskConfig:
-        return default_config("pour", cameras=(self.camera,), resolution=self.resolution, mesh=self.mesh,
-                              episode_seconds=self.episode_seconds, depth=False)
+    def task_config(self, split: str = "train") -> TaskConfig:
+        return default_config(self.task, cameras=(self.camera,), resolution=self.resolution, mesh=self.mesh,
+                              episode_seconds=self.episode_seconds, depth=False, split=split)
 
 
 QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6",),
@@ -192,21 +206,23 @@ def _train_agents(exp: ExperimentDir, cfg: BCPourConfig, pairs: pathlib.Path, de
 
 def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], workers: int,
               ray: str | None) -> None:
-    writers: dict[str, RunWriter] = {}
-    jobs: list[EpisodeJob] = []
-    for row, (encoder, kind) in cfg.rows.items():
-        for seed in range(cfg.agents):
-            run_dir = _eval_dir(exp.path, row, seed)
-            policy = cfg.policy(kind, _agent_path(exp.path, encoder, seed))
-            key = f"{row}/seed{seed}"
-            writers[key] = RunWriter(run_dir, {
-                "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
-                "policy": policy, "task_config": cfg.task_config().as_dict(),
-                "episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "frame_every": cfg.eval_frame_every},
-                resume=True)
-            jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, policy, key=key)
-    run_jobs(cfg.task_config(), writers, jobs, workers=workers, ray_address=ray, options={"frame_every": cfg.eval_frame_every},
-             description="evaluate agents", log_episodes=False)
+    for split in (None, *cfg.splits):
+        writers: dict[str, RunWriter] = {}
+        jobs: list[EpisodeJob] = []
+        task = cfg.task_config(split or "train")
+        for row, (encoder, kind) in cfg.rows.items():
+            for seed in range(cfg.agents):
+                run_dir = exp.path / BCPourLayout.eval_run(row, seed, split)
+                policy = cfg.policy(kind, _agent_path(exp.path, encoder, seed))
+                key = f"{row}/seed{seed}"
+                writers[key] = RunWriter(run_dir, {
+                    "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
+                    "policy": policy, "task_config": task.as_dict(),
+                    "episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "frame_every": cfg.eval_frame_every},
+                    resume=True)
+                jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, policy, key=key)
+        run_jobs(task, writers, jobs, workers=workers, ray_address=ray, options={"frame_every": cfg.eval_frame_every},
+                 description=f"evaluate agents ({split})" if split else "evaluate agents", log_episodes=False)
 
 
 def run(args: ExperimentOptions) -> int:
@@ -235,7 +251,7 @@ def run(args: ExperimentOptions) -> int:
     rows = cfg.rows
     ablations = [n for n, (e, kind) in rows.items() if kind != "bc" or (e not in cfg.encoders and e != "backbone")]
     exp.set_layout(BCPourLayout.build(rows, sizes=sizes, ablations=ablations, agents=cfg.agents,
-                                      agent_of={n: e for n, (e, _) in rows.items()}))
+                                      agent_of={n: e for n, (e, _) in rows.items()}, splits=cfg.splits))
     with exp.stage("evaluate"):
         _evaluate(exp, cfg, sizes, args.workers, args.ray)
     with exp.stage("report"):

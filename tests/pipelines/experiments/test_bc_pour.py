@@ -217,3 +217,32 @@ def test_report_cell_click_reaches_the_episode_in_the_viewer(experiment: Path) -
             while app.a_key != "slots_what/seed0/episode_0002" and time.monotonic() < deadline:
                 time.sleep(0.2)
             assert app.a_key == "slots_what/seed0/episode_0002"
+
+
+def test_pour_hard_with_a_held_out_split(tmp_path: Path) -> None:
+    """bc-pour on pour-hard: demos and the main table on the train split, every agent again on
+    a held-out split (its own table, runs and paired comparisons), the scenes as that split draws them."""
+    config = tmp_path / "hard.json"
+    config.write_text(json.dumps({"task": "pour-hard", "splits": ["ood-kind"], "demos": 2, "agents": 1,
+                                  "encoders": ["slots", "proprio"], "ablations": [], "ensemble": [],
+                                  "eval_episodes": 2, "epochs": 2, "episode_seconds": 3.0}))
+    out = tmp_path / "exp"
+    proc = _rolldeck("experiment", "bc-pour", "--config", str(config), "--out", str(out), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    results = json.loads((out / "results.json").read_text())
+    held = results["splits"]["ood-kind"]
+    assert [e["name"] for e in held["encoders"]] == ["slots", "proprio"]
+    assert [(c["a"], c["b"]) for c in held["comparisons"]] == [("slots", "proprio")] * 2
+    for split, entry in (("train", results["encoders"][0]), ("ood-kind", held["encoders"][0])):
+        run = out / entry["seeds"][0]["run"]
+        assert run.parent.parent.name == ("eval" if split == "train" else "eval-ood-kind")
+        for path in open_run(run).episode_paths:
+            with open_episode(path) as ep:
+                facts = ep.info.config["task_facts"]
+                assert facts["split"] == split
+                assert split == "train" or "bowl" in facts["distractor_kinds"]
+    html = (out / "report.html").read_text()
+    assert "Held-out split: ood-kind" in html and "id='ood-kind-runs-slots'" in html
+    config.write_text(json.dumps({"splits": ["ood"]}))
+    proc = _rolldeck("experiment", "bc-pour", "--config", str(config), "--out", str(tmp_path / "x"))
+    assert proc.returncode == 2 and "pour-hard only" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
