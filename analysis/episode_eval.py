@@ -21,7 +21,8 @@ from analysis.metrics.grouping import GROUPED_KINDS, group_ids, grouping_table, 
 from analysis.metrics.latent import bce_sum, latent_statistics
 from analysis.metrics.segmentation import OBJECT_MIN_ID, segmentation_scores
 from analysis.replay import Episode, open_episode
-from analysis.slot_merge import merge_slot_set, merge_stability
+from analysis.slot_merge import merge_stability
+from analysis.slot_merge_options import MERGES, merge_named
 from recorder import schema
 from recorder.errors import RecorderError
 from recorder.records import AFFORDANCES, Latent, ModelSource, SlotSet
@@ -54,6 +55,8 @@ class EvalOptions:
             pour task's 12 spheres form one object; `analysis.metrics.grouping`).
         merge_to: N of the `merged_*` figures: the K slots merged to min(N, K) as the
             `slots` representation merges them (the policy's default, 4).
+        merge: The merge of the `merged_*` figures (`analysis.slot_merge_options.MERGES`:
+            "vector", the policy's, or "occupied", the `slots_occupied` row's).
     """
 
     perception: bool = True
@@ -61,10 +64,13 @@ class EvalOptions:
     worst_frames: int = 3
     group_kinds: tuple[str, ...] = GROUPED_KINDS
     merge_to: int = 4
+    merge: str = "vector"
 
     def __post_init__(self) -> None:
         if self.merge_to < 1:
             raise ValueError(f"merge_to must be >= 1, got {self.merge_to}")
+        if self.merge not in MERGES:
+            raise ValueError(f"merge must be one of {', '.join(MERGES)}, got {self.merge!r}")
 
 
 def evaluate_episode(path: str | Path, options: EvalOptions | None = None) -> dict[str, Any]:
@@ -199,7 +205,7 @@ def _segmentation(
     for k, (t, slot_set) in enumerate(ep.iter_slots()):
         if k % keep_every == 0 and slot_set.slots.ndim == 2:
             slot_points.extend(np.asarray(slot_set.slots, np.float64).tolist())
-        merged_masks = _policy_merge(slot_set, options.merge_to)
+        merged_masks = _policy_merge(slot_set, options.merge_to, options.merge)
         if merged_masks is not None and len(slot_set.slots):
             assignments.setdefault(slot_set.camera, []).append(merged_masks[0])
         try:
@@ -248,14 +254,14 @@ def _segmentation(
     return summary, matches, slot_points
 
 
-def _policy_merge(slot_set: SlotSet, merge_to: int) -> tuple[np.ndarray, np.ndarray] | None:
+def _policy_merge(slot_set: SlotSet, merge_to: int, merge: str = "vector") -> tuple[np.ndarray, np.ndarray] | None:
     """(assignment (K,), merged masks (M, H, W)) of the policy's merge; for no slots, the
     slots as they are; None where the merge is undefined (e.g. zero vectors: no cosine),
     which leaves the frame's merged figures NaN and out of the stability counts."""
     if slot_set.slots.ndim != 2 or not len(slot_set.slots):
         return np.zeros(0, np.int64), slot_set.masks
     try:
-        merged = merge_slot_set(slot_set, merge_to)
+        merged = merge_named(slot_set, merge_to, merge)
     except ValueError:
         return None
     return merged.assignment, merged.masks

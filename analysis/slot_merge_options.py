@@ -1,6 +1,8 @@
 """Alternative slot merges, offered as options beside the policy's (`analysis.slot_merge`).
 
-Scored by `bench/merge_bench.py`; none is the default of any representation.
+Scored by `bench/merge_bench.py`; `merge_named` applies one by name ("vector": the
+policy's; "occupied": `cluster_occupied` with mask overlap), as the `slots_occupied`
+representation and the `merged_*` figures with `EvalOptions(merge="occupied")` do.
 
 * `cluster_occupied`: merge only the slots that hold pixels. The policy's merge clusters
   all K vectors, and a slot model's empty slots (no pixels: the same learned vector,
@@ -23,8 +25,19 @@ import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
 
-from analysis.slot_merge import cluster_slots
+from analysis.slot_merge import (
+    MergedSlots,
+    cluster_slots,
+    merge_by_labels,
+    merge_slot_set,
+    slot_set_arrays,
+)
+from recorder.records import SlotSet
 
+MERGES = ("vector", "occupied")
+"""Merges by name (`merge_named`)."""
+OCCUPIED_OVERLAP = 0.5
+"""Weight of mask overlap in the "occupied" merge's distance (`bench/merge_bench.py`)."""
 MIN_AREA = 0.01
 """A slot holding less than this fraction of the image's mask mass counts as empty."""
 
@@ -129,3 +142,18 @@ class TemporalMerge:
                 new = last
         self._last = new
         return new
+
+
+def merge_named(slot_set: SlotSet, num: int, merge: str = "vector") -> MergedSlots:
+    """A recorded slot set merged to `min(num, K)` by the merge called `merge` (`MERGES`).
+
+    Raises:
+        ValueError: Unknown merge name.
+    """
+    if merge == "vector":
+        return merge_slot_set(slot_set, num)
+    if merge != "occupied":
+        raise ValueError(f"merge must be one of {', '.join(MERGES)}, got {merge!r}")
+    vectors, masks = slot_set_arrays(slot_set)
+    labels = cluster_occupied(vectors, masks, num=min(num, len(vectors)), overlap_weight=OCCUPIED_OVERLAP)
+    return merge_by_labels(vectors, masks, labels)

@@ -33,8 +33,8 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from analysis.slot_merge import MergedSlots, merge_by_labels, merge_slot_set, slot_set_arrays
-from analysis.slot_merge_options import cluster_occupied
+from analysis.slot_merge import MergedSlots, slot_set_arrays
+from analysis.slot_merge_options import MERGES, merge_named
 from pipelines.encoders import Perception, PerceptionOutput
 from pipelines.errors import UsageError
 from recorder.records import CameraFrame, SlotSet
@@ -45,9 +45,6 @@ WHERE_SCALES = {"slot": 100.0, "across": 10.0}
 """Softmax scale per "where" design: "slot" (study A: over each slot's own cells), "across"
 (the earlier design here: over the slots, per cell)."""
 WHERE_SOURCES = ("merged", "unmerged")
-MERGES = ("vector", "occupied")
-OCCUPIED_OVERLAP = 0.5
-"""Weight of mask overlap in the "occupied" merge's distance (`bench/merge_bench.py`)."""
 FAMILIES = ("slots", "conv_vae", "random_cnn", "backbone", "proprio")
 
 
@@ -133,11 +130,7 @@ def where_grids(masks: np.ndarray, mode: str) -> np.ndarray:
 
 def merge_for(slots: SlotSet, merge_to: int, merge: str = "vector") -> MergedSlots:
     """A recorded slot set merged to `min(merge_to, K)` by the named merge (`MERGES`)."""
-    if merge == "vector":
-        return merge_slot_set(slots, merge_to)
-    vectors, masks = slot_set_arrays(slots)
-    labels = cluster_occupied(vectors, masks, num=min(merge_to, len(vectors)), overlap_weight=OCCUPIED_OVERLAP)
-    return merge_by_labels(vectors, masks, labels)
+    return merge_named(slots, merge_to, merge)
 
 
 def slot_vector(slots: SlotSet, merge_to: int, where: bool, *, where_mode: str = "slot",

@@ -21,6 +21,8 @@ from recorder.errors import RecorderError
 
 COUNTS: tuple[int, ...] = (4, 6, 8)
 """Merge counts scored (the `slots`, `slots6` and `slots8` representations)."""
+VARIANTS: tuple[tuple[int, str], ...] = ((4, "occupied"),)
+"""Other merges scored beside the policy's, as (count, merge name): the `slots_occupied` row's."""
 EPISODES = 4
 """Demo episodes scored (the first by name): each count re-reads them, so keep it small."""
 FIGURES: tuple[tuple[str, str], ...] = (
@@ -28,25 +30,29 @@ FIGURES: tuple[tuple[str, str], ...] = (
 )  # fmt: skip
 
 
-def merge_figures(run_dir: Path, *, counts: tuple[int, ...] = COUNTS, episodes: int = EPISODES) -> dict[str, Any] | None:
-    """Pooled segmentation of a run's first `episodes` episodes, unmerged and per merge count.
+def merge_figures(run_dir: Path, *, counts: tuple[int, ...] = COUNTS, episodes: int = EPISODES,
+                  variants: tuple[tuple[int, str], ...] = VARIANTS) -> dict[str, Any] | None:
+    """Pooled segmentation of a run's first `episodes` episodes, unmerged, per merge count
+    of the policy's merge and per (count, merge) of `variants`.
 
     Returns:
         None when no scored episode has slot masks; else `run`, `episodes` (files scored),
         `frames`, `unmerged` ({figure: mean}) and `merged`: one row per count with its
-        figures, `merge_changes` (fraction of consecutive slot frames whose partition
-        changes, pooled over transitions) and `merge_partitions` (distinct, per episode).
+        figures, its `merge` name, `merge_changes` (fraction of consecutive slot frames
+        whose partition changes, pooled over transitions) and `merge_partitions` (distinct,
+        per episode).
     """
+    settings = [(n, "vector") for n in counts] + [v for v in variants if v not in [(n, "vector") for n in counts]]
     try:
         paths = open_run(run_dir, warn=False).episode_paths[:episodes]
     except (AnalysisError, OSError):
         return None
-    per_count: dict[int, list[dict[str, Any]]] = {n: [] for n in counts}
+    per_count: dict[tuple[int, str], list[dict[str, Any]]] = {v: [] for v in settings}
     used: list[str] = []
     for path in paths:
         try:
             with open_episode(path) as ep:
-                sections = [(n, segmentation_section(ep, EvalOptions(merge_to=n))) for n in counts]
+                sections = [(v, segmentation_section(ep, EvalOptions(merge_to=v[0], merge=v[1]))) for v in settings]
         except (AnalysisError, RecorderError, OSError):
             continue
         if any(s is None or not s["frames"] for _, s in sections):
@@ -56,13 +62,13 @@ def merge_figures(run_dir: Path, *, counts: tuple[int, ...] = COUNTS, episodes: 
             per_count[n].append(s)
     if not used:
         return None
-    first = per_count[counts[0]]
+    first = per_count[settings[0]]
     return {
         "run": str(run_dir),
         "episodes": used,
         "frames": sum(s["frames"] for s in first),
         "unmerged": {k: _pooled(first, k) for k, _ in FIGURES},
-        "merged": [_merged_row(n, per_count[n]) for n in counts],
+        "merged": [_merged_row(v, per_count[v]) for v in settings],
     }
 
 
@@ -72,11 +78,12 @@ def _pooled(sections: list[dict[str, Any]], key: str) -> float:
     return float(x.mean()) if x.size else float("nan")
 
 
-def _merged_row(n: int, sections: list[dict[str, Any]]) -> dict[str, Any]:
+def _merged_row(setting: tuple[int, str], sections: list[dict[str, Any]]) -> dict[str, Any]:
     transitions = sum(s["merge_transitions"] for s in sections)
     changed = sum(s["merge_changed"] for s in sections)
     return {
-        "merge_to": n,
+        "merge_to": setting[0],
+        "merge": setting[1],
         **{k: _pooled(sections, f"merged_{k}") for k, _ in FIGURES},
         "merge_changes": changed / transitions if transitions else float("nan"),
         "merge_partitions": float(np.mean([s["merge_partitions"] for s in sections])),
@@ -95,14 +102,15 @@ def merge_table_html(doc: dict[str, Any] | None) -> str:
     rows = ["<tr><td>unmerged (all recorded slots)</td>"
             + "".join(f"<td>{_fmt(doc['unmerged'][k])}</td>" for k, _ in FIGURES) + "<td>-</td><td>-</td></tr>"]
     for r in doc["merged"]:
-        rows.append(f"<tr><td>merged to {r['merge_to']}</td>"
+        how = "" if r.get("merge", "vector") == "vector" else " (occupied + overlap merge)"
+        rows.append(f"<tr><td>merged to {r['merge_to']}{how}</td>"
                     + "".join(f"<td>{_fmt(r[k])}</td>" for k, _ in FIGURES)
                     + f"<td>{_fmt(r['merge_changes'])}</td><td>{r['merge_partitions']:.1f}</td></tr>")
     return (
         "<h2>Merged slot masks</h2><p class='note'>The masks the slot representations are made of, "
         f"scored against the true segmentation on {len(doc['episodes'])} demo episode(s) of "
         f"{esc(doc['run'])} ({doc['frames']} frames): the recorded slots, and the slots merged as the "
-        "policy merges them (agglomerative, cosine, complete linkage). Partition changes: fraction of "
+        "policy merges them (agglomerative, cosine, complete linkage), and merged by the <code>slots_occupied</code> row's merge (empty slots set aside, cosine mixed with mask overlap). Partition changes: fraction of "
         "consecutive frames whose grouping of the recorded slots changes; partitions: distinct "
         "groupings per episode.</p>"
         f"<table><tr><th>masks</th>{head}<th>partition changes</th><th>partitions</th></tr>"

@@ -143,12 +143,16 @@ def test_bc_pour_merged_mask_figures() -> None:
 
     doc = merge_figures(EPISODE.parent)
     assert doc is not None and doc["episodes"] == [EPISODE.name] and doc["frames"] == 61
-    rows = {r["merge_to"]: r for r in doc["merged"]}
+    rows = {r["merge_to"]: r for r in doc["merged"] if r["merge"] == "vector"}
     assert round(doc["unmerged"]["object_fg_ari"], 2) == 0.90 and round(rows[4]["object_fg_ari"], 2) == 0.21
+    # the occupied merge keeps the empty slots out of the 4 (bench/merge_bench.py: 0.9255)
+    occupied = next(r for r in doc["merged"] if r["merge"] == "occupied")
+    assert occupied["merge_to"] == 4 and occupied["object_fg_ari"] > 0.9
     # 3 of the 8 slots are empty: merging to 6 folds them together and loses nothing
     assert rows[6]["object_fg_ari"] == pytest.approx(doc["unmerged"]["object_fg_ari"], abs=1e-3)
     assert (rows[4]["merge_changes"], rows[6]["merge_changes"]) == (pytest.approx(2 / 60), 0.0)
     html = merge_table_html(doc)
     assert "merged to 4" in html and f"{rows[4]['object_fg_ari']:.3f}" in html
+    assert "merged to 4 (occupied + overlap merge)" in html and f"{occupied['object_fg_ari']:.3f}" in html
     assert merge_figures(EPISODE.parents[1] / "pour") is None  # no slot masks recorded
     assert merge_table_html(None) == ""
