@@ -99,7 +99,8 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--task", required=True, choices=TASK_NAMES)
     p.add_argument("--episodes", type=_positive, default=1, help="number of episodes")
     p.add_argument("--policy", default="expert",
-                   help="expert (default); bc:<checkpoint.pt>, a trained behaviour-cloning policy; push macro "
+                   help="expert (default); bc:<checkpoint.pt>, a trained behaviour-cloning policy (bc-ensemble:"
+                        "<checkpoint.pt>[@k]: temporally ensembled chunks, a query every k steps); push macro "
                         "policies random-push[@seed], plan:<transition.pt>[@seed], rl:<agent.zip>")  # fmt: skip
     p.add_argument("--out", required=True, type=Path, help="run folder to create")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0; episode i uses seed+i")
