@@ -111,11 +111,13 @@ class BCPourLayout:
 
     def to_json(self) -> dict[str, Any]:
         """The JSON object stored under the manifest's `layout`."""
-        return {"demos": self.demos, "order": list(self.order), "encoders": {
-            n: {"size": e.size, "ablation": e.ablation, "runs": {str(s): p for s, p in e.runs.items()},
-                "agents": {str(s): p for s, p in e.agents.items()},
-                "split_runs": {h: {str(s): p for s, p in r.items()} for h, r in e.split_runs.items()}}
-            for n, e in self.encoders.items()}}
+        encoders: dict[str, Any] = {}
+        for n, e in self.encoders.items():
+            encoders[n] = {"size": e.size, "ablation": e.ablation, "runs": {str(s): p for s, p in e.runs.items()},
+                           "agents": {str(s): p for s, p in e.agents.items()}}
+            if e.split_runs:  # only pour-hard runs with held-out splits have them
+                encoders[n]["split_runs"] = {h: {str(s): p for s, p in r.items()} for h, r in e.split_runs.items()}
+        return {"demos": self.demos, "order": list(self.order), "encoders": encoders}
 
     @classmethod
     def from_json(cls, doc: Mapping[str, Any]) -> BCPourLayout:
