@@ -21,6 +21,7 @@ from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
 from pipelines.models.torch_files import CheckpointError as CheckpointError
 from pipelines.models.torch_files import load_tensors
+from pipelines.models.temporal import OAcE, OAcEConfig, TemporalBinder, TemporalBinderConfig
 from pipelines.models.transition import LatentTransition, TransitionConfig
 from pipelines.models.vae import MLPVAE, ConvVAE, ConvVAEConfig, MLPVAEConfig
 
@@ -34,6 +35,8 @@ MODELS: dict[str, tuple[type[nn.Module], type[Any]]] = {
     "conv_vae": (ConvVAE, ConvVAEConfig),
     "bc": (BCPolicy, BCConfig),
     "transition": (LatentTransition, TransitionConfig),
+    "temporal_binder": (TemporalBinder, TemporalBinderConfig),
+    "oace": (OAcE, OAcEConfig),
 }
 """Model name -> (module class, config dataclass)."""
 
