@@ -19,9 +19,9 @@ from torch import nn
 from pipelines.models.affordance import AffordanceConfig, AffordanceHead
 from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
+from pipelines.models.temporal import OAcE, OAcEConfig, TemporalBinder, TemporalBinderConfig
 from pipelines.models.torch_files import CheckpointError as CheckpointError
 from pipelines.models.torch_files import load_tensors
-from pipelines.models.temporal import OAcE, OAcEConfig, TemporalBinder, TemporalBinderConfig
 from pipelines.models.transition import LatentTransition, TransitionConfig
 from pipelines.models.vae import MLPVAE, ConvVAE, ConvVAEConfig, MLPVAEConfig
 
