@@ -27,6 +27,7 @@ APPLICATION_ID = "rolldeck"
 
 REWARD_TERMS: dict[str, tuple[str, ...]] = {
     "pour": ("spheres_in_target", "spheres_in_held_cup", "spheres_spilled"),
+    "pour-hard": ("spheres_in_target", "spheres_in_held_cup", "spheres_spilled", "spheres_in_distractor_vessels"),
     "push": (),
 }
 """Reward terms plotted per task (push's terms depend on its object count)."""
