@@ -178,7 +178,7 @@ SPLIT_NOTES = {"ood-colour": "target and distractors in hues held out of trainin
                "ood": "held-out hues and the held-out kind together"}
 
 
-def _splits_html(root: Path, splits: dict[str, Any], viewer: str) -> str:
+def _splits_html(splits: dict[str, Any]) -> str:
     parts = []
     for split, doc in splits.items():
         main = [e for e in doc["encoders"] if not e["ablation"]]
@@ -187,8 +187,7 @@ def _splits_html(root: Path, splits: dict[str, Any], viewer: str) -> str:
         parts.append(f"<h2>Held-out split: {esc(split)}</h2><p class='note'>The same agents (trained on the train "
                      f"split's demos) on {esc(split)} scenes: {esc(SPLIT_NOTES.get(split, ''))}.</p>"
                      f"{_table_html(doc['encoders'], f'{split}-')}{comparison}"
-                     + (f'<img class="plot" src="data:image/png;base64,{bars}">' if bars else "")
-                     + _runs_html(root, doc["encoders"], viewer, f"{split}-"))
+                     + (f'<img class="plot" src="data:image/png;base64,{bars}">' if bars else ""))
     return "".join(parts)
 
 
@@ -231,7 +230,7 @@ def _runs_html(root: Path, encoders: list[dict[str, Any]], viewer: str, prefix: 
 
 def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER) -> str:
     """The self-contained report page."""
-    encoders = doc["encoders"]
+    encoders, splits = doc["encoders"], doc.get("splits") or {}
     main = [e for e in encoders if not e["ablation"]]
     demo = doc["demos"]["summary"]
     stages = doc.get("stages", {})
@@ -260,9 +259,10 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
-        f"{_comparison_html(doc.get('comparisons') or [])}{_splits_html(root, doc.get('splits') or {}, viewer)}"
-        f"{merge_table_html(doc.get('merge'))}"
-        f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}</body></html>")
+        f"{_comparison_html(doc.get('comparisons') or [])}{_splits_html(splits)}{merge_table_html(doc.get('merge'))}"
+        f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}"
+        + "".join(_runs_html(root, d["encoders"], viewer, f"{s}-") for s, d in splits.items())
+        + "</body></html>")
 
 
 def _frames_note(cfg: dict[str, Any]) -> str:
