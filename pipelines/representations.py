@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from analysis.slot_merge import MergedSlots, slot_set_arrays
+from analysis.slot_merge import slot_set_arrays
 from analysis.slot_merge_options import MERGES, merge_named
 from pipelines.encoders import Perception, PerceptionOutput
 from pipelines.errors import UsageError
@@ -128,16 +128,11 @@ def where_grids(masks: np.ndarray, mode: str) -> np.ndarray:
     return torch.softmax(WHERE_SCALES[mode] * grid, dim=1 if mode == "slot" else 0).numpy()
 
 
-def merge_for(slots: SlotSet, merge_to: int, merge: str = "vector") -> MergedSlots:
-    """A recorded slot set merged to `min(merge_to, K)` by the named merge (`MERGES`)."""
-    return merge_named(slots, merge_to, merge)
-
-
 def slot_vector(slots: SlotSet, merge_to: int, where: bool, *, where_mode: str = "slot",
                 where_from: str = "merged", merge: str = "vector") -> np.ndarray:
     """The flat "what (+ where)" vector of a recorded slot set, merged to `merge_to`
     (the arguments are `RepresentationSpec`'s)."""
-    merged = merge_for(slots, merge_to, merge)
+    merged = merge_named(slots, merge_to, merge)
     what = merged.slots.astype(np.float32)
     if not where:
         return what.reshape(-1)

@@ -157,7 +157,7 @@ def _table_html(encoders: list[dict[str, Any]], prefix: str = "") -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
-def _comparison_html(rows: list[dict[str, Any]]) -> str:
+def _comparison_html(rows: list[dict[str, Any]], heading: str = "h2") -> str:
     if not rows:
         return "<p class='note'>No paired comparison (the reference row did not run).</p>"
     head = ("<tr><th>row − reference</th><th>figure</th><th>pairs</th><th>reference</th><th>row</th>"
@@ -167,7 +167,7 @@ def _comparison_html(rows: list[dict[str, Any]]) -> str:
         f"<td>{c['mean_a']:.3f}</td><td>{c['mean_b']:.3f}</td><td>{c['diff']:+.3f}</td>"
         f"<td>[{c['low']:+.3f}, {c['high']:+.3f}]</td><td>{c['p_holm']:.3g}</td><td>{esc(c['test'])}</td>"
         f"<td>{esc(c['verdict'])}{' (resolved)' if resolved(c) else ''}</td></tr>" for c in rows)
-    return (f"<h2>Paired comparisons</h2><p class='note'>Every row against <code>{esc(rows[0]['a'])}</code> on the "
+    return (f"<{heading}>Paired comparisons</{heading}><p class='note'>Every row against <code>{esc(rows[0]['a'])}</code> on the "
             "same scenes: pairs are (agent seed, scene seed); exact McNemar on success, paired t on reward, Holm "
             "within each row. Resolved: the 95% interval of the difference excludes 0.</p>"
             f"<table>{head}{body}</table>")
@@ -183,7 +183,7 @@ def _splits_html(splits: dict[str, Any]) -> str:
     for split, doc in splits.items():
         main = [e for e in doc["encoders"] if not e["ablation"]]
         bars = bc_pour_plots.outcome_bars(main, split)
-        comparison = _comparison_html(doc["comparisons"]).replace("<h2>", "<h3>").replace("</h2>", "</h3>")
+        comparison = _comparison_html(doc["comparisons"], "h3")
         parts.append(f"<h2>Held-out split: {esc(split)}</h2><p class='note'>The same agents (trained on the train "
                      f"split's demos) on {esc(split)} scenes: {esc(SPLIT_NOTES.get(split, ''))}.</p>"
                      f"{_table_html(doc['encoders'], f'{split}-')}{comparison}"

@@ -42,7 +42,7 @@ def merge_figures(run_dir: Path, *, counts: tuple[int, ...] = COUNTS, episodes: 
         whose partition changes, pooled over transitions) and `merge_partitions` (distinct,
         per episode).
     """
-    settings = [(n, "vector") for n in counts] + [v for v in variants if v not in [(n, "vector") for n in counts]]
+    settings = list(dict.fromkeys([*((n, "vector") for n in counts), *variants]))
     try:
         paths = open_run(run_dir, warn=False).episode_paths[:episodes]
     except (AnalysisError, OSError):

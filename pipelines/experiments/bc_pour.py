@@ -149,8 +149,8 @@ def _agent_path(root: pathlib.Path, encoder: str, seed: int) -> pathlib.Path:
     return root / BCPourLayout.agent_path(encoder, seed)
 
 
-def _eval_dir(root: pathlib.Path, encoder: str, seed: int) -> pathlib.Path:
-    return root / BCPourLayout.eval_run(encoder, seed)
+def _eval_dir(root: pathlib.Path, row: str, seed: int, split: str | None = None) -> pathlib.Path:
+    return root / BCPourLayout.eval_run(row, seed, split)
 
 
 def _trained(path: pathlib.Path, epochs: int) -> bool:
@@ -212,7 +212,7 @@ def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], work
         task = cfg.task_config(split or "train")
         for row, (encoder, kind) in cfg.rows.items():
             for seed in range(cfg.agents):
-                run_dir = exp.path / BCPourLayout.eval_run(row, seed, split)
+                run_dir = _eval_dir(exp.path, row, seed, split)
                 policy = cfg.policy(kind, _agent_path(exp.path, encoder, seed))
                 key = f"{row}/seed{seed}"
                 writers[key] = RunWriter(run_dir, {

@@ -170,12 +170,18 @@ class SlotAutoencoder(nn.Module):
         depth = x[:, :, 3:4] if self.config.predict_depth else None
         return rgb, depth, x[:, :, -1], x
 
-    def forward(self, images: torch.Tensor) -> SlotOutput:
-        slots, attention = self.slot_attention(self.encode(images))
+    def compose(self, slots: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(B, K, D) slots -> recon (B, 3, H, W), recon depth (B, 1, H, W) | None, masks
+        (B, K, H, W), logits, per-slot rgb: the decoded slots alpha-composited."""
         slot_rgb, slot_depth, logits, _ = self.decode(slots)
         masks = torch.softmax(logits, dim=1)  # (B, K, H, W)
         recon = (masks.unsqueeze(2) * slot_rgb).sum(dim=1)
         recon_depth = None if slot_depth is None else (masks.unsqueeze(2) * slot_depth).sum(dim=1)
+        return recon, recon_depth, masks, logits, slot_rgb
+
+    def forward(self, images: torch.Tensor) -> SlotOutput:
+        slots, attention = self.slot_attention(self.encode(images))
+        recon, recon_depth, masks, logits, slot_rgb = self.compose(slots)
         return SlotOutput(recon, recon_depth, masks, logits, slots, attention, slot_rgb)
 
 

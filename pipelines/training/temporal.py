@@ -48,11 +48,10 @@ def spatial_slots(model: SlotAutoencoder, rgb: torch.Tensor, *, batch: int = 64)
 def reconstruction_loss(model: SlotAutoencoder, slots: torch.Tensor, rgb: torch.Tensor,
                         depth: torch.Tensor | None, depth_weight: float) -> torch.Tensor:
     """The spatial binder's objective for (B, K, D) slots: MSE of the decoded RGB (+ depth)."""
-    slot_rgb, slot_depth, logits, _ = model.decode(slots)
-    masks = torch.softmax(logits, dim=1).unsqueeze(2)
-    loss = F.mse_loss((masks * slot_rgb).sum(dim=1), rgb)
-    if slot_depth is not None and depth is not None:
-        loss = loss + depth_weight * F.mse_loss((masks * slot_depth).sum(dim=1), depth)
+    recon, recon_depth, *_ = model.compose(slots)
+    loss = F.mse_loss(recon, rgb)
+    if recon_depth is not None and depth is not None:
+        loss = loss + depth_weight * F.mse_loss(recon_depth, depth)
     return loss
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from analysis.slot_merge_options import merge_named
 from pipelines.models.backbone import VisionTransformer, ViTConfig
 from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.registry import load_checkpoint, save_checkpoint
@@ -16,7 +17,6 @@ from pipelines.representations import (
     FamilyEncoder,
     RepresentationSpec,
     get_spec,
-    merge_for,
     slot_vector,
     spec_vector,
     vector,
@@ -67,7 +67,7 @@ def test_where_designs_and_merges() -> None:
     vectors = slots.slots.copy()
     vectors[5:] = vectors[5]
     empty = SlotSet("close", vectors, masks)
-    area = {m: merge_for(empty, 4, m).masks.reshape(4, -1).sum(axis=1) for m in ("vector", "occupied")}
+    area = {m: merge_named(empty, 4, m).masks.reshape(4, -1).sum(axis=1) for m in ("vector", "occupied")}
     assert area["vector"].min() == 0 and area["occupied"].min() > 0.05 * area["occupied"].sum()
     assert spec_vector(get_spec("slots_occupied"), empty).shape == (912,)
     with pytest.raises(ValueError, match="where_mode"):
