@@ -22,10 +22,10 @@ from analysis.studies.manifest import BC_POUR, LATENT_CONTROL, VAE_OBJECTS
 # tests/pipelines/test_cli_imports.py): importing those modules here would load torch and
 # gymnasium for every command, `export-rrd` and `--help` included (~1.5 s).
 ENCODERS: tuple[str, ...] = ("slots", "vae")
-TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard")
+TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard", "act")
 CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
 MESH_MODES: tuple[str, ...] = ("visual", "collision")
-SPLITS: tuple[str, ...] = ("train", "ood", "ood-colour", "ood-kind")
+SPLITS: tuple[str, ...] = ("train", "ood", "ood-colour", "ood-kind", "kinds-a", "kinds-b")
 
 Builder = Callable[[argparse.Namespace], Any]
 
@@ -114,7 +114,8 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--seconds", type=float, default=None, help="simulated episode length")
     p.add_argument("--split", choices=SPLITS, default=None,
                    help="pour-hard: scene distribution (train; ood-colour, ood-kind, ood: held-out "
-                        "colours, a held-out distractor kind, both)")  # fmt: skip
+                        "colours, a held-out distractor kind, both); act: every kind (train) or "
+                        "only those of kinds-a or kinds-b")  # fmt: skip
     p.add_argument("--image-format", choices=("png", "jpeg"), default="jpeg",
                    help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)")  # fmt: skip
     p.add_argument("--frame-every", type=_positive, default=1, metavar="K",

@@ -83,7 +83,8 @@ class RecordOptions:
         mesh: Meshes the cameras render, "visual" or "collision" (None: visual).
         objects: push: number of objects, 1-3 (None: the task's default).
         seconds: Simulated episode length (None: the task's default).
-        split: pour-hard: the scene distribution (`pipelines.sim.config.SPLITS`; None: train).
+        split: pour-hard, act: the scene distribution (`pipelines.sim.config.SPLITS`,
+            `ACT_SPLITS`; None: train).
         image_format: RGB encoding, "jpeg" or "png".
         frame_every: Keep camera frames (and perception outputs) on every k-th step and the
             last; the others are neither rendered nor recorded (their state is).

@@ -29,6 +29,7 @@ REWARD_TERMS: dict[str, tuple[str, ...]] = {
     "pour": ("spheres_in_target", "spheres_in_held_cup", "spheres_spilled"),
     "pour-hard": ("spheres_in_target", "spheres_in_held_cup", "spheres_spilled", "spheres_in_distractor_vessels"),
     "push": (),
+    "act": ("displacement", "travel_after_release", "sink_depth"),
 }
 """Reward terms plotted per task (push's terms depend on its object count)."""
 

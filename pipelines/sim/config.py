@@ -7,12 +7,15 @@ from typing import Any
 
 from pipelines.sim.errors import ConfigError
 
-TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard")
+TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard", "act")
 CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
 MESH_MODES: tuple[str, ...] = ("visual", "collision")
 SPLITS: tuple[str, ...] = ("train", "ood", "ood-colour", "ood-kind")
 """Scene distributions of `pour-hard` (see `pipelines.sim.pour_hard`): train, or held-out
 colours and a held-out distractor kind together or alone."""
+ACT_SPLITS: tuple[str, ...] = ("train", "kinds-a", "kinds-b")
+"""Scene distributions of `act` (see `pipelines.sim.act_scenes`): every kind, or only the
+object-based split's set A or set B."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,10 +76,11 @@ class TaskConfig:
             )
         if self.task == "push" and self.n_objects not in (1, 2, 3):
             raise ConfigError(f"push needs 1, 2 or 3 objects, got n_objects={self.n_objects!r}")
-        if self.split not in SPLITS:
-            raise ConfigError(f"split must be one of {SPLITS}, got {self.split!r}")
-        if self.split != "train" and self.task != "pour-hard":
-            raise ConfigError(f"split={self.split!r} applies to pour-hard only (task {self.task!r})")
+        splits = ACT_SPLITS if self.task == "act" else SPLITS
+        if self.split not in splits:
+            raise ConfigError(f"split must be one of {splits}, got {self.split!r}")
+        if self.split != "train" and self.task not in ("pour-hard", "act"):
+            raise ConfigError(f"split={self.split!r} applies to pour-hard and act only (task {self.task!r})")
 
     @property
     def max_steps(self) -> int:
@@ -87,7 +91,7 @@ class TaskConfig:
         """A JSON-serialisable copy."""
         out = dataclasses.asdict(self)
         out["cameras"] = list(self.cameras)
-        if self.task != "pour-hard":
+        if self.task not in ("pour-hard", "act"):
             del out["split"]  # always "train": configs recorded before splits stay equal
         return out
 
@@ -105,10 +109,13 @@ class TaskConfig:
 
 
 def default_config(task: str, **overrides: Any) -> TaskConfig:
-    """The default config of `task` (pour, pour-hard: 10 s; push: 3 objects' worth of pushes)."""
+    """The default config of `task` (pour, pour-hard: 10 s; push: 3 objects' worth of pushes;
+    act: 6.5 s, one action and the outcome settling)."""
     base: dict[str, Any] = {"task": task}
     if task == "push":
         n_objects = int(overrides.get("n_objects", 2))
         base.update(n_objects=n_objects, episode_seconds=4.0 + 8.0 * n_objects)
+    if task == "act":
+        base.update(episode_seconds=6.5)
     base.update(overrides)
     return TaskConfig(**base)

@@ -107,3 +107,36 @@ class SiteIK:
                 dq *= 0.3 / step
             q = np.clip(q + dq, self._low, self._high)
         return q, err_norm
+
+
+def cartesian_path(
+    ik: SiteIK,
+    q: np.ndarray,
+    tip: np.ndarray,
+    path: list[tuple[np.ndarray, float]],
+    hz: float,
+    rotation: np.ndarray,
+) -> np.ndarray:
+    """Joint targets, one per control step, moving the site along straight segments.
+
+    Args:
+        ik: The solver of the site.
+        q: (7,) joints at the start (warm start).
+        tip: (3,) site position at the start.
+        path: (waypoint (3,), seconds) segments, each min-jerk timed.
+        hz: Control rate.
+        rotation: (3, 3) site rotation held throughout.
+
+    Returns:
+        (T, 7) joint targets within the joint limits.
+    """
+    from pipelines.sim.task import min_jerk
+
+    out = []
+    for waypoint, seconds in path:
+        for w in min_jerk(max(int(round(seconds * hz)), 1)):
+            q, _ = ik.solve(q, tip + w * (waypoint - tip), rotation, iterations=30)
+            out.append(q)
+        tip = waypoint
+    low, high = ik.physics.joint_limits()
+    return np.clip(np.array(out).reshape(-1, 7), low, high)

@@ -25,6 +25,7 @@ from pipelines.sim import scene as scene_lib
 from pipelines.sim.objects import ObjectKind, get_kind
 from pipelines.sim.panda import PandaPhysics
 from pipelines.sim.pour import PourTask, sphere_names
+from pipelines.sim.scaling import BodyScaler
 from pipelines.sim.scene import ObjectSpec, SceneXml
 from pipelines.sim.task import Evaluation, register
 
@@ -36,9 +37,13 @@ def _fmt(values: Any) -> str:
     return " ".join(f"{float(v):.6g}" for v in values)
 
 
-def vessel_geoms(name: str, kind: ObjectKind, rgba: tuple[float, ...], scale: float) -> str:
-    """MJCF geoms of a vessel of `kind` scaled by `scale` about its body origin."""
-    radius, half = (scale * d for d in clutter.VESSEL_DIMS[kind.name])
+def vessel_geoms(
+    name: str, kind: ObjectKind, rgba: tuple[float, ...], scale: float,
+    dims: tuple[float, float] | None = None,
+) -> str:
+    """MJCF geoms of a vessel of `kind` scaled by `scale` about its body origin; `dims`
+    (inner radius, half height) default to `clutter.VESSEL_DIMS`."""
+    radius, half = (scale * d for d in (dims or clutter.VESSEL_DIMS[kind.name]))
     wall = scale * clutter.WALL
     geoms = scene_lib.cup_geoms(name, rgba, radius, half, thickness=wall)
     if kind.shape == "mug":  # a handle: an upright bar and two arms to the wall
@@ -62,20 +67,6 @@ def rest_height(kind: ObjectKind, scale: float) -> float:
     return float(kind.size[0] if kind.shape == "sphere" else kind.size[-1]) + 0.001
 
 
-@dataclasses.dataclass(frozen=True)
-class _Nominal:
-    """A pool body's compiled arrays at scale 1 (runtime scaling starts from them)."""
-
-    geoms: slice
-    size: np.ndarray
-    pos: np.ndarray
-    rbound: np.ndarray
-    aabb: np.ndarray
-    ipos: np.ndarray
-    bvh: slice
-    bvh_aabb: np.ndarray
-
-
 @register
 class PourHardTask(PourTask):
     """Pour the held cup's 12 spheres into the target vessel, ignoring the distractors."""
@@ -92,8 +83,7 @@ class PourHardTask(PourTask):
         self._parked = {name: (0.3 * i, 0.0, PARK_Z) for i, (name, _) in enumerate(self.pool)}
         self.target: clutter.Placement | None = None
         self.distractors: tuple[clutter.Placement, ...] = ()
-        self._nominal: dict[str, _Nominal] = {}
-        self._nominal_of: Any = None
+        self._scaler: BodyScaler | None = None
 
     # -- scene -------------------------------------------------------------------------
     def scene(self) -> SceneXml:
@@ -142,45 +132,18 @@ class PourHardTask(PourTask):
             rng, self.config.split, self._target_xy, start[:2]
         )
         model = physics.model
-        self._remember_nominal(model)
+        if self._scaler is None or self._scaler.model is not model:
+            self._scaler = BodyScaler(model, tuple(name for name, _ in self.pool))
         placed = self._placed()
         for name, kind_name in self.pool:
             kind, p = get_kind(kind_name), placed.get(name)
-            self._apply(model, name, kind.rgba if p is None else p.rgba, 1.0 if p is None else p.scale)
+            self._scaler.apply(name, kind.rgba if p is None else p.rgba, 1.0 if p is None else p.scale)
             pos = self._parked[name] if p is None else (*p.xy, rest_height(kind, p.scale))
             model.body(name).pos[:] = pos
         radius, half = clutter.VESSEL_DIMS[self.target.kind]
         self._target_body = self.target.name
         self._target_radius = radius * self.target.scale
         self._target_half_height = half * self.target.scale
-
-    def _remember_nominal(self, model: Any) -> None:
-        if self._nominal_of is model:
-            return
-        self._nominal = {}
-        for name, _ in self.pool:
-            body = model.body(name).id
-            g = slice(int(model.body_geomadr[body]), int(model.body_geomadr[body] + model.body_geomnum[body]))
-            adr, num = int(model.body_bvhadr[body]), int(model.body_bvhnum[body])
-            b = slice(max(adr, 0), max(adr, 0) + (num if adr >= 0 else 0))
-            self._nominal[name] = _Nominal(
-                g, model.geom_size[g].copy(), model.geom_pos[g].copy(), model.geom_rbound[g].copy(),
-                model.geom_aabb[g].copy(), model.body_ipos[body].copy(), b, model.bvh_aabb[b].copy())
-        self._nominal_of = model
-
-    def _apply(self, model: Any, name: str, rgba: tuple[float, ...], scale: float) -> None:
-        """Colours body `name` and scales its geoms (and their bounding volumes) about its
-        origin, from its compiled scale-1 arrays: the model then equals one compiled from
-        `episode_scene` (tested)."""
-        nom = self._nominal[name]
-        body = model.body(name).id
-        model.geom_rgba[nom.geoms] = rgba
-        model.geom_size[nom.geoms] = nom.size * scale
-        model.geom_pos[nom.geoms] = nom.pos * scale
-        model.geom_rbound[nom.geoms] = nom.rbound * scale
-        model.geom_aabb[nom.geoms] = nom.aabb * scale
-        model.body_ipos[body] = nom.ipos * scale
-        model.bvh_aabb[nom.bvh] = nom.bvh_aabb * scale
 
     def _spheres_in_vessel(self, physics: PandaPhysics, p: clutter.Placement) -> np.ndarray:
         radius, half = (d * p.scale for d in clutter.VESSEL_DIMS[p.kind])

@@ -16,10 +16,11 @@ import mujoco
 import numpy as np
 
 from pipelines.sim import scene as scene_lib
+from pipelines.sim.ik import cartesian_path
 from pipelines.sim.objects import ObjectKind, get_kind
 from pipelines.sim.panda import PandaPhysics
 from pipelines.sim.scene import ObjectSpec, SceneXml
-from pipelines.sim.task import CHUNK, ActionChunk, Evaluation, Expert, Task, min_jerk, register
+from pipelines.sim.task import CHUNK, ActionChunk, Evaluation, Expert, Task, register
 
 KIND_NAMES = ("cube", "can", "bottle")
 REGION = ((0.38, 0.64), (-0.20, 0.20))
@@ -232,15 +233,9 @@ class PushExpert(Expert):
         ])  # fmt: skip
 
     def _plan(self, path: list[tuple[np.ndarray, float]]) -> np.ndarray:
-        q, tip, out = self._last, self._tip, []
-        for waypoint, seconds in path:
-            for w in min_jerk(max(int(round(seconds * self.hz)), 1)):
-                q, _ = self.ik.solve(q, tip + w * (waypoint - tip), R_DOWN, iterations=30)
-                out.append(q)
-            tip = waypoint
-        self._tip = tip
-        low, high = self.ik.physics.joint_limits()
-        return np.clip(np.array(out), low, high)
+        plan = cartesian_path(self.ik, self._last, self._tip, path, self.hz, R_DOWN)
+        self._tip = path[-1][0]
+        return plan
 
     def act(self, physics: PandaPhysics, step: int) -> ActionChunk:
         events: tuple[str, ...] = ()

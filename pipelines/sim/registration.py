@@ -13,6 +13,7 @@ ENV_IDS: dict[str, str] = {
     "rolldeck/Pour-v0": "pour",
     "rolldeck/Push-v0": "push",
     "rolldeck/PourHard-v0": "pour-hard",
+    "rolldeck/Act-v0": "act",
 }
 """Gymnasium id -> task name."""
 MACRO_ENV_IDS: dict[str, str] = {"rolldeck/PushMacro-v0": "pipelines.sim.push_macro:PushMacroEnv"}

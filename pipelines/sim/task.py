@@ -168,7 +168,7 @@ def task_names() -> tuple[str, ...]:
 def _load_builtin_tasks() -> None:
     import importlib
 
-    for module in ("pour", "push", "pour_hard"):
+    for module in ("pour", "push", "pour_hard", "act"):
         try:
             importlib.import_module(f"pipelines.sim.{module}")
         except ModuleNotFoundError as err:

@@ -11,13 +11,13 @@ from pipelines import cli_parsers
 
 def test_the_parsers_choice_lists_equal_their_sources() -> None:
     from pipelines.encoders import ENCODERS
-    from pipelines.sim.config import CAMERA_NAMES, MESH_MODES, SPLITS, TASK_NAMES
+    from pipelines.sim.config import ACT_SPLITS, CAMERA_NAMES, MESH_MODES, SPLITS, TASK_NAMES
 
     assert cli_parsers.ENCODERS == ENCODERS
     assert cli_parsers.TASK_NAMES == TASK_NAMES
     assert cli_parsers.CAMERA_NAMES == CAMERA_NAMES
     assert cli_parsers.MESH_MODES == MESH_MODES
-    assert cli_parsers.SPLITS == SPLITS
+    assert cli_parsers.SPLITS == SPLITS + ACT_SPLITS[1:]
 
 
 def test_building_the_parser_loads_neither_torch_nor_the_sim() -> None:

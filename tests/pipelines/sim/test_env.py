@@ -18,7 +18,7 @@ from pipelines.sim.task import task_names
 from recorder.records import FIRST_OBJECT_ID, ROBOT_ID, TABLE_ID
 
 CHEAP = {"resolution": 32, "cameras": ("top",)}
-TASKS = ["pour", "push", "pour-hard"]
+TASKS = ["pour", "push", "pour-hard", "act"]
 
 
 def _env(task: str, **kw: object) -> PandaTaskEnv:
@@ -132,9 +132,11 @@ def test_arrays_do_not_share_memory() -> None:
 
 
 def _spread_objects_on_table(env: PandaTaskEnv) -> None:
-    """Moves every free object to its own visible spot on the table (for the seg test)."""
+    """Moves every free object of the episode to its own visible spot on the table (for the
+    seg test); the parked ones of a pool stay parked."""
     model, data = env.model, env.data
-    free = [o for o in env.scene_xml.objects if model.body(o.name).jntnum[0] > 0]
+    present = [spec for _, spec in env.task.present_objects(env.scene_xml)]
+    free = [o for o in present if model.body(o.name).jntnum[0] > 0]
     for i, spec in enumerate(free):
         joint = model.joint(model.body(spec.name).jntadr[0])
         row, col = divmod(i, 4)

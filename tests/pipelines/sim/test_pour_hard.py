@@ -199,7 +199,7 @@ def test_expert_pours_into_the_target_on_an_ood_scene() -> None:
 
 @pytest.mark.parametrize(
     "kwargs, fragment",
-    [({"task": "pour-hard", "split": "test"}, "'test'"), ({"task": "pour", "split": "ood"}, "pour-hard only")],
+    [({"task": "pour-hard", "split": "test"}, "'test'"), ({"task": "pour", "split": "ood"}, "pour-hard and act only")],
 )
 def test_bad_split_names_the_value(kwargs: dict, fragment: str) -> None:
     with pytest.raises(ValueError, match=fragment):
