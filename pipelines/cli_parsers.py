@@ -161,7 +161,8 @@ def _build_train_slots(ns: argparse.Namespace) -> Any:
         resolution=ns.resolution, num_slots=ns.num_slots, slot_dim=ns.slot_dim,
         decoder_channels=ns.decoder_channels, predict_depth=not ns.no_depth)  # fmt: skip
     recipe = _cls("pipelines.training.slots:SlotTrainConfig")(
-        mask_supervision=ns.mask_supervision, mask_weight=ns.mask_weight)  # fmt: skip
+        mask_supervision=ns.mask_supervision, mask_weight=ns.mask_weight,
+        mask_source=ns.mask_source)  # fmt: skip
     return _fields(_cls("pipelines.train:SlotsTrainOptions"), ns, model=model, recipe=recipe)
 
 
@@ -177,6 +178,9 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--mask-supervision", type=float, default=0.5,
                    help="fraction of frames with the auxiliary mask loss (0 = unsupervised)")  # fmt: skip
     p.add_argument("--mask-weight", type=float, default=2.0, help="weight of the auxiliary mask loss")
+    p.add_argument("--mask-source", choices=("true", "depth"), default="true",
+                   help="segments of the mask loss: the simulator's (true) or the depth image's "
+                        "alone (depth: self-supervised, no labels)")  # fmt: skip
     p.add_argument("--decoder-channels", type=int, default=32)
     p.add_argument("--no-depth", action="store_true", help="reconstruct RGB only")
     p.set_defaults(command=Command(_build_train_slots, "pipelines.train:train_slots_model"))

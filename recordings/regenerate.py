@@ -66,6 +66,8 @@ FIXTURES: dict[str, list[str]] = {
         "--image-format",
         "jpeg",
     ],
+    "act": ["--task", "act", "--episodes", "2", "--seed", "6", "--resolution", "64",
+            "--camera", "close", "--image-format", "png"],
     "push_policy": ["--task", "push", "--objects", "1", "--episodes", "12", "--seed", "20",
                     "--resolution", "32", "--camera", "top", "--seconds", "4",
                     "--image-format", "jpeg"],

@@ -6,6 +6,11 @@ mask loss on a fraction of the training frames: on those frames the true segment
 (background+table, robot, each object; pour's spheres as one) are matched one-to-one to
 slots by the Hungarian algorithm on mask IoU, and the slot logits get a cross-entropy
 toward their matched segment. `mask_supervision=0` is the purely unsupervised variant.
+
+`mask_source="depth"` is the self-supervised recipe (the SOLV spatial binder's): the
+segments come from each frame's depth image alone (`pipelines.training.pseudo_masks`: the
+table plane by RANSAC, the pieces above it cut apart where depth jumps), never from the
+simulator's labels, which then serve validation only.
 """
 
 from __future__ import annotations
@@ -23,8 +28,10 @@ from analysis.metrics.segmentation import segmentation_scores
 from pipelines.datasets import FrameSet
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
 from pipelines.training.common import LoopConfig, train_loop
+from pipelines.training.pseudo_masks import IGNORE_LABEL, depth_segments_batch
 
 IGNORE = -100
+MASK_SOURCES: tuple[str, ...] = ("true", "depth")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,16 +43,21 @@ class SlotTrainConfig:
         mask_weight: Weight of the auxiliary cross-entropy.
         depth_weight: Weight of the depth reconstruction MSE.
         max_depth: Depth (m) mapped to 1 when normalising.
+        mask_source: Where the mask loss's segments come from: "true" (the simulator's
+            segmentation) or "depth" (segments of the depth image alone; self-supervised).
     """
 
     mask_supervision: float = 0.5
     mask_weight: float = 2.0
     depth_weight: float = 0.5
     max_depth: float = 2.0
+    mask_source: str = "true"
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.mask_supervision <= 1.0:
             raise ValueError(f"mask_supervision must be in [0, 1], got {self.mask_supervision}")
+        if self.mask_source not in MASK_SOURCES:
+            raise ValueError(f"mask_source must be one of {MASK_SOURCES}, got {self.mask_source!r}")
 
 
 def to_tensors(frames: FrameSet, resolution: int, max_depth: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -144,6 +156,10 @@ def train_slots(
     supervised = torch.from_numpy(
         np.random.default_rng(loop.seed + 1).random(len(train)) < recipe.mask_supervision
     )
+    if recipe.mask_source == "depth":  # the loss never sees the simulator's labels
+        seg = torch.from_numpy(depth_segments_batch(
+            F.interpolate(torch.from_numpy(train.depth)[:, None].float(), size=rgb.shape[-2:],
+                          mode="nearest")[:, 0].numpy()))
 
     def step(idx: torch.Tensor) -> dict[str, torch.Tensor]:
         out_ = model(rgb[idx])
@@ -158,6 +174,7 @@ def train_slots(
         if recipe.mask_supervision > 0 and len(sup):
             sel = supervised[idx]
             target = torch.from_numpy(matched_targets(out_.masks[sel].detach().numpy(), seg[sup].numpy()))
+            target[seg[sup] == IGNORE_LABEL] = IGNORE
             ce = balanced_cross_entropy(out_.mask_logits[sel], target, segments_of=seg[sup])
             losses["mask_ce"] = ce
             loss = loss + recipe.mask_weight * ce

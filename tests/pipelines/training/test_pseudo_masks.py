@@ -1,0 +1,77 @@
+"""Segments from depth alone (the self-supervised slot recipe's targets), scored against the
+simulator's segmentation of the committed `act` fixture, and the recipe using them."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from analysis.metrics.segmentation import segmentation_scores
+from pipelines.datasets import load_frames
+from pipelines.models.slot_attention import SlotConfig
+from pipelines.training import pseudo_masks, slots
+from pipelines.training.common import LoopConfig
+from pipelines.training.pseudo_masks import IGNORE_LABEL, depth_segments, fill_ignored, fit_plane
+
+FIXTURE = Path(__file__).resolve().parents[3] / "recordings" / "act"
+
+
+@pytest.fixture(scope="module")
+def frames():  # type: ignore[no-untyped-def]
+    return load_frames([FIXTURE], "close")
+
+
+def test_the_table_plane_is_found_in_inverse_depth(frames) -> None:  # type: ignore[no-untyped-def]
+    depth = frames.depth[0].astype(np.float64)
+    plane = fit_plane(depth, np.random.default_rng(0))
+    v, u = np.mgrid[0 : depth.shape[0], 0 : depth.shape[1]]
+    table = frames.seg[0] == 1
+    predicted = 1.0 / (plane[0] * u + plane[1] * v + plane[2])
+    assert np.abs(predicted - depth)[table].max() < 1e-3
+
+
+def test_depth_segments_find_the_objects_and_the_robot(frames) -> None:  # type: ignore[no-untyped-def]
+    object_ari, robot_iou, miou = [], [], []
+    for i in range(0, len(frames), 3):
+        labels = fill_ignored(depth_segments(frames.depth[i], seed=i))
+        ids = np.unique(labels)
+        assert set(ids.tolist()) <= {0} | set(range(2, 64))
+        result = segmentation_scores(frames.seg[i], np.stack([labels == k for k in ids]).astype(np.float32))
+        object_ari.append(result["object_fg_ari"])
+        robot_iou.append(result["robot_iou"])
+        miou.append(result["miou"])
+    # Measured on this fixture (a glass poked, a ball poked; 44 frames): 0.88 / 0.86 / 0.93.
+    assert np.nanmean(object_ari) > 0.7 and np.nanmean(robot_iou) > 0.75 and np.nanmean(miou) > 0.8
+
+
+def test_labels_mark_edges_and_tiny_pieces_ignored() -> None:
+    depth = np.full((32, 32), 1.0)
+    depth[8:16, 8:16] = 0.9  # a block 10 cm above a plane facing the camera
+    depth[20, 20] = 0.95  # one stray pixel
+    labels = depth_segments(depth)
+    assert (labels[9:15, 9:15] == 2).all()
+    assert labels[20, 20] == IGNORE_LABEL
+    assert labels[0, 0] == 0 and (labels >= 2).sum() >= 36
+
+
+def test_the_depth_recipe_trains_without_labels(frames, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The mask loss's segments are the depth segments: the true ones could be garbage."""
+    used: list[np.ndarray] = []
+    original = slots.matched_targets
+    monkeypatch.setattr(slots, "matched_targets", lambda m, s: used.append(s) or original(m, s))
+    train, val = frames.split_by_episode(0.5, seed=0)
+    garbage = dataclasses.replace(train, seg=np.full_like(train.seg, 7))
+    recipe = slots.SlotTrainConfig(mask_supervision=1.0, mask_source="depth")
+    model = SlotConfig(resolution=32, num_slots=4, slot_dim=32)
+    torch.manual_seed(0)
+    slots.train_slots(garbage, val, model_config=model, recipe=recipe, out=tmp_path / "s.pt",
+                      loop=LoopConfig(epochs=1, batch_size=16, warmup=1, seed=0), max_val_frames=8)
+    assert used and all(7 not in np.unique(s) for s in used)
+    assert any((s >= 2).any() for s in used)
+    with pytest.raises(ValueError, match="mask_source"):
+        slots.SlotTrainConfig(mask_source="sim")
+    assert pseudo_masks.HEIGHT > pseudo_masks.LOW > 0
