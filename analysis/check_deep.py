@@ -67,7 +67,7 @@ def _record_problems(record: Any, ep: Episode, sizes: dict[str, tuple[int, int]]
         hw = sizes.get(record.camera)
         if hw is None:
             return [f"slots of unknown camera {record.camera!r}"]
-        if record.masks.shape != (k, *hw):
+        if record.masks.shape != (k, *hw) and record.masks.shape != (k, 0, 0):  # (K, 0, 0): shared
             return [f"slot masks are {record.masks.shape}, want ({k}, {hw[0]}, {hw[1]}) for {k} slots"]
     elif isinstance(record, AffordancePrediction):
         p = np.asarray(record.probabilities, np.float64)

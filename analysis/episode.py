@@ -382,14 +382,23 @@ class Episode:
             yield names[i], t, self._decode(names[i], data)
 
     def slots(self, *, step: int | None = None, time_ns: int | None = None,
-              latest: bool = False) -> SlotSet | None:
+              latest: bool = False, variant: str | None = None) -> SlotSet | None:
         """Returns the slot set nearest a step or time (with `latest`: the last one at or
-        before it, as a policy encoding every few steps saw it), or None if none."""
-        return self._record_near(schema.SLOTS_TOPIC, step, time_ns, latest)
+        before it, as a policy encoding every few steps saw it), or None if none; of a
+        slot variant (`slot_variants`) when `variant` is given."""
+        topic = schema.slots_topic(variant)
+        if topic not in self._mcap.channels:
+            return None
+        return self._record_near(topic, step, time_ns, latest)
 
-    def iter_slots(self) -> Iterator[tuple[int, SlotSet]]:
-        """Yields (sim_time_ns, slot set) in time order."""
-        return self.records(schema.SLOTS_TOPIC)
+    def iter_slots(self, variant: str | None = None) -> Iterator[tuple[int, SlotSet]]:
+        """Yields (sim_time_ns, slot set) in time order (of a slot variant if given)."""
+        return self.records(schema.slots_topic(variant))
+
+    def slot_variants(self) -> list[str]:
+        """Names of the recorded slot variants beside the spatial slots (e.g. "temporal")."""
+        n = len(schema.SLOT_VARIANT_PREFIX)
+        return sorted(t[n:] for t in self._mcap.channels if t.startswith(schema.SLOT_VARIANT_PREFIX))
 
     def affordances(
         self, *, step: int | None = None, time_ns: int | None = None, latest: bool = False

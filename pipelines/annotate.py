@@ -63,6 +63,9 @@ def run(args: AnnotateOptions) -> int:
                 for i, step in enumerate(ep.steps()):
                     frames = [ep.frame(cam, step=i) for cam in cameras]
                     rollout.record_step([out], step, ep.poses(i), frames, perception)
+                rest = perception.flush()
+                if rest is not None:
+                    rollout.write_outputs(out, step.sim_time_ns, rest)
                 assert ep.summary is not None
                 out.finish(ep.summary)
             writer.add_episode(index, ep.summary, ep.info.seed)

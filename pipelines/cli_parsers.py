@@ -16,12 +16,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from analysis.studies.manifest import BC_POUR, LATENT_CONTROL, VAE_OBJECTS
+from analysis.studies.manifest import AFFORDANCES, BC_POUR, LATENT_CONTROL, VAE_OBJECTS
 
 # Copies of `pipelines.encoders.ENCODERS` and `pipelines.sim.config`'s names (equal, tested in
 # tests/pipelines/test_cli_imports.py): importing those modules here would load torch and
 # gymnasium for every command, `export-rrd` and `--help` included (~1.5 s).
-ENCODERS: tuple[str, ...] = ("slots", "vae")
+ENCODERS: tuple[str, ...] = ("slots", "vae", "solv")
 TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard", "act")
 CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
 MESH_MODES: tuple[str, ...] = ("visual", "collision")
@@ -209,6 +209,7 @@ def _add_experiment(sub: Any) -> None:
         (BC_POUR, "bc_pour", "study A: BC policies on slot and baseline encoders (pour)"),
         (VAE_OBJECTS, "vae_objects", "study B: VAEs on push scenes with 1, 2, 3 objects"),
         (LATENT_CONTROL, "latent_control", "study B: a CEM planner and PPO agents pushing on VAE latents"),
+        (AFFORDANCES, "affordances", "study A: affordance heads on SOLV's temporal, OAcE and spatial slots (act)"),
     ):
         p = studies.add_parser(name, help=text)
         p.add_argument("--out", required=True, type=Path, help="experiment folder (rerun to resume)")

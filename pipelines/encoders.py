@@ -27,10 +27,14 @@ DEFAULTS: dict[str, pathlib.Path] = {
     "slots": CHECKPOINTS / "slots_close64.pt",
     "affordance": CHECKPOINTS / "affordance_close64.pt",
     "conv_vae": CHECKPOINTS / "conv_vae_close64.pt",
+    "solv_spatial": CHECKPOINTS / "solv_spatial_act64.pt",
+    "temporal_binder": CHECKPOINTS / "solv_temporal_act64.pt",
+    "oace": CHECKPOINTS / "solv_oace_act64.pt",
 }
 """Shipped checkpoints (regenerate with the commands in pipelines/checkpoints/README.md)."""
-ENCODERS: tuple[str, ...] = ("slots", "vae")
-"""Names `record --encoder` accepts: slots (+ the affordance head) and the conv VAE."""
+ENCODERS: tuple[str, ...] = ("slots", "vae", "solv")
+"""Names `record --encoder` accepts: slots (+ the affordance head), the conv VAE, and SOLV
+(self-supervised spatial slots, temporal-binder and OAcE slots: `pipelines.solv_encoder`)."""
 
 
 @dataclasses.dataclass
@@ -42,6 +46,9 @@ class PerceptionOutput:
     latent: Latent | None
     latents: tuple[Latent, ...] = ()
     """Further latents (a latent controller's current, goal and predicted latents)."""
+    variants: tuple[tuple[str, int, SlotSet], ...] = ()
+    """(variant, sim time, slot set) of slot variants to write (SOLV's "oace" of this frame,
+    "temporal" of an earlier frame once its clip is complete)."""
 
 
 class Perception:
@@ -68,11 +75,19 @@ class Perception:
         unknown = sorted(set(encoders) - set(ENCODERS))
         if unknown:
             raise UsageError(f"unknown encoder(s) {', '.join(unknown)} (known: {', '.join(ENCODERS)})")
-        paths = {**DEFAULTS, **(checkpoints or {})}
+        if "slots" in encoders and "solv" in encoders:
+            raise UsageError("--encoder slots and --encoder solv both write /perception/slots: pick one")
+        paths = {**DEFAULTS, **{k: pathlib.Path(v) for k, v in (checkpoints or {}).items()}}
         self.camera = camera
         self.merge_to = merge_to
         self.hashes: dict[str, str] = {}
         self.slots = self.affordance = self.vae = None
+        self.solv = None
+        if "solv" in encoders:
+            from pipelines.solv_encoder import SolvEncoder
+
+            self.solv = SolvEncoder(camera, paths, merge_to=merge_to)
+            self.hashes.update(self.solv.hashes)
         if "slots" in encoders:
             self.slots, _ = load_checkpoint(paths["slots"], expect="slots")
             self.hashes["slots"] = file_hash(paths["slots"])
@@ -101,9 +116,21 @@ class Perception:
             x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True)
         return x
 
+    def flush(self) -> PerceptionOutput | None:
+        """Outputs still due at the episode's end (SOLV's last temporal slot sets), or None;
+        the next frame starts a new episode."""
+        if self.solv is None:
+            return None
+        return PerceptionOutput(None, None, None, variants=tuple(("temporal", t, s) for t, s in self.solv.flush()))
+
     @torch.no_grad()
-    def __call__(self, frame: CameraFrame) -> PerceptionOutput:
+    def __call__(self, frame: CameraFrame, time_ns: int = 0) -> PerceptionOutput:
         slots_rec = aff_rec = latent = None
+        variants: list[tuple[str, int, SlotSet]] = []
+        if self.solv is not None:
+            x = self._input(frame.rgb, self.solv.resolution)
+            slots_rec, oace, due = self.solv(x, time_ns, frame.rgb.shape[:2])
+            variants = [("oace", time_ns, oace), *(("temporal", t, s) for t, s in due)]
         if self.slots is not None:
             out = self.slots(self._input(frame.rgb, self.slots.config.resolution))
             vectors = out.slots[0].numpy().astype(np.float32)
@@ -125,4 +152,4 @@ class Perception:
             latent = Latent("conv_vae", out.mean[0].numpy().astype(np.float32),
                             out.logvar[0].numpy().astype(np.float32), recon, camera=self.camera,
                             source=self._source("conv_vae"))
-        return PerceptionOutput(slots_rec, aff_rec, latent)
+        return PerceptionOutput(slots_rec, aff_rec, latent, variants=tuple(variants))

@@ -156,7 +156,10 @@ class Encoded(NamedTuple):
     features: np.ndarray | None
 
 
-class _RandomCNN(torch.nn.Module):
+class RandomCNN(torch.nn.Module):
+    """The slot model's CNN encoder, randomly initialised (seed 0) and frozen; `forward`
+    average-pools its (B, 64, R/4, R/4) feature map to 4 x 4."""
+
     def __init__(self) -> None:
         super().__init__()
         from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
@@ -195,7 +198,7 @@ class FamilyEncoder:
                                          checkpoints=checkpoints)
             self.hashes = dict(self.perception.hashes)
         elif family == "random_cnn":
-            self.net = _RandomCNN()
+            self.net = RandomCNN()
         elif family == "backbone":
             if backbone is None:
                 raise UsageError("the backbone encoder needs a weights file (config key `backbone`)")

@@ -80,19 +80,25 @@ def record_step(sinks: Sequence[Sink], step: Step, poses: BodyPoses, frames: Seq
     controller already encoded the frame), else `perception` applied to its camera's frame."""
     out = outputs
     if out is None and perception is not None:
-        out = perception(next(f for f in frames if f.camera == perception.camera))
+        out = perception(next(f for f in frames if f.camera == perception.camera), step.sim_time_ns)
     for sink in sinks:
         sink.write_step(step, poses, frames)
-        if out is None:
-            continue
-        if out.slots is not None:
-            sink.write_slots(step.sim_time_ns, out.slots)
-        if out.affordances is not None:
-            sink.write_affordances(step.sim_time_ns, out.affordances)
-        if out.latent is not None:
-            sink.write_latent(step.sim_time_ns, out.latent)
-        for latent in out.latents:
-            sink.write_latent(step.sim_time_ns, latent)
+        if out is not None:
+            write_outputs(sink, step.sim_time_ns, out)
+
+
+def write_outputs(sink: Sink, sim_time_ns: int, out: PerceptionOutput) -> None:
+    """Writes one frame's perception outputs (and the slot variants due now) to a sink."""
+    if out.slots is not None:
+        sink.write_slots(sim_time_ns, out.slots)
+    if out.affordances is not None:
+        sink.write_affordances(sim_time_ns, out.affordances)
+    if out.latent is not None:
+        sink.write_latent(sim_time_ns, out.latent)
+    for latent in out.latents:
+        sink.write_latent(sim_time_ns, latent)
+    for variant, time_ns, slot_set in out.variants:
+        sink.write_slots(time_ns, slot_set, variant=variant)
 
 
 def scene_parts(scene: SceneBundle) -> tuple[MeshPart, ...]:
@@ -222,7 +228,10 @@ def run_episode(
                 **{k: float(v) for k, v in info["reward_terms"].items()},
             },
         )
+        rest = perception.flush() if perception is not None else None
         for sink in sinks:
+            if rest is not None:
+                write_outputs(sink, step.sim_time_ns, rest)
             if sink is not writer:
                 sink.finish(summary)
         final = writer.finish(summary) if writer is not None else None

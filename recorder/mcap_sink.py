@@ -291,11 +291,16 @@ class EpisodeWriter(Closing):
             calib.timestamp.seconds, calib.timestamp.nanos = divmod(t, 1_000_000_000)
             add(ch(schema.camera_topic(name, schema.CALIBRATION)), t, calib.SerializeToString(), t)
 
-    def write_slots(self, sim_time_ns: int, record: SlotSet) -> None:
-        """Writes a SlotSet on `/perception/slots`."""
-        self._note_source(schema.SLOTS_TOPIC, record.camera, record.source)
-        self._write(schema.SLOTS_TOPIC, sim_time_ns, convert.slots_to_proto(record))
-        self._last_slots[record.camera] = (int(sim_time_ns), record)
+    def write_slots(self, sim_time_ns: int, record: SlotSet, *, variant: str | None = None) -> None:
+        """Writes a SlotSet on `/perception/slots`, or a slot variant's on
+        `/perception/slots/<variant>` (`schema.SLOT_VARIANT_PREFIX`)."""
+        if variant is not None and (not variant or "/" in variant):
+            raise ValueError(f"slot variant must be non-empty without '/', got {variant!r}")
+        topic = schema.slots_topic(variant)
+        self._note_source(topic, record.camera, record.source)
+        self._write(topic, sim_time_ns, convert.slots_to_proto(record))
+        if variant is None:
+            self._last_slots[record.camera] = (int(sim_time_ns), record)
 
     def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
         """Writes an AffordancePrediction on `/perception/affordances`, and, when the slot

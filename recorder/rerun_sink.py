@@ -216,10 +216,12 @@ class RerunSink(Closing):
         if len(self._steps) >= self._flush_every:
             self.flush()
 
-    def write_slots(self, sim_time_ns: int, record: SlotSet) -> None:
-        """Buffers a slot set (sent as the argmax `slots` segmentation of its camera)."""
+    def write_slots(self, sim_time_ns: int, record: SlotSet, *, variant: str | None = None) -> None:
+        """Buffers a slot set (sent as the argmax `slots` segmentation of its camera); a slot
+        variant shares the spatial set's masks, so it adds nothing to show and is skipped."""
         self._live()
-        self._perception.append((sim_time_ns, record))
+        if variant is None:
+            self._perception.append((sim_time_ns, record))
 
     def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
         """Buffers affordance predictions (bars and probability series per slot)."""

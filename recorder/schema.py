@@ -29,7 +29,11 @@ STEP_TOPIC = "/rolldeck/step"
 TF_TOPIC = "/tf"
 """`foxglove.FrameTransforms`, one per step: world -> every body, then world -> every camera."""
 SLOTS_TOPIC = "/perception/slots"
-"""`rolldeck.SlotSet`."""
+"""`rolldeck.SlotSet`: the slots of one frame (a spatial binder's)."""
+SLOT_VARIANT_PREFIX = "/perception/slots/"
+"""`rolldeck.SlotSet`, one topic per further slot variant of the same frames (e.g. a temporal
+binder's slots, "temporal"; OAcE's, "oace"). A variant whose masks are empty, shape
+(K, 0, 0), shares those of `SLOTS_TOPIC` at the same time: its slot k is that set's slot k."""
 AFFORDANCES_TOPIC = "/perception/affordances"
 """`rolldeck.AffordancePrediction`."""
 LATENT_TOPIC_PREFIX = "/perception/latent/"
@@ -90,6 +94,12 @@ def camera_topic(camera: str, stream: str) -> str:
         `/camera/<camera>/<stream>`.
     """
     return f"/camera/{camera}/{stream}"
+
+
+def slots_topic(variant: str | None = None) -> str:
+    """Returns the topic of a slot variant: `/perception/slots` for None (the spatial slots),
+    `/perception/slots/<variant>` otherwise."""
+    return SLOTS_TOPIC if variant is None else f"{SLOT_VARIANT_PREFIX}{variant}"
 
 
 def latent_topic(name: str) -> str:

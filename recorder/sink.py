@@ -30,8 +30,8 @@ class Sink(Protocol):
         """Writes one step: state, body poses and every camera's frame, at `step.sim_time_ns`."""
         ...
 
-    def write_slots(self, sim_time_ns: int, record: SlotSet) -> None:
-        """Writes a slot set at a simulation time."""
+    def write_slots(self, sim_time_ns: int, record: SlotSet, *, variant: str | None = None) -> None:
+        """Writes a slot set at a simulation time (of a slot variant, e.g. "temporal", if given)."""
         ...
 
     def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:

@@ -133,6 +133,8 @@ def kind_of(topic: str) -> TopicKind[Any] | None:
         return CAMERA_KINDS.get(topic.rsplit("/", 1)[-1])
     if topic.startswith(schema.LATENT_TOPIC_PREFIX):
         return LATENT
+    if topic.startswith(schema.SLOT_VARIANT_PREFIX):
+        return SLOTS
     return None
 
 

@@ -29,6 +29,8 @@ VAE_OBJECTS = "vae-objects"
 """Study B's object-count experiment."""
 LATENT_CONTROL = "latent-control"
 """Study B's control experiment: planner and RL agents on VAE latents."""
+AFFORDANCES = "affordances"
+"""Study A's affordance-categorization experiment (Table 23) on the `act` action videos."""
 
 
 class ExperimentManifestError(AnalysisError):
@@ -318,9 +320,70 @@ class LatentControlLayout:
             for n, c in _int_keys(doc["counts"]).items()})
 
 
-Layout = BCPourLayout | VAEObjectsLayout | LatentControlLayout
-LAYOUTS: dict[str, type[BCPourLayout] | type[VAEObjectsLayout] | type[LatentControlLayout]] = {
-    BC_POUR: BCPourLayout, VAE_OBJECTS: VAEObjectsLayout, LATENT_CONTROL: LatentControlLayout}
+# -- affordances ------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class AffordancesLayout:
+    """Where an affordances folder keeps its runs, models, pairs and predictions.
+
+    Attributes:
+        runs: Role ("video": every kind; "kinds_a", "kinds_b": the object split's sets) ->
+            the recorded `act` run.
+        annotated: Role -> the run's copy with every row's slots (`ROWS`; the spatial slots
+            on `/perception/slots`, the others as slot variants).
+        splits: The episodes of each split's train, validation and test parts.
+        models: Stage ("solv_spatial", "temporal_binder", "oace", "supervised") -> checkpoint.
+        pairs: Split ("video", "object") -> its Algorithm-3 pairs file.
+        heads: Split -> row -> seed -> the affordance head's checkpoint.
+        predictions: Split -> the MCAP of every head's validation and test probabilities.
+    """
+
+    EXPERIMENT: ClassVar[str] = AFFORDANCES
+    READY: ClassVar[str] = "trained heads"
+    ROWS: ClassVar[tuple[str, ...]] = ("temporal", "oace", "spatial", "supervised", "random_cnn")
+    """Table rows: SOLV's temporal-binder slots (the thesis's "GT"), OAcE_SOLV's, the spatial
+    binder's; the mask-supervised slot model (an upper bound, not the study's encoder); an
+    untrained CNN's features pooled per spatial mask (a floor)."""
+    SPLITS: ClassVar[tuple[str, ...]] = ("video", "object")
+
+    runs: dict[str, str]
+    annotated: dict[str, str]
+    splits: str
+    models: dict[str, str]
+    pairs: dict[str, str]
+    heads: dict[str, dict[str, dict[int, str]]]
+    predictions: dict[str, str]
+
+    @classmethod
+    def build(cls, *, seeds: int) -> AffordancesLayout:
+        roles = ("video", "kinds_a", "kinds_b")
+        return cls(runs={r: f"runs/{r}" for r in roles}, annotated={r: f"runs/{r}_slots" for r in roles},
+                   splits="datasets/splits.json",
+                   models={m: f"models/{m}.pt" for m in ("solv_spatial", "temporal_binder", "oace", "supervised")},
+                   pairs={s: f"datasets/pairs_{s}.json" for s in cls.SPLITS},
+                   heads={s: {r: {k: f"heads/{s}/{r}/seed{k}.pt" for k in range(seeds)} for r in cls.ROWS}
+                          for s in cls.SPLITS},
+                   predictions={s: f"eval/{s}_predictions.mcap" for s in cls.SPLITS})
+
+    def to_json(self) -> dict[str, Any]:
+        doc = dataclasses.asdict(self)
+        doc["heads"] = {s: {r: {str(k): p for k, p in seeds.items()} for r, seeds in rows.items()}
+                        for s, rows in self.heads.items()}
+        return doc
+
+    @classmethod
+    def from_json(cls, doc: Mapping[str, Any]) -> AffordancesLayout:
+        return cls(runs=dict(doc["runs"]), annotated=dict(doc["annotated"]), splits=str(doc["splits"]),
+                   models=dict(doc["models"]), pairs=dict(doc["pairs"]),
+                   heads={s: {r: _int_keys(seeds) for r, seeds in rows.items()} for s, rows in doc["heads"].items()},
+                   predictions=dict(doc["predictions"]))
+
+
+Layout = BCPourLayout | VAEObjectsLayout | LatentControlLayout | AffordancesLayout
+LAYOUTS: dict[str, type[BCPourLayout] | type[VAEObjectsLayout] | type[LatentControlLayout] | type[AffordancesLayout]] = {
+    BC_POUR: BCPourLayout, VAE_OBJECTS: VAEObjectsLayout, LATENT_CONTROL: LatentControlLayout,
+    AFFORDANCES: AffordancesLayout}
 """Experiment name -> its layout type."""
 
 
@@ -398,7 +461,7 @@ class ExperimentManifest:
             raise ValueError(f"malformed ({err})") from None
 
 
-L = TypeVar("L", BCPourLayout, VAEObjectsLayout, LatentControlLayout)
+L = TypeVar("L", BCPourLayout, VAEObjectsLayout, LatentControlLayout, AffordancesLayout)
 
 
 def read_experiment(root: Path) -> ExperimentManifest:

@@ -18,12 +18,12 @@ EXPECTED = json.loads((RECORDINGS / "expected.json").read_text())
 ALL_FIXTURES = sorted(RECORDINGS.rglob("*.mcap"))
 
 
-def test_there_are_fixtures_of_both_tasks() -> None:
+def test_there_are_fixtures_of_every_recorded_task() -> None:
     tasks = set()
     for path in ALL_FIXTURES:
         with open_episode(path) as ep:
             tasks.add(ep.info.task)
-    assert tasks == {"pour", "push"}
+    assert tasks == {"pour", "push", "act"}
 
 
 @pytest.mark.parametrize("path", ALL_FIXTURES, ids=lambda p: str(p.relative_to(RECORDINGS)))
@@ -47,7 +47,7 @@ def test_fixture_replays(path: Path) -> None:
                 seen |= set(np.unique(frame.segmentation).tolist())
         assert ROBOT_ID in seen
         assert seen & {o.instance_id for o in ep.info.objects}
-        assert min(o.instance_id for o in ep.info.objects) == FIRST_OBJECT_ID
+        assert min(o.instance_id for o in ep.info.objects) >= FIRST_OBJECT_ID  # a pool lists what it placed
         poses = ep.poses(ep.num_steps - 1)
         assert poses.position.shape == (len(ep.body_names), 3)
         assert "panda0_link7" in ep.body_names

@@ -1,0 +1,239 @@
+"""The affordance study's report (Table 23's form), recomputed from an experiment folder's files.
+
+Inputs: the Algorithm-3 items (`datasets/pairs_<split>.json`, themselves recomputed from the
+annotated recordings by `analysis.studies.affordance_pairs`), every head's validation and
+test probabilities (`eval/<split>_predictions.mcap`), and, for the linear probes, the
+rows' slot vectors read from the annotated recordings.
+
+Per split, row and seed: a decision threshold per affordance tuned on validation to
+maximise that head's F1 (as the thesis did), and the fixed 0.5 beside it; on test, macro
+recall, precision, F1 over the five affordances, accuracy (the fraction of the item x
+affordance decisions that are right), and per-affordance F1. Rows give mean +- std over
+seeds and a 95% t interval. Rows sharing items (SOLV's three and the random-CNN floor) are
+compared pairwise on the same test items: per item, the accuracy of its five decisions
+averaged over seeds (paired t interval) and whether all five are right for the majority of
+seeds (exact McNemar), Holm-adjusted within each pair.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+from scipy import stats
+
+from analysis.compare_stats import judge, paired_success, paired_values
+from analysis.formatting import esc, json_safe
+from analysis.output_files import replace_files
+from analysis.studies import affordance_pairs as pairs_lib
+from analysis.studies.manifest import AffordancesLayout, read_layout
+from analysis.training_runs import read_prediction_run
+
+THRESHOLDS = np.round(np.arange(0.05, 0.951, 0.05), 2)
+"""Candidate decision thresholds tuned on validation."""
+COMPARED = (("oace", "temporal"), ("spatial", "oace"), ("spatial", "temporal"), ("random_cnn", "spatial"))
+"""(A, B) row pairs compared on the same items: difference = B - A."""
+
+
+def scores(targets: np.ndarray, decisions: np.ndarray) -> dict[str, Any]:
+    """Macro recall, precision, F1, accuracy and per-label F1 of (N, L) 0/1 decisions."""
+    t, d = targets.astype(bool), decisions.astype(bool)
+    tp = (t & d).sum(0).astype(float)
+    precision = np.divide(tp, d.sum(0), out=np.zeros_like(tp), where=d.sum(0) > 0)
+    recall = np.divide(tp, t.sum(0), out=np.zeros_like(tp), where=t.sum(0) > 0)
+    f1 = np.divide(2 * precision * recall, precision + recall, out=np.zeros_like(tp), where=precision + recall > 0)
+    return {"recall": float(recall.mean()), "precision": float(precision.mean()), "f1": float(f1.mean()),
+            "accuracy": float((t == d).mean()), "per_label_f1": f1.tolist()}
+
+
+def tune(targets: np.ndarray, probabilities: np.ndarray) -> np.ndarray:
+    """(L,) per-label thresholds maximising each label's F1 on validation (ties: nearest 0.5)."""
+    out = np.full(targets.shape[1], 0.5)
+    for j in range(targets.shape[1]):
+        best = -1.0
+        for th in sorted(THRESHOLDS, key=lambda x: abs(x - 0.5)):
+            f1 = scores(targets[:, j : j + 1], probabilities[:, j : j + 1] > th)["f1"]
+            if f1 > best + 1e-12:
+                best, out[j] = f1, th
+    return out
+
+
+def _interval(values: list[float]) -> tuple[float, float, float, float]:
+    x = np.asarray(values, float)
+    mean = float(x.mean())
+    sd = float(x.std(ddof=1)) if len(x) > 1 else 0.0
+    half = float(stats.t.ppf(0.975, len(x) - 1) * sd / math.sqrt(len(x))) if len(x) > 1 else math.nan
+    return mean, sd, mean - half, mean + half
+
+
+def split_tables(pairs: dict[str, Any], messages: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per row: per-seed scores (tuned and 0.5), their summaries, and the per-item outcomes."""
+    by: dict[tuple[str, int, str], np.ndarray] = {
+        (m["row"], int(m["seed"]), m["part"]): np.asarray(m["probabilities"], float) for m in messages}
+    rows: dict[str, Any] = {}
+    for row in AffordancesLayout.ROWS:
+        items = pairs["families"][pairs_lib.ROW_FAMILY[row]]
+        val_t = np.array([it["target"] for it in items["val"]], int)
+        test_t = np.array([it["target"] for it in items["test"]], int)
+        seeds = sorted({s for r, s, _ in by if r == row})
+        per_seed, correct = [], []
+        for s in seeds:
+            th = tune(val_t, by[row, s, "val"])
+            test_p = by[row, s, "test"]
+            decisions = test_p > th
+            per_seed.append({"seed": s, "thresholds": th.tolist(), "tuned": scores(test_t, decisions),
+                             "fixed": scores(test_t, test_p > 0.5)})
+            correct.append(decisions == test_t.astype(bool))
+        summary = {}
+        for mode in ("tuned", "fixed"):
+            summary[mode] = {}
+            for key in ("recall", "precision", "f1", "accuracy"):
+                mean, sd, low, high = _interval([p[mode][key] for p in per_seed])
+                summary[mode][key] = {"mean": mean, "std": sd, "low": low, "high": high}
+            summary[mode]["per_label_f1"] = np.mean([p[mode]["per_label_f1"] for p in per_seed], axis=0).tolist()
+        stacked = np.stack(correct) if correct else np.zeros((0, len(test_t), 5), bool)
+        rows[row] = {"family": pairs_lib.ROW_FAMILY[row], "seeds": per_seed, "summary": summary,
+                     "n_train": len(items["train"]), "n_val": len(items["val"]), "n_test": len(test_t),
+                     "item_accuracy": stacked.mean(axis=(0, 2)).tolist(),
+                     "item_exact": (stacked.all(axis=2).mean(axis=0) > 0.5).tolist()}
+    comparisons = []
+    for a, b in COMPARED:
+        ra, rb = rows[a], rows[b]
+        if ra["family"] != rb["family"] or ra["n_test"] < 2:
+            continue
+        s = paired_success(np.array(ra["item_exact"]), np.array(rb["item_exact"]), "all_five_right")
+        v = paired_values(np.array(ra["item_accuracy"]), np.array(rb["item_accuracy"]), "item_accuracy")
+        s.better = v.better = 1
+        for c in judge([s, v]):
+            comparisons.append({"a": a, "b": b, "figure": c.figure, "n": c.n, "mean_a": c.a, "mean_b": c.b,
+                                "diff": c.diff, "low": c.low, "high": c.high, "p_holm": c.p_holm,
+                                "verdict": c.verdict})
+    return {"rows": rows, "comparisons": comparisons}
+
+
+def linear_probes(root: Path, lay: AffordancesLayout, pairs: dict[str, Any]) -> dict[str, Any]:
+    """A logistic-regression probe per affordance on each frozen row (tuned thresholds)."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import StandardScaler
+
+    out = {}
+    for row in AffordancesLayout.ROWS:
+        items = pairs["families"][pairs_lib.ROW_FAMILY[row]]
+        x = {part: _row_vectors(root, lay, items[part], row) for part in ("train", "val", "test")}
+        y = {part: np.array([it["target"] for it in items[part]], int) for part in x}
+        scaler = StandardScaler().fit(x["train"])
+        probs = {part: np.zeros(y[part].shape) for part in ("val", "test")}
+        for j in range(y["train"].shape[1]):
+            if len(set(y["train"][:, j])) < 2:
+                for part in probs:
+                    probs[part][:, j] = float(y["train"][0, j])
+                continue
+            clf = LogisticRegression(max_iter=2000, C=1.0).fit(scaler.transform(x["train"]), y["train"][:, j])
+            for part in probs:
+                probs[part][:, j] = clf.predict_proba(scaler.transform(x[part]))[:, 1]
+        th = tune(y["val"], probs["val"])
+        out[row] = {"tuned": scores(y["test"], probs["test"] > th), "fixed": scores(y["test"], probs["test"] > 0.5)}
+    return out
+
+
+def _row_vectors(root: Path, lay: AffordancesLayout, items: list[dict[str, Any]], row: str) -> np.ndarray:
+    parts = {}
+    for role in sorted({it["role"] for it in items}):
+        idx = [i for i, it in enumerate(items) if it["role"] == role]
+        parts[role] = (idx, pairs_lib.row_vectors(root / lay.annotated[role], [items[i] for i in idx], row))
+    dim = next(v.shape[1] for _, v in parts.values())
+    out = np.zeros((len(items), dim), np.float32)
+    for idx, v in parts.values():
+        out[idx] = v
+    return out
+
+
+def compute(root: Path) -> dict[str, Any]:
+    manifest, lay = read_layout(root, AffordancesLayout)
+    doc: dict[str, Any] = {"experiment": manifest.experiment, "config": manifest.config,
+                           "stages": manifest.stages_json(), "splits": {}}
+    for split in AffordancesLayout.SPLITS:
+        pairs = json.loads((root / lay.pairs[split]).read_text())
+        facts, messages = read_prediction_run(root / lay.predictions[split])
+        tables = split_tables(pairs, messages)
+        tables["linear_probe"] = linear_probes(root, lay, pairs)
+        tables["labels"] = pairs["labels"]
+        doc["splits"][split] = tables
+    return doc
+
+
+def _cell(s: dict[str, float]) -> str:
+    return f"{s['mean']:.3f} &plusmn; {s['std']:.3f} <small>[{s['low']:.3f}, {s['high']:.3f}]</small>"
+
+
+NAMES = {"temporal": "temporal (SOLV binder, the thesis's \u201cGT\u201d)", "oace": "OAcE_SOLV",
+         "spatial": "spatial (SOLV, self-supervised)", "supervised": "mask-supervised slots (upper bound)",
+         "random_cnn": "random CNN pooled per mask (floor)"}
+SPLIT_NAMES = {"video": "video-based split (by episode)", "object": "object-based split (set A kinds train, unseen set B test)"}
+
+
+def render_html(doc: dict[str, Any]) -> str:
+    parts = ["<!doctype html><meta charset='utf-8'><title>affordances</title>",
+             "<style>body{font-family:sans-serif;margin:2em;max-width:80em} table{border-collapse:collapse;margin:1em 0}"
+             "td,th{border:1px solid #ccc;padding:.3em .6em;text-align:right} th{background:#eee}"
+             "td:first-child{text-align:left}</style>",
+             "<h1>Affordance categorization (study A, Table 23's form) on rolldeck's action videos</h1>",
+             "<p>Every cell is recomputed from the experiment folder's files: Algorithm-3 items from the annotated "
+             "recordings, head probabilities from <code>eval/&lt;split&gt;_predictions.mcap</code>. Thresholds are tuned "
+             "per head on validation (max F1); the fixed-0.5 figures follow. Mean &plusmn; std over seeds, 95% t interval.</p>"]
+    for split, tables in doc["splits"].items():
+        labels = tables["labels"]
+        parts.append(f"<h2>{esc(SPLIT_NAMES[split])}</h2>")
+        for mode, title in (("tuned", "thresholds tuned on validation"), ("fixed", "threshold 0.5")):
+            parts.append(f"<h3>{title}</h3><table><tr><th>row</th><th>recall</th><th>precision</th><th>F1</th>"
+                         f"<th>accuracy</th>{''.join(f'<th>F1 {esc(x)}</th>' for x in labels)}<th>test items</th></tr>")
+            for row, r in tables["rows"].items():
+                s = r["summary"][mode]
+                parts.append(f"<tr><td>{esc(NAMES[row])}</td>" + "".join(f"<td>{_cell(s[k])}</td>" for k in
+                             ("recall", "precision", "f1", "accuracy"))
+                             + "".join(f"<td>{v:.3f}</td>" for v in s["per_label_f1"]) + f"<td>{r['n_test']}</td></tr>")
+            parts.append("</table>")
+        parts.append("<h3>paired comparisons on the same test items (difference = B &minus; A)</h3><table><tr><th>A</th>"
+                     "<th>B</th><th>figure</th><th>n</th><th>A</th><th>B</th><th>B &minus; A [95%]</th><th>p (Holm)</th>"
+                     "<th>verdict</th></tr>")
+        for c in tables["comparisons"]:
+            parts.append(f"<tr><td>{esc(c['a'])}</td><td>{esc(c['b'])}</td><td>{esc(c['figure'])}</td><td>{c['n']}</td>"
+                         f"<td>{c['mean_a']:.3f}</td><td>{c['mean_b']:.3f}</td><td>{c['diff']:+.3f} [{c['low']:+.3f}, "
+                         f"{c['high']:+.3f}]</td><td>{c['p_holm']:.3g}</td><td>{esc(c['verdict'])}</td></tr>")
+        parts.append("</table><h3>linear probe on each frozen representation (logistic regression per affordance)</h3>"
+                     "<table><tr><th>row</th><th>F1 tuned</th><th>accuracy tuned</th><th>F1 at 0.5</th></tr>")
+        for row, p in tables["linear_probe"].items():
+            parts.append(f"<tr><td>{esc(NAMES[row])}</td><td>{p['tuned']['f1']:.3f}</td><td>{p['tuned']['accuracy']:.3f}"
+                         f"</td><td>{p['fixed']['f1']:.3f}</td></tr>")
+        parts.append("</table>")
+    stages = doc["stages"]
+    parts.append("<h2>cost per stage</h2><table><tr><th>stage</th><th>minutes</th></tr>" + "".join(
+        f"<tr><td>{esc(k)}</td><td>{v['seconds'] / 60:.1f}</td></tr>" for k, v in stages.items()) + "</table>")
+    return "\n".join(parts)
+
+
+def write_report(root: str | os.PathLike[str]) -> dict[str, Any]:
+    """Computes the tables, writes `report.html` and `results.json`; returns the results."""
+    root = Path(root)
+    doc = compute(root)
+    replace_files(root, {"results.json": json.dumps(json_safe(doc), indent=1) + "\n",
+                         "report.html": render_html(doc)})
+    return doc
+
+
+def print_table(doc: dict[str, Any]) -> None:
+    console = Console(stderr=True)
+    for split, tables in doc["splits"].items():
+        table = Table(title=f"affordances, {SPLIT_NAMES[split]} (tuned thresholds)")
+        for col in ("row", "recall", "precision", "F1", "accuracy"):
+            table.add_column(col)
+        for row, r in tables["rows"].items():
+            s = r["summary"]["tuned"]
+            table.add_row(row, *(f"{s[k]['mean']:.3f} ± {s[k]['std']:.3f}" for k in ("recall", "precision", "f1", "accuracy")))
+        console.print(table)

@@ -1,0 +1,324 @@
+"""`rolldeck experiment affordances`: study A's Table 23 on rolldeck's own action videos.
+
+Stages (each resumable; rerun the command on the same folder to finish an interrupted run):
+
+1. record: expert `act` episodes, close camera with depth and segmentation: `runs/video`
+   (every kind; the video-based split divides its episodes), `runs/kinds_a` and
+   `runs/kinds_b` (the object-based split: heads train on set A's kinds, test on set B's).
+2. splits: the episodes of every split's train, validation and test parts:
+   `datasets/splits.json`.
+3. spatial: SOLV's spatial binder, self-supervised (`mask_source="depth"`: the mask loss's
+   segments come from each frame's depth alone), on the video split's training episodes:
+   `models/solv_spatial.pt`. supervised: the same model with the simulator's masks on
+   half the frames (the upper-bound row, never the study's encoder): `models/supervised.pt`.
+4. temporal: the temporal binder over T = 5 frames, trained with the spatial binder's
+   objective on the central frame: `models/temporal_binder.pt`; then OAcE, predicting its
+   slots from the central frame's spatial slots: `models/oace.pt`.
+5. annotate: copies of the three runs with every row's slots
+   (`pipelines.experiments.affordance_slots`): `runs/<role>_slots/`.
+6. pairs: Algorithm 3 on the annotated recordings (`analysis.studies.affordance_pairs`),
+   per split and mask family: `datasets/pairs_<split>.json`.
+7. heads: the ACM on each row's vectors, `seeds` seeds: `heads/<split>/<row>/seed<k>.pt`;
+   their validation and test probabilities: `eval/<split>_predictions.mcap`.
+8. report: `analysis.studies.affordances` recomputes every table from those files:
+   `report.html`, `results.json`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Any
+
+import numpy as np
+import torch
+
+from analysis.replay import open_run
+from analysis.studies import affordance_pairs as pairs_lib
+from analysis.studies.manifest import AFFORDANCES, AffordancesLayout
+from pipelines.datasets import FrameSet, load_frames
+from pipelines.errors import PipelineError, UsageError
+from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
+from pipelines.jobs import record_run
+from pipelines.models.registry import load_checkpoint, read_checkpoint
+from pipelines.models.slot_attention import SlotConfig
+from pipelines.models.temporal import OAcEConfig, TemporalBinderConfig
+from pipelines.sim.config import TaskConfig, default_config
+from pipelines.training.affordance import SlotPairs, train_affordance
+from pipelines.training.common import LoopConfig
+from pipelines.training.slots import SlotTrainConfig, train_slots
+from pipelines.training.temporal import bound_slots, train_oace, train_temporal_binder
+from recorder.prediction_run import PredictionRunWriter
+from recorder.records import AFFORDANCES as LABELS
+
+CAMERA = "close"
+ROLES = ("video", "kinds_a", "kinds_b")
+ROLE_SPLIT = {"video": "train", "kinds_a": "kinds-a", "kinds_b": "kinds-b"}
+"""Run role -> the `act` scene distribution it records."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AffordancesConfig:
+    """The experiment's settings (the full preset is the default; `--quick` shrinks it).
+
+    Attributes:
+        episodes: Episodes per run role (video, kinds_a, kinds_b).
+        seed: Seed of episode 0 of the video run (kinds_a: + 100000, kinds_b: + 200000).
+        resolution: Close camera image side = model input.
+        mesh: Meshes the camera renders.
+        val_fraction, test_fraction: Episodes of the video run held out for validation and
+            test (kinds_a: validation only; kinds_b is the object split's test).
+        every: Encoder training frames are every `every`-th step (the temporal stages use
+            every step: their clips are consecutive).
+        spatial_epochs, supervised_epochs, temporal_epochs, oace_epochs, head_epochs: Epochs.
+        temporal_frames: T of the temporal binder (odd).
+        pair_every: Algorithm-3 items come from every `pair_every`-th step.
+        seeds: Seeds of every head (initialisation, batch order, the negatives' draw is fixed).
+        train_seed: Seed of the encoders and the splits.
+    """
+
+    episodes: tuple[int, int, int] = (60, 40, 20)
+    seed: int = 40_000
+    resolution: int = 64
+    mesh: str = "collision"
+    val_fraction: float = 0.15
+    test_fraction: float = 0.2
+    every: int = 2
+    spatial_epochs: int = 30
+    supervised_epochs: int = 30
+    temporal_frames: int = 5
+    temporal_epochs: int = 10
+    oace_epochs: int = 10
+    head_epochs: int = 20
+    pair_every: int = 2
+    seeds: int = 5
+    train_seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "episodes", tuple(int(n) for n in self.episodes))
+        if len(self.episodes) != 3 or min(self.episodes) < 2:
+            raise ValueError(f"episodes must be 3 counts (video, kinds_a, kinds_b) of at least 2, got {list(self.episodes)}")
+        if self.episodes[0] < 3:
+            raise ValueError("the video run needs at least 3 episodes (train, validation, test)")
+        for key in ("every", "spatial_epochs", "supervised_epochs", "temporal_epochs", "oace_epochs", "head_epochs",
+                    "pair_every", "seeds"):
+            if int(getattr(self, key)) < 1:
+                raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+        if self.temporal_frames < 1 or self.temporal_frames % 2 == 0:
+            raise ValueError(f"temporal_frames must be odd, got {self.temporal_frames}")
+        if not (0 < self.val_fraction < 1 and 0 < self.test_fraction < 1 and self.val_fraction + self.test_fraction < 1):
+            raise ValueError("val_fraction and test_fraction must be in (0, 1) and sum to under 1")
+
+    def task_config(self, role: str) -> TaskConfig:
+        return default_config("act", cameras=(CAMERA,), resolution=self.resolution, mesh=self.mesh,
+                              split=ROLE_SPLIT[role])
+
+    def role_seed(self, role: str) -> int:
+        return self.seed + 100_000 * ROLES.index(role)
+
+    def layout(self) -> AffordancesLayout:
+        return AffordancesLayout.build(seeds=self.seeds)
+
+
+QUICK: dict[str, Any] = {"episodes": (5, 3, 2), "resolution": 32, "spatial_epochs": 1, "supervised_epochs": 1,
+                         "temporal_epochs": 1, "oace_epochs": 1, "head_epochs": 2, "pair_every": 4, "seeds": 2,
+                         "temporal_frames": 3}
+"""The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
+
+
+# -- splits and frames -----------------------------------------------------------------------
+
+
+def write_splits(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout) -> dict[str, Any]:
+    """The episodes (role, file name) of every split part; written once, then read back."""
+    path = root / lay.splits
+    if path.is_file():
+        return json.loads(path.read_text())
+    files = {role: [p.name for p in open_run(root / lay.runs[role]).episode_paths] for role in ROLES}
+    for role, n in zip(ROLES, cfg.episodes, strict=True):
+        if len(files[role]) != n:
+            raise PipelineError(f"{lay.runs[role]}: {len(files[role])} episodes, expected {n}")
+    rng = np.random.default_rng(cfg.train_seed)
+    video = [files["video"][int(i)] for i in rng.permutation(len(files["video"]))]
+    n_test = max(1, round(cfg.test_fraction * len(video)))
+    n_val = max(1, round(cfg.val_fraction * len(video)))
+    kinds_a = [files["kinds_a"][int(i)] for i in rng.permutation(len(files["kinds_a"]))]
+    n_val_a = max(1, round(cfg.val_fraction * len(kinds_a)))
+    doc = {
+        "video": {"test": sorted(video[:n_test]), "val": sorted(video[n_test:n_test + n_val]),
+                  "train": sorted(video[n_test + n_val:])},
+        "object": {"val": sorted(kinds_a[:n_val_a]), "train": sorted(kinds_a[n_val_a:]),
+                   "test": sorted(files["kinds_b"])},
+    }
+    doc = {split: {part: [[_role(split, part), f] for f in names] for part, names in parts.items()}
+           for split, parts in doc.items()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+    return doc
+
+
+def _role(split: str, part: str) -> str:
+    if split == "video":
+        return "video"
+    return "kinds_b" if part == "test" else "kinds_a"
+
+
+def _frames(root: pathlib.Path, lay: AffordancesLayout, entries: list[list[str]], every: int) -> FrameSet:
+    """The close-camera frames of some episodes (role, file) of the recorded runs."""
+    runs = sorted({role for role, _ in entries})
+    frames = load_frames([root / lay.runs[r] for r in runs], CAMERA, every=every)
+    wanted = {str((root / lay.runs[role] / name).resolve()) for role, name in entries}
+    keep = np.array([str(pathlib.Path(frames.sources[e]).resolve()) in wanted for e in frames.episode])
+    if not keep.any():
+        raise PipelineError("no frames for the requested episodes")
+    return frames.subset(keep)
+
+
+# -- encoders --------------------------------------------------------------------------------
+
+
+def _done(path: pathlib.Path, epochs: int) -> bool:
+    return path.is_file() and int(read_checkpoint(path).get("epoch", 0)) >= epochs
+
+
+def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout, splits: dict[str, Any]) -> None:
+    """The spatial binder (self-supervised), the supervised upper bound, the temporal binder
+    and OAcE, each skipped when finished (an unfinished one resumes)."""
+    video = splits["video"]
+    model = SlotConfig(resolution=cfg.resolution)
+    loop = lambda epochs: LoopConfig(epochs=epochs, batch_size=32, warmup=200, seed=cfg.train_seed)  # noqa: E731
+    train = val = None
+    for name, recipe, epochs in (("solv_spatial", SlotTrainConfig(mask_supervision=1.0, mask_source="depth"), cfg.spatial_epochs),
+                                 ("supervised", SlotTrainConfig(), cfg.supervised_epochs)):
+        out = root / lay.models[name]
+        if _done(out, epochs):
+            continue
+        if train is None:
+            train, val = _frames(root, lay, video["train"], cfg.every), _frames(root, lay, video["val"], cfg.every)
+        console.print(f"{name}: {len(train)} training frames")
+        train_slots(train, val, model_config=model, recipe=recipe, loop=loop(epochs), out=out,
+                    resume=out if out.is_file() else None)
+    spatial, _ = load_checkpoint(root / lay.models["solv_spatial"], expect="slots")
+    binder_path, oace_path = root / lay.models["temporal_binder"], root / lay.models["oace"]
+    if not (_done(binder_path, cfg.temporal_epochs) and _done(oace_path, cfg.oace_epochs)):
+        clips_train, clips_val = _frames(root, lay, video["train"], 1), _frames(root, lay, video["val"], 1)
+        config = TemporalBinderConfig(frames=cfg.temporal_frames, dim=spatial.config.slot_dim)
+        if not _done(binder_path, cfg.temporal_epochs):
+            binder_path.unlink(missing_ok=True)
+            train_temporal_binder(spatial, clips_train, clips_val, config=config,
+                                  loop=loop(cfg.temporal_epochs), out=binder_path)
+        binder, _ = load_checkpoint(binder_path, expect="temporal_binder")
+        x, y = bound_slots(spatial, binder, clips_train)
+        vx, vy = bound_slots(spatial, binder, clips_val)
+        oace_path.unlink(missing_ok=True)
+        train_oace(x, y, vx, vy, config=OAcEConfig(dim=spatial.config.slot_dim),
+                   loop=LoopConfig(epochs=cfg.oace_epochs, batch_size=18, warmup=100, seed=cfg.train_seed),
+                   out=oace_path, data_hash=clips_train.data_hash())
+
+
+# -- heads and their predictions ---------------------------------------------------------------
+
+
+def write_pairs(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout, splits: dict[str, Any]) -> None:
+    """Every split's Algorithm-3 items per mask family and part (`analysis.studies.affordance_pairs`)."""
+    for split, parts in splits.items():
+        path = root / lay.pairs[split]
+        if path.is_file():
+            continue
+        doc: dict[str, Any] = {"labels": list(LABELS), "every": cfg.pair_every, "camera": CAMERA, "families": {}}
+        for family in pairs_lib.FAMILIES:
+            doc["families"][family] = {part: [
+                {**item, "role": role}
+                for role, name in entries
+                for item in pairs_lib.episode_items(root / lay.annotated[role] / name, CAMERA, cfg.pair_every,
+                                                    family, cfg.train_seed)]
+                for part, entries in parts.items()}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(doc) + "\n")
+
+
+def _vectors(root: pathlib.Path, lay: AffordancesLayout, items: list[dict[str, Any]], row: str) -> np.ndarray:
+    out = np.zeros((len(items), 0), np.float32)
+    for role in ROLES:
+        idx = [i for i, item in enumerate(items) if item["role"] == role]
+        if not idx:
+            continue
+        vectors = pairs_lib.row_vectors(root / lay.annotated[role], [items[i] for i in idx], row)
+        if out.shape[1] == 0:
+            out = np.zeros((len(items), vectors.shape[1]), np.float32)
+        out[idx] = vectors
+    return out
+
+
+def _slot_pairs(vectors: np.ndarray, items: list[dict[str, Any]]) -> SlotPairs:
+    return SlotPairs(vectors, np.array([it["target"] for it in items], np.float32), np.zeros(len(items), int),
+                     np.array([it["kind"] for it in items]), np.zeros(len(items), int))
+
+
+def train_heads(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout) -> None:
+    """Trains every (split, row, seed) head and writes each split's predictions file."""
+    for split in AffordancesLayout.SPLITS:
+        predictions = root / lay.predictions[split]
+        if predictions.is_file():
+            continue
+        doc = json.loads((root / lay.pairs[split]).read_text())
+        with PredictionRunWriter(predictions, {"pairs": lay.pairs[split], "split": split, "labels": list(LABELS),
+                                               "rows": list(AffordancesLayout.ROWS), "seeds": cfg.seeds}) as writer:
+            for row in AffordancesLayout.ROWS:
+                items = doc["families"][pairs_lib.ROW_FAMILY[row]]
+                data = {part: _slot_pairs(_vectors(root, lay, items[part], row), items[part]) for part in items}
+                if min(len(d.slots) for d in data.values()) < 2:
+                    raise PipelineError(f"{split}: too few Algorithm-3 items for {row} "
+                                        f"({', '.join(f'{p} {len(d.slots)}' for p, d in data.items())})")
+                for seed in range(cfg.seeds):
+                    out = root / lay.heads[split][row][seed]
+                    if not _done(out, cfg.head_epochs):
+                        out.unlink(missing_ok=True)
+                        train_affordance(data["train"], data["val"], out=out, data_hash=f"{split}:{row}",
+                                         loop=LoopConfig(epochs=cfg.head_epochs, batch_size=18, warmup=100, seed=seed))
+                    head, _ = load_checkpoint(out, expect="affordance")
+                    head.eval()
+                    with torch.no_grad():
+                        for part in ("val", "test"):
+                            probs = head(torch.from_numpy(data[part].slots)).probabilities.numpy()
+                            writer.log(row, seed, part, probs.tolist())
+                console.print(f"heads {split}/{row}: {cfg.seeds} seed(s)")
+            writer.finish()
+
+
+def run(args: ExperimentOptions) -> int:
+    """Runs (or resumes) the experiment; returns the exit code."""
+    if args.backbone is not None:
+        raise UsageError("--backbone is a bc-pour option")
+    preset = dict(QUICK) if args.quick else {}
+    cfg: AffordancesConfig = load_config(AffordancesConfig, preset, args.config, {})
+    exp = ExperimentDir(args.out, AFFORDANCES, {**dataclasses.asdict(cfg), "preset": args.preset})
+    root, lay = exp.path, cfg.layout()
+    with exp.stage("record"):
+        for role, n in zip(ROLES, cfg.episodes, strict=True):
+            record_run(root / lay.runs[role], cfg.task_config(role), episodes=n, seed=cfg.role_seed(role),
+                       workers=args.workers, ray_address=args.ray, options={"image_format": "png"},
+                       run_config={"experiment": AFFORDANCES, "role": role}, description=f"record {role}")
+    with exp.stage("splits"):
+        splits = write_splits(root, cfg, lay)
+    with exp.stage("encoders"):
+        train_encoders(root, cfg, lay, splits)
+    with exp.stage("annotate"):
+        from pipelines.experiments.affordance_slots import RowEncoders, annotate_run
+
+        encoders = RowEncoders(CAMERA, {name: root / path for name, path in lay.models.items()})
+        for role in ROLES:
+            annotate_run(root / lay.runs[role], root / lay.annotated[role], encoders, experiment=AFFORDANCES)
+    with exp.stage("pairs"):
+        write_pairs(root, cfg, lay, splits)
+    exp.set_layout(lay)
+    with exp.stage("heads"):
+        train_heads(root, cfg, lay)
+    with exp.stage("report"):
+        from analysis.studies.affordances import print_table, write_report
+
+        results = write_report(root)
+    print_table(results)
+    console.print(f"report: {root / 'report.html'}")
+    return 0

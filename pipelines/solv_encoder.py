@@ -1,0 +1,124 @@
+"""The SOLV encoder on recorded frames: spatial slots, temporal-binder slots, OAcE slots.
+
+Per frame the spatial binder (a `SlotAutoencoder` trained without labels,
+`pipelines.training.slots` with `mask_source="depth"`) gives slots and masks, recorded on
+`/perception/slots` with the 8 -> 4 merge; OAcE maps them to `/perception/slots/oace`. The
+temporal binder needs the T frames centred on a frame, so its slots of frame t are written
+once frame t + T//2 is in (at frame t's time, on `/perception/slots/temporal`), and the
+last T//2 frames' at the episode's end (`flush`), with the window clamped to the episode
+(its first and last frame repeated), as at its start. Slot k of every variant is slot k of
+the spatial set: variants are recorded with empty (K, 0, 0) masks, meaning the spatial set's
+(`recorder.schema.SLOT_VARIANT_PREFIX`).
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import torch
+
+from pipelines.models.merge import cluster_slots
+from pipelines.models.registry import file_hash, load_checkpoint
+from recorder.records import ModelSource, SlotSet
+
+MODELS: tuple[str, ...] = ("solv_spatial", "temporal_binder", "oace")
+"""Checkpoint names of the three stages (`--checkpoint solv_spatial=PATH`, ...)."""
+VARIANTS: tuple[str, ...] = ("temporal", "oace")
+"""Slot variants recorded beside the spatial slots."""
+
+
+class SolvEncoder:
+    """The three frozen stages, with the frame buffer the temporal binder needs.
+
+    Args:
+        camera: The camera encoded.
+        paths: Checkpoint of each of MODELS.
+        merge_to: Merged groups recorded with the spatial slots (None: no merge).
+    """
+
+    def __init__(self, camera: str, paths: dict[str, pathlib.Path], *, merge_to: int | None = 4) -> None:
+        self.camera = camera
+        self.merge_to = merge_to
+        self.spatial, _ = load_checkpoint(paths["solv_spatial"], expect="slots")
+        self.binder, _ = load_checkpoint(paths["temporal_binder"], expect="temporal_binder")
+        self.oace, _ = load_checkpoint(paths["oace"], expect="oace")
+        for model in (self.spatial, self.binder, self.oace):
+            model.eval()
+        self.hashes = {name: file_hash(paths[name]) for name in MODELS}
+        self._buffer: list[tuple[int, torch.Tensor, SlotSet]] = []
+        self._written = 0
+
+    @property
+    def resolution(self) -> int:
+        return int(self.spatial.config.resolution)
+
+    def source(self, model: str) -> ModelSource:
+        return ModelSource(model, self.hashes[model], self.resolution, self.resolution, "rgb")
+
+    def _spatial_set(self, vectors: torch.Tensor, soft: torch.Tensor, frame_size: tuple[int, int]) -> SlotSet:
+        if soft.shape[-2:] != frame_size:
+            soft = torch.nn.functional.interpolate(soft[None], size=frame_size, mode="bilinear")[0]
+        quantised = np.round(soft.numpy() * 255.0).astype(np.uint8)
+        numpy_vectors = vectors.numpy().astype(np.float32)
+        assignment = None
+        if self.merge_to is not None and self.merge_to < len(numpy_vectors):
+            assignment = cluster_slots(numpy_vectors, num=self.merge_to).astype(np.int32)
+        return SlotSet(self.camera, numpy_vectors, quantised, assignment, self.source("solv_spatial"))
+
+    def _variant(self, vectors: torch.Tensor, spatial: SlotSet, model: str) -> SlotSet:
+        shared = np.zeros((len(vectors), 0, 0), np.uint8)  # the spatial set's masks
+        return SlotSet(self.camera, vectors.numpy().astype(np.float32), shared, spatial.assignment, self.source(model))
+
+    def _windows(self, n: int, upto: int) -> np.ndarray:
+        """(n, T) frame indices of the clips centred on frames 0..n-1, clamped to [0, upto]."""
+        half = self.binder.config.frames // 2
+        return np.clip(np.arange(n)[:, None] + np.arange(-half, half + 1)[None], 0, upto)
+
+    @torch.no_grad()
+    def episode(self, x: torch.Tensor, frame_size: tuple[int, int]) -> list[tuple[SlotSet, SlotSet, SlotSet]]:
+        """(spatial, OAcE, temporal) sets of every frame of a whole episode's (N, 3, R, R)
+        inputs, batched (what `__call__` then `flush` give frame by frame)."""
+        out = self.spatial(x)
+        oace = self.oace(out.slots)
+        bound = self.binder(out.slots[torch.from_numpy(self._windows(len(x), len(x) - 1))])
+        sets = []
+        for i in range(len(x)):
+            spatial = self._spatial_set(out.slots[i], out.masks[i], frame_size)
+            sets.append((spatial, self._variant(oace[i], spatial, "oace"),
+                         self._variant(bound[i], spatial, "temporal_binder")))
+        return sets
+
+    @torch.no_grad()
+    def __call__(self, x: torch.Tensor, time_ns: int,
+                 frame_size: tuple[int, int]) -> tuple[SlotSet, SlotSet, list[tuple[int, SlotSet]]]:
+        """(spatial set, OAcE set, temporal sets now due as (time, set)) of one (1, 3, R, R) input."""
+        out = self.spatial(x)
+        spatial = self._spatial_set(out.slots[0], out.masks[0], frame_size)
+        oace = self._variant(self.oace(out.slots[0]), spatial, "oace")
+        self._buffer.append((int(time_ns), out.slots[0], spatial))
+        return spatial, oace, self._due(final=False)
+
+    def flush(self) -> list[tuple[int, SlotSet]]:
+        """The temporal sets of the episode's last frames; the buffer starts afresh."""
+        out = self._due(final=True)
+        self._buffer, self._written = [], 0
+        return out
+
+    @torch.no_grad()
+    def _due(self, *, final: bool) -> list[tuple[int, SlotSet]]:
+        half = self.binder.config.frames // 2
+        last = len(self._buffer) - 1
+        out = []
+        while self._written <= last and (final or self._written + half <= last):
+            j = self._written
+            upto = last if final else j + half
+            window = self._windows(j + 1, upto)[j]
+            clip = torch.stack([self._buffer[int(k)][1] for k in window])[None]  # (1, T, K, D)
+            time_ns, _, spatial = self._buffer[j]
+            out.append((time_ns, self._variant(self.binder(clip)[0], spatial, "temporal_binder")))
+            self._written += 1
+        return out
+
+
+__all__ = ["MODELS", "VARIANTS", "SolvEncoder"]

@@ -1,0 +1,124 @@
+"""`rolldeck experiment affordances --quick` end to end: real act episodes, the SOLV stages
+trained, every row's slots recorded, and a report whose every cell is recomputed here from
+the files (the items from the recordings, the scores with mcap and scikit-learn only)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from sklearn.metrics import f1_score, precision_score, recall_score
+
+from analysis.replay import open_episode, open_run
+from analysis.studies import affordance_pairs as pairs_lib
+from analysis.studies.manifest import AffordancesLayout, read_experiment
+from pipelines.experiments.affordances import QUICK, AffordancesConfig
+
+
+def _rolldeck(*args: str, timeout: float = 900) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pipelines.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("aff") / "exp"
+    proc = _rolldeck("experiment", "affordances", "--quick", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def _predictions(path: Path) -> dict[tuple[str, int, str], np.ndarray]:
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        return {(d["row"], d["seed"], d["part"]): np.array(d["probabilities"])
+                for d in (json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/eval/predictions"]))}
+
+
+def _tune(y: np.ndarray, p: np.ndarray) -> np.ndarray:
+    grid = sorted(np.round(np.arange(0.05, 0.951, 0.05), 2), key=lambda x: abs(x - 0.5))
+    out = []
+    for j in range(y.shape[1]):
+        f1s = [f1_score(y[:, j], p[:, j] > th, zero_division=0) for th in grid]
+        out.append(grid[int(np.argmax(np.array(f1s) > max(f1s) - 1e-12))])
+    return np.array(out)
+
+
+def test_every_cell_is_recomputed_from_the_files(experiment: Path) -> None:
+    results = json.loads((experiment / "results.json").read_text())
+    lay = AffordancesLayout.build(seeds=QUICK["seeds"])
+    for split in AffordancesLayout.SPLITS:
+        pairs = json.loads((experiment / lay.pairs[split]).read_text())
+        probs = _predictions(experiment / lay.predictions[split])
+        for row, got in results["splits"][split]["rows"].items():
+            items = pairs["families"][pairs_lib.ROW_FAMILY[row]]
+            y_val = np.array([it["target"] for it in items["val"]])
+            y_test = np.array([it["target"] for it in items["test"]])
+            assert len(got["seeds"]) == QUICK["seeds"]
+            for entry in got["seeds"]:
+                th = _tune(y_val, probs[row, entry["seed"], "val"])
+                assert np.allclose(th, entry["thresholds"])
+                d = probs[row, entry["seed"], "test"] > th
+                want = {"recall": recall_score(y_test, d, average="macro", zero_division=0),
+                        "precision": precision_score(y_test, d, average="macro", zero_division=0),
+                        "f1": f1_score(y_test, d, average="macro", zero_division=0),
+                        "accuracy": float((d == y_test.astype(bool)).mean())}
+                for key, value in want.items():
+                    assert entry["tuned"][key] == pytest.approx(value, abs=1e-9), (split, row, key)
+                assert entry["tuned"]["per_label_f1"] == pytest.approx(
+                    f1_score(y_test, d, average=None, zero_division=0).tolist(), abs=1e-9)
+            mean = np.mean([e["tuned"]["f1"] for e in got["seeds"]])
+            assert got["summary"]["tuned"]["f1"]["mean"] == pytest.approx(mean)
+    html = (experiment / "report.html").read_text()
+    assert "video-based split" in html and "object-based split" in html and "OAcE_SOLV" in html
+
+
+def test_items_are_algorithm_3_on_the_recorded_masks(experiment: Path) -> None:
+    lay = AffordancesLayout.build(seeds=QUICK["seeds"])
+    pairs = json.loads((experiment / lay.pairs["video"]).read_text())
+    items = pairs["families"]["solv"]["test"]
+    assert any(sum(it["target"]) > 0 for it in items) and any(sum(it["target"]) == 0 for it in items)
+    for it in items[:6]:
+        with open_episode(experiment / lay.annotated[it["role"]] / it["episode"]) as ep:
+            seg = ep.frame("close", step=it["step"]).segmentation
+            hard = ep.slots(step=it["step"]).masks.argmax(axis=0)
+            target = ep.info.config["task_facts"]["target_instance_id"]
+            claims = np.bincount(hard[seg == target], minlength=8)
+            if sum(it["target"]):
+                assert it["slot"] == int(claims.argmax())
+                kind = {o.instance_id: o for o in ep.info.objects}[target]
+                assert it["target"] == list(kind.affordances) and it["kind"] == kind.kind
+            else:
+                assert it["slot"] != int(claims.argmax())
+
+
+def test_annotated_runs_hold_every_row_and_object_split_kinds_are_apart(experiment: Path) -> None:
+    lay = AffordancesLayout.build(seeds=QUICK["seeds"])
+    cfg = AffordancesConfig(**QUICK)
+    for role, n in zip(("video", "kinds_a", "kinds_b"), cfg.episodes, strict=True):
+        run = open_run(experiment / lay.annotated[role])
+        assert len(run.episode_paths) == n
+        with open_episode(run.episode_paths[0]) as ep:
+            assert ep.slot_variants() == ["oace", "random_cnn", "supervised", "temporal"]
+            base = [s for _, s in ep.iter_slots()]
+            temporal = [s for _, s in ep.iter_slots("temporal")]
+            assert len(base) == len(temporal) == ep.num_steps
+            assert temporal[0].masks.shape == (8, 0, 0) and base[0].masks.shape[0] == 8
+            assert not np.allclose(temporal[3].slots, base[3].slots)
+    pairs = json.loads((experiment / lay.pairs["object"]).read_text())
+    train_kinds = {it["kind"] for it in pairs["families"]["solv"]["train"] if it["kind"]}
+    test_kinds = {it["kind"] for it in pairs["families"]["solv"]["test"] if it["kind"]}
+    assert train_kinds and test_kinds and not train_kinds & test_kinds
+    assert read_experiment(experiment).layout is not None
+
+
+def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
+    before = {p: p.stat().st_mtime_ns for p in experiment.rglob("*.pt")}
+    proc = _rolldeck("experiment", "affordances", "--quick", "--out", str(experiment))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert {p: p.stat().st_mtime_ns for p in experiment.rglob("*.pt")} == before
