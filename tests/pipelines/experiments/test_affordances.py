@@ -122,3 +122,34 @@ def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
     proc = _rolldeck("experiment", "affordances", "--quick", "--out", str(experiment))
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert {p: p.stat().st_mtime_ns for p in experiment.rglob("*.pt")} == before
+
+
+def test_record_encoder_solv_matches_the_batched_stages(experiment: Path, tmp_path: Path) -> None:
+    """Online, the temporal slots of frame t are written once frame t + T//2 is in; they
+    equal the batched computation over the whole recorded episode (clamped at both ends)."""
+    import torch
+
+    from pipelines.solv_encoder import SolvEncoder
+
+    models = experiment / "models"
+    names = {"solv_spatial": "solv_spatial", "temporal_binder": "temporal_binder", "oace": "oace"}
+    flags = [f for name, file in names.items() for f in ("--checkpoint", f"{name}={models / file}.pt")]
+    proc = _rolldeck("record", "--task", "act", "--episodes", "1", "--out", str(tmp_path / "rec"), "--camera", "close",
+                     "--resolution", "32", "--seconds", "1.5", "--image-format", "png", "--encoder", "solv", *flags)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    with open_episode(tmp_path / "rec" / "episode_0000.mcap") as ep:
+        assert ep.slot_variants() == ["oace", "temporal"]
+        base = [s for _, s in ep.iter_slots()]
+        online = {v: [s.slots for _, s in ep.iter_slots(v)] for v in ("oace", "temporal")}
+        rgb = np.stack([f.rgb for _, f in ep.iter_frames("close")])
+    assert len(base) == len(online["temporal"]) == len(online["oace"]) == len(rgb)
+    encoder = SolvEncoder("close", {name: models / f"{file}.pt" for name, file in names.items()})
+    x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float() / 255.0
+    batched = encoder.episode(x, rgb.shape[1:3])
+    for i, (spatial, oace, temporal) in enumerate(batched):
+        np.testing.assert_allclose(spatial.slots, base[i].slots, atol=1e-4)
+        np.testing.assert_allclose(oace.slots, online["oace"][i], atol=1e-4)
+        np.testing.assert_allclose(temporal.slots, online["temporal"][i], atol=1e-4)
+    refused = _rolldeck("record", "--task", "act", "--episodes", "1", "--out", str(tmp_path / "both"),
+                        "--encoder", "solv", "--encoder", "slots", *flags)
+    assert refused.returncode != 0 and len(refused.stderr.strip().splitlines()) == 1
