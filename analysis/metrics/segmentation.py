@@ -212,3 +212,25 @@ def segmentation_scores(true_ids: np.ndarray, masks: np.ndarray) -> dict[str, An
         "merged": merged,
         "matches": [(ids[r], slots[c], float(iou[r, c])) for r, c in pairs],
     }
+
+
+def mean_best_overlap(true_ids: np.ndarray, masks: np.ndarray) -> float:
+    """mBO: per object (true id >= 3), the IoU of the hard slot that overlaps it most, averaged
+    over the frame's objects (each slot may serve several objects, unlike `miou`); NaN
+    without objects."""
+    true_ids = np.asarray(true_ids).astype(np.int64)
+    pred = resize_nearest(hard_assignment(masks), true_ids.shape)
+    ids = [int(i) for i in np.unique(true_ids) if i >= OBJECT_MIN_ID]
+    if not ids:
+        return float("nan")
+    iou = iou_matrix(true_ids, pred, ids, list(range(np.asarray(masks).shape[0])))
+    return float(iou.max(axis=1, initial=0.0).mean())
+
+
+def video_object_fg_ari(true_ids: np.ndarray, masks: np.ndarray) -> float:
+    """Object FG-ARI over a whole clip: (T, H, W) true ids against (T, K, H, W) slot masks,
+    every object pixel of every frame one sample, so a slot index must keep following the
+    same object from frame to frame to score 1; NaN without object pixels."""
+    true_ids = np.asarray(true_ids).astype(np.int64)
+    pred = np.stack([resize_nearest(hard_assignment(m), t.shape) for t, m in zip(true_ids, masks, strict=True)])
+    return _masked_ari(true_ids, pred, true_ids >= OBJECT_MIN_ID)

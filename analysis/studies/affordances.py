@@ -30,7 +30,13 @@ from scipy import stats
 
 from analysis.compare_stats import judge, paired_success, paired_values
 from analysis.formatting import esc, json_safe
+from analysis.metrics.segmentation import (
+    mean_best_overlap,
+    segmentation_scores,
+    video_object_fg_ari,
+)
 from analysis.output_files import replace_files
+from analysis.replay import open_episode
 from analysis.studies import affordance_pairs as pairs_lib
 from analysis.studies.manifest import AffordancesLayout, read_layout
 from analysis.training_runs import read_prediction_run
@@ -154,10 +160,39 @@ def _row_vectors(root: Path, lay: AffordancesLayout, items: list[dict[str, Any]]
     return out
 
 
+CLIP = 5
+"""Frames per clip of the video FG-ARI."""
+
+
+def segmentation(root: Path, lay: AffordancesLayout, entries: list[list[str]], every: int) -> dict[str, Any]:
+    """Segmentation of the video split's test episodes by each mask family, from the
+    annotated recordings: object FG-ARI and mBO per frame (every `every`-th step), video
+    object FG-ARI over clips of CLIP consecutive steps (slot ids must stay on their object)."""
+    out: dict[str, dict[str, list[float]]] = {f: {"object_fg_ari": [], "mbo": [], "video_object_fg_ari": []}
+                                              for f in pairs_lib.FAMILIES}
+    for role, name in entries:
+        with open_episode(root / lay.annotated[role] / name) as ep:
+            segs = [f.segmentation for _, f in ep.iter_frames("close")]
+            for family, variant in pairs_lib.FAMILIES.items():
+                masks = [s.masks.astype(np.float32) / 255.0 for _, s in ep.iter_slots(variant)]
+                n = min(len(masks), len(segs))
+                for i in range(0, n, every):
+                    out[family]["object_fg_ari"].append(segmentation_scores(segs[i], masks[i])["object_fg_ari"])
+                    out[family]["mbo"].append(mean_best_overlap(segs[i], masks[i]))
+                for i in range(0, n - CLIP + 1, CLIP):
+                    out[family]["video_object_fg_ari"].append(
+                        video_object_fg_ari(np.stack(segs[i : i + CLIP]), np.stack(masks[i : i + CLIP])))
+    return {family: {k: {"mean": float(np.nanmean(v)) if np.isfinite(v).any() else math.nan,
+                         "n": int(np.isfinite(v).sum())} for k, v in figures.items()}
+            for family, figures in out.items()}
+
+
 def compute(root: Path) -> dict[str, Any]:
     manifest, lay = read_layout(root, AffordancesLayout)
     doc: dict[str, Any] = {"experiment": manifest.experiment, "config": manifest.config,
                            "stages": manifest.stages_json(), "splits": {}}
+    splits = json.loads((root / lay.splits).read_text())
+    doc["segmentation"] = segmentation(root, lay, splits["video"]["test"], int(manifest.config.get("pair_every", 1)))
     for split in AffordancesLayout.SPLITS:
         pairs = json.loads((root / lay.pairs[split]).read_text())
         facts, messages = read_prediction_run(root / lay.predictions[split])
@@ -212,6 +247,15 @@ def render_html(doc: dict[str, Any]) -> str:
             parts.append(f"<tr><td>{esc(NAMES[row])}</td><td>{p['tuned']['f1']:.3f}</td><td>{p['tuned']['accuracy']:.3f}"
                          f"</td><td>{p['fixed']['f1']:.3f}</td></tr>")
         parts.append("</table>")
+    parts.append("<h2>segmentation of the video split's test episodes (from the recorded masks)</h2><table><tr>"
+                 "<th>masks</th><th>object FG-ARI</th><th>mBO</th><th>video object FG-ARI (clips of 5)</th></tr>")
+    for family, label in (("solv", "SOLV spatial binder (self-supervised, no labels in its loss)"),
+                          ("supervised", "mask-supervised slot model (upper bound)")):
+        seg = doc["segmentation"][family]
+        parts.append(f"<tr><td>{esc(label)}</td>" + "".join(
+            f"<td>{seg[k]['mean']:.3f} <small>(n {seg[k]['n']})</small></td>"
+            for k in ("object_fg_ari", "mbo", "video_object_fg_ari")) + "</tr>")
+    parts.append("</table>")
     stages = doc["stages"]
     parts.append("<h2>cost per stage</h2><table><tr><th>stage</th><th>minutes</th></tr>" + "".join(
         f"<tr><td>{esc(k)}</td><td>{v['seconds'] / 60:.1f}</td></tr>" for k, v in stages.items()) + "</table>")
