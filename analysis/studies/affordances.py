@@ -203,6 +203,30 @@ def compute(root: Path) -> dict[str, Any]:
     return doc
 
 
+def figures(root: Path, doc: dict[str, Any]) -> dict[str, str]:
+    """Per split, the strip of one test episode with the temporal row's seed-0 head's names."""
+    from analysis.studies.affordances_plots import episode_strip
+
+    _, lay = read_layout(root, AffordancesLayout)
+    out = {}
+    for split in doc["splits"]:
+        items = json.loads((root / lay.pairs[split]).read_text())["families"]["solv"]["test"]
+        _, messages = read_prediction_run(root / lay.predictions[split])
+        probs = next((np.asarray(m["probabilities"]) for m in messages
+                      if m["row"] == "temporal" and m["seed"] == 0 and m["part"] == "test"), None)
+        seeds = doc["splits"][split]["rows"]["temporal"]["seeds"]
+        if probs is None or not items or not seeds:
+            continue
+        decisions = probs > np.asarray(seeds[0]["thresholds"])
+        role = items[0]["role"]
+        png = episode_strip(root / lay.annotated[role], [it for it in items if it["role"] == role],
+                            decisions[[i for i, it in enumerate(items) if it["role"] == role]],
+                            doc["splits"][split]["labels"], f"{SPLIT_NAMES[split]}, temporal row (seed 0)")
+        if png:
+            out[split] = png
+    return out
+
+
 def _cell(s: dict[str, float]) -> str:
     return f"{s['mean']:.3f} &plusmn; {s['std']:.3f} <small>[{s['low']:.3f}, {s['high']:.3f}]</small>"
 
@@ -213,7 +237,7 @@ NAMES = {"temporal": "temporal (SOLV binder, the thesis's \u201cGT\u201d)", "oac
 SPLIT_NAMES = {"video": "video-based split (by episode)", "object": "object-based split (set A kinds train, unseen set B test)"}
 
 
-def render_html(doc: dict[str, Any]) -> str:
+def render_html(doc: dict[str, Any], pictures: dict[str, str] | None = None) -> str:
     parts = ["<!doctype html><meta charset='utf-8'><title>affordances</title>",
              "<style>body{font-family:sans-serif;margin:2em;max-width:80em} table{border-collapse:collapse;margin:1em 0}"
              "td,th{border:1px solid #ccc;padding:.3em .6em;text-align:right} th{background:#eee}"
@@ -247,6 +271,8 @@ def render_html(doc: dict[str, Any]) -> str:
             parts.append(f"<tr><td>{esc(NAMES[row])}</td><td>{p['tuned']['f1']:.3f}</td><td>{p['tuned']['accuracy']:.3f}"
                          f"</td><td>{p['fixed']['f1']:.3f}</td></tr>")
         parts.append("</table>")
+        if pictures and split in pictures:
+            parts.append(f"<p><img alt='test episode' src='data:image/png;base64,{pictures[split]}'></p>")
     parts.append("<h2>segmentation of the video split's test episodes (from the recorded masks)</h2><table><tr>"
                  "<th>masks</th><th>object FG-ARI</th><th>mBO</th><th>video object FG-ARI (clips of 5)</th></tr>")
     for family, label in (("solv", "SOLV spatial binder (self-supervised, no labels in its loss)"),
@@ -267,7 +293,7 @@ def write_report(root: str | os.PathLike[str]) -> dict[str, Any]:
     root = Path(root)
     doc = compute(root)
     replace_files(root, {"results.json": json.dumps(json_safe(doc), indent=1) + "\n",
-                         "report.html": render_html(doc)})
+                         "report.html": render_html(doc, figures(root, doc))})
     return doc
 
 
