@@ -2,7 +2,7 @@
 
 Prints medians measured side by side in one run (these shared machines are noisy):
     python bench/sim_bench.py [--pour-seeds 50] [--push-seeds 20] [--pour-hard-seeds 20]
-        [--quick] [--experts-only]
+        [--act-seeds 120] [--quick] [--experts-only]
 It also measures the recorder's overhead on a recorded episode (same seed, with and
 without writing MCAP, alternated).
 """
@@ -53,6 +53,33 @@ def _expert_rates(
             extras.append(result.summary.extra)
     env.close()
     return starts, finals, wins
+
+
+def bench_act(seeds: int) -> None:
+    """act's expert per action and kind: success, and the outcome terms that show rolling,
+    sinking in and entering (means over the episodes of each group)."""
+    from collections import defaultdict
+
+    env = PandaTaskEnv(default_config("act", resolution=16, cameras=("close",), mesh="collision", depth=False,
+                                      segmentation=False))
+    groups: dict[tuple[str, str], list[dict[str, float]]] = defaultdict(list)
+    for seed in track(range(seeds), description="act experts", console=console):
+        result = rollout.run_episode(env, seed=seed)
+        facts = env.task.facts()
+        groups[facts["action"], facts["target_kind"]].append({**result.summary.extra, "success": result.summary.success})
+    env.close()
+    table = Table(title=f"act expert over {seeds} seeds (means per action and acted-on kind)")
+    for col in ("action", "kind", "episodes", "success", "displacement cm", "travel after release cm",
+                "sink depth mm", "entered"):
+        table.add_column(col)
+    for (action, kind), rows in sorted(groups.items()):
+        mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+        table.add_row(action, kind, str(len(rows)), f"{mean['success']:.2f}", f"{100 * mean['displacement']:.1f}",
+                      f"{100 * mean['travel_after_release']:.1f}", f"{1000 * mean['sink_depth']:.1f}",
+                      f"{mean['entered']:.2f}")
+    wins = [r["success"] for rows in groups.values() for r in rows]
+    table.add_row("all", "", str(seeds), f"{np.mean(wins):.2f}", "", "", "", "")
+    console.print(table)
 
 
 def bench_experts(pour_seeds: int, push_seeds: int, pour_hard_seeds: int = 20) -> None:
@@ -299,6 +326,7 @@ class Args:
     pour_seeds: int
     push_seeds: int
     pour_hard_seeds: int
+    act_seeds: int
     quick: bool
     experts_only: bool
 
@@ -308,11 +336,14 @@ def main() -> None:  # noqa: D103
     parser.add_argument("--pour-seeds", type=int, default=50)
     parser.add_argument("--push-seeds", type=int, default=20)
     parser.add_argument("--pour-hard-seeds", type=int, default=20, help="per split")
+    parser.add_argument("--act-seeds", type=int, default=0, help="act's expert per action and kind")
     parser.add_argument("--quick", action="store_true", help="few seeds and repeats")
     parser.add_argument("--experts-only", action="store_true", help="only the experts' table")
     args = parser.parse_args()
     if args.quick:
         args.pour_seeds, args.push_seeds, args.pour_hard_seeds = 5, 3, 3
+    if args.act_seeds:
+        bench_act(args.act_seeds)
     if args.experts_only:
         bench_experts(args.pour_seeds, args.push_seeds, args.pour_hard_seeds)
         return
