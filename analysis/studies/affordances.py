@@ -241,7 +241,7 @@ def render_html(doc: dict[str, Any], pictures: dict[str, str] | None = None) -> 
     parts = ["<!doctype html><meta charset='utf-8'><title>affordances</title>",
              "<style>body{font-family:sans-serif;margin:2em;max-width:80em} table{border-collapse:collapse;margin:1em 0}"
              "td,th{border:1px solid #ccc;padding:.3em .6em;text-align:right} th{background:#eee}"
-             "td:first-child{text-align:left}</style>",
+             "td:first-child{text-align:left}</style><body>",
              "<h1>Affordance categorization (study A, Table 23's form) on rolldeck's action videos</h1>",
              "<p>Every cell is recomputed from the experiment folder's files: Algorithm-3 items from the annotated "
              "recordings, head probabilities from <code>eval/&lt;split&gt;_predictions.mcap</code>. Thresholds are tuned "
@@ -285,7 +285,7 @@ def render_html(doc: dict[str, Any], pictures: dict[str, str] | None = None) -> 
     stages = doc["stages"]
     parts.append("<h2>cost per stage</h2><table><tr><th>stage</th><th>minutes</th></tr>" + "".join(
         f"<tr><td>{esc(k)}</td><td>{v['seconds'] / 60:.1f}</td></tr>" for k, v in stages.items()) + "</table>")
-    return "\n".join(parts)
+    return "\n".join(parts) + "\n</body>\n"
 
 
 def write_report(root: str | os.PathLike[str]) -> dict[str, Any]:
