@@ -124,6 +124,9 @@ class RecordOptions:
                              f"uses seed + i), got {self.seed}")  # fmt: skip
         if self.frame_every < 1:
             raise ValueError(f"--frame-every must be at least 1, got {self.frame_every}")
+        if self.frame_every > 1 and "solv" in self.encoders.encoders:
+            raise ValueError("--encoder solv needs every frame (its temporal binder sees consecutive steps); "
+                             "drop --frame-every")
         if self.objects is not None and self.task != "push":
             raise ValueError(f"--objects is a push option; {self.task} has a fixed scene")
         if self.rerun == "save" and self.rerun_target and not pathlib.Path(self.rerun_target).parent.is_dir():

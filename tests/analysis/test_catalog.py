@@ -133,7 +133,7 @@ def test_sql_aggregates_across_runs(capsys: pytest.CaptureFixture[str]) -> None:
         n = len(rewards)
         rewards = [x for x in rewards if x is not None]  # SQL's avg skips missing values
         want.append({"task": task, "policy": policy, "r": sum(rewards) / len(rewards), "n": n})
-    assert [g["n"] for g in got] == [w["n"] for w in want] and sum(g["n"] for g in got) == 18
+    assert [g["n"] for g in got] == [w["n"] for w in want] and sum(g["n"] for g in got) == 20
     for g, w in zip(got, want, strict=True):
         assert (g["task"], g["policy"]) == (w["task"], w["policy"]) and g["r"] == pytest.approx(w["r"], rel=1e-12)
     assert main(["sql", "SELECT file, reward FROM episodes WHERE seed = 22", str(RECORDINGS / "push_policy"), "--csv"]) == 0

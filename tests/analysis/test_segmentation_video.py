@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.metrics.segmentation import mean_best_overlap, segmentation_scores, video_object_fg_ari
+from analysis.metrics.segmentation import (
+    mean_best_overlap,
+    segmentation_scores,
+    video_object_fg_ari,
+)
 
 
 def _masks(labels: np.ndarray, k: int) -> np.ndarray:

@@ -153,3 +153,9 @@ def test_record_encoder_solv_matches_the_batched_stages(experiment: Path, tmp_pa
     refused = _rolldeck("record", "--task", "act", "--episodes", "1", "--out", str(tmp_path / "both"),
                         "--encoder", "solv", "--encoder", "slots", *flags)
     assert refused.returncode != 0 and len(refused.stderr.strip().splitlines()) == 1
+
+
+def test_solv_refuses_frame_every(tmp_path: Path) -> None:
+    proc = _rolldeck("record", "--task", "act", "--episodes", "1", "--out", str(tmp_path / "r"), "--encoder", "solv",
+                     "--frame-every", "2")
+    assert proc.returncode == 2 and "consecutive" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
