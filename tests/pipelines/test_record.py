@@ -158,7 +158,7 @@ def test_killed_run_keeps_finished_episodes(tmp_path: Path) -> None:
         (["--task", "stack"], "invalid choice", 2),
         (["--task", "pour", "--episodes", "0"], "positive integer", 2),
         (["--task", "push", "--objects", "4"], "n_objects=4", 2),
-        (["--task", "pour", "--split", "ood"], "applies to pour-hard only", 2),
+        (["--task", "pour", "--split", "ood"], "applies to pour-hard and act only", 2),
         (["--task", "pour", "--resolution", "0"], "resolution", 2),
         (["--task", "pour", "--camera", "side"], "invalid choice", 2),
         (["--task", "pour", "--bogus"], "unrecognized arguments", 2),
