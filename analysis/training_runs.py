@@ -1,4 +1,5 @@
-"""Reads training runs (`recorder.training_run`): their facts and per-epoch metrics."""
+"""Reads training runs (`recorder.training_run`: facts and per-epoch metrics) and prediction
+runs (`recorder.prediction_run`: facts and every head's predictions)."""
 
 from __future__ import annotations
 
@@ -15,27 +16,36 @@ from recorder.prediction_run import PREDICTION_METADATA, PREDICTIONS_TOPIC
 from recorder.training_run import EPOCH_TOPIC, TRAINING_METADATA
 
 
+def _read_json_run(path: str | os.PathLike[str], metadata: str, topic: str,
+                   what: str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """(facts of `metadata`, every JSON message of `topic` in order) of a JSON-run MCAP file.
+
+    Raises:
+        AnalysisError: Missing file, not an MCAP, or not a `what`.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise AnalysisError(f"{path}: no such {what} file")
+    try:
+        with McapIndex.open(path, allow_recovery=path.name.endswith(".partial")) as index:
+            meta = index.metadata
+            if metadata not in meta:
+                raise AnalysisError(f"{path}: not a rolldeck {what}")
+            facts = {k: json.loads(v) for k, v in meta[metadata].items()}
+            rows = [json.loads(data) for _, data in index.iter_messages(index.channel_index(topic))]
+    except (RecorderError, *DECODE_ERRORS, OSError) as err:
+        reason = str(err).removeprefix(f"{path}: ")
+        raise AnalysisError(f"{path}: unreadable {what} ({reason})") from err
+    return facts, rows
+
+
 def read_training_run(path: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, float | None]]]:
     """Returns (facts, one metrics dict per epoch in order) of a training-run MCAP file.
 
     Raises:
         AnalysisError: Missing file, not an MCAP, or not a training run.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise AnalysisError(f"{path}: no such training run file")
-    try:
-        with McapIndex.open(path, allow_recovery=path.name.endswith(".partial")) as index:
-            meta = index.metadata
-            if TRAINING_METADATA not in meta:
-                raise AnalysisError(f"{path}: not a rolldeck training run")
-            facts = {k: json.loads(v) for k, v in meta[TRAINING_METADATA].items()}
-            epochs = index.iter_messages(index.channel_index(EPOCH_TOPIC))
-            rows = [json.loads(data) for _, data in epochs]
-    except (RecorderError, *DECODE_ERRORS, OSError) as err:
-        reason = str(err).removeprefix(f"{path}: ")
-        raise AnalysisError(f"{path}: unreadable training run ({reason})") from err
-    return facts, rows
+    return _read_json_run(path, TRAINING_METADATA, EPOCH_TOPIC, "training run")
 
 
 def read_prediction_run(path: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -45,17 +55,4 @@ def read_prediction_run(path: str | os.PathLike[str]) -> tuple[dict[str, Any], l
     Raises:
         AnalysisError: Missing file, not an MCAP, or not a prediction run.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise AnalysisError(f"{path}: no such prediction run file")
-    try:
-        with McapIndex.open(path) as index:
-            meta = index.metadata
-            if PREDICTION_METADATA not in meta:
-                raise AnalysisError(f"{path}: not a rolldeck prediction run")
-            facts = {k: json.loads(v) for k, v in meta[PREDICTION_METADATA].items()}
-            rows = [json.loads(data) for _, data in index.iter_messages(index.channel_index(PREDICTIONS_TOPIC))]
-    except (RecorderError, *DECODE_ERRORS, OSError) as err:
-        reason = str(err).removeprefix(f"{path}: ")
-        raise AnalysisError(f"{path}: unreadable prediction run ({reason})") from err
-    return facts, rows
+    return _read_json_run(path, PREDICTION_METADATA, PREDICTIONS_TOPIC, "prediction run")

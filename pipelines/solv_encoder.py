@@ -70,10 +70,10 @@ class SolvEncoder:
         shared = np.zeros((len(vectors), 0, 0), np.uint8)  # the spatial set's masks
         return SlotSet(self.camera, vectors.numpy().astype(np.float32), shared, spatial.assignment, self.source(model))
 
-    def _windows(self, n: int, upto: int) -> np.ndarray:
-        """(n, T) frame indices of the clips centred on frames 0..n-1, clamped to [0, upto]."""
+    def _windows(self, centres: np.ndarray, upto: int) -> np.ndarray:
+        """(n, T) frame indices of the clips centred on `centres` (n,), clamped to [0, upto]."""
         half = self.binder.config.frames // 2
-        return np.clip(np.arange(n)[:, None] + np.arange(-half, half + 1)[None], 0, upto)
+        return np.clip(centres[:, None] + np.arange(-half, half + 1)[None], 0, upto)
 
     @torch.no_grad()
     def episode(self, x: torch.Tensor, frame_size: tuple[int, int]) -> list[tuple[SlotSet, SlotSet, SlotSet]]:
@@ -81,7 +81,7 @@ class SolvEncoder:
         inputs, batched (what `__call__` then `flush` give frame by frame)."""
         out = self.spatial(x)
         oace = self.oace(out.slots)
-        bound = self.binder(out.slots[torch.from_numpy(self._windows(len(x), len(x) - 1))])
+        bound = self.binder(out.slots[torch.from_numpy(self._windows(np.arange(len(x)), len(x) - 1))])
         sets = []
         for i in range(len(x)):
             spatial = self._spatial_set(out.slots[i], out.masks[i], frame_size)
@@ -113,7 +113,7 @@ class SolvEncoder:
         while self._written <= last and (final or self._written + half <= last):
             j = self._written
             upto = last if final else j + half
-            window = self._windows(j + 1, upto)[j]
+            window = self._windows(np.array([j]), upto)[0]
             clip = torch.stack([self._buffer[int(k)][1] for k in window])[None]  # (1, T, K, D)
             time_ns, _, spatial = self._buffer[j]
             out.append((time_ns, self._variant(self.binder(clip)[0], spatial, "temporal_binder")))

@@ -27,41 +27,41 @@ _SCHEMA = json.dumps({"type": "object", "title": "rolldeck.TrainingEpoch",
                       "additionalProperties": {"type": ["number", "null"]}}).encode()
 
 
-class TrainingRunWriter:
-    """Writes a training run's per-epoch metrics; a context manager, `close` safe twice.
+class JsonRunWriter:
+    """An MCAP of JSON messages on one topic, with facts as metadata; written as
+    `<name>.mcap.partial` and renamed on `finish`. A context manager, `close` safe twice.
 
     Args:
         path: Final `.mcap` path.
-        meta: Facts of the run (model name, config, data hash, seed), JSON-serialisable.
+        metadata: Name of the metadata record holding `meta` (values JSON-encoded).
+        meta: Facts of the run, JSON-serialisable.
+        topic: The messages' topic.
+        schema: (title, JSON schema bytes) of the messages.
     """
 
-    def __init__(self, path: str | os.PathLike[str], meta: dict[str, Any]) -> None:
+    def __init__(self, path: str | os.PathLike[str], metadata: str, meta: dict[str, Any], topic: str,
+                 schema: tuple[str, bytes]) -> None:
         self.path = Path(path)
         self.partial_path = self.path.with_name(self.path.name + ".partial")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._stream = open(self.partial_path, "wb")  # noqa: SIM115 (closed in close)
         self._writer: Writer | None = Writer(self._stream, compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._writer.start(profile="", library="rolldeck")
-        self._writer.add_metadata(TRAINING_METADATA, {k: json.dumps(v) for k, v in meta.items()})
-        schema_id = self._writer.register_schema("rolldeck.TrainingEpoch", "jsonschema", _SCHEMA)
-        self._channel = self._writer.register_channel(EPOCH_TOPIC, "json", schema_id)
+        self._writer.add_metadata(metadata, {k: json.dumps(v) for k, v in meta.items()})
+        schema_id = self._writer.register_schema(schema[0], "jsonschema", schema[1])
+        self._channel = self._writer.register_channel(topic, "json", schema_id)
 
-    def __enter__(self) -> TrainingRunWriter:
+    def __enter__(self) -> JsonRunWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def log(self, epoch: int, metrics: dict[str, float]) -> None:
-        """Writes one epoch's metrics (NaN/inf are written as null)."""
+    def _add(self, t: int, doc: dict[str, Any]) -> None:
+        """Writes one message at log time `t` and flushes it to the file."""
         if self._writer is None:
-            raise WriterStateError(f"{self.partial_path}: training run writer is closed")
-        row: dict[str, float | None] = {"epoch": float(epoch)}
-        for key, value in metrics.items():
-            v = float(value)
-            row[key] = v if math.isfinite(v) else None
-        t = int(epoch) * EPOCH_NS
-        self._writer.add_message(self._channel, t, json.dumps(row).encode(), t)
+            raise WriterStateError(f"{self.partial_path}: {type(self).__name__} is closed")
+        self._writer.add_message(self._channel, t, json.dumps(doc).encode(), t)
         self._stream.flush()
 
     def finish(self) -> Path:
@@ -79,3 +79,23 @@ class TrainingRunWriter:
             self._writer.finish()
             self._writer = None
             self._stream.close()
+
+
+class TrainingRunWriter(JsonRunWriter):
+    """Writes a training run's per-epoch metrics.
+
+    Args:
+        path: Final `.mcap` path.
+        meta: Facts of the run (model name, config, data hash, seed), JSON-serialisable.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], meta: dict[str, Any]) -> None:
+        super().__init__(path, TRAINING_METADATA, meta, EPOCH_TOPIC, ("rolldeck.TrainingEpoch", _SCHEMA))
+
+    def log(self, epoch: int, metrics: dict[str, float]) -> None:
+        """Writes one epoch's metrics (NaN/inf are written as null)."""
+        row: dict[str, float | None] = {"epoch": float(epoch)}
+        for key, value in metrics.items():
+            v = float(value)
+            row[key] = v if math.isfinite(v) else None
+        self._add(int(epoch) * EPOCH_NS, row)

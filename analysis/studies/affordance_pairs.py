@@ -81,4 +81,18 @@ def row_vectors(run_dir: Path, items: Sequence[dict[str, Any]], row: str) -> np.
     return np.stack(out) if out else np.zeros((0, 0), np.float32)  # type: ignore[arg-type]
 
 
-__all__ = ["FAMILIES", "MIN_PIXELS", "ROW_FAMILY", "ROW_VARIANTS", "episode_items", "frame_items", "row_vectors"]
+def item_vectors(annotated: dict[str, Path], items: Sequence[dict[str, Any]], row: str) -> np.ndarray:
+    """(N, D) vectors of a row for `items` of any run roles (`annotated`: role -> its folder)."""
+    parts = {}
+    for role in sorted({it["role"] for it in items}):
+        idx = [i for i, it in enumerate(items) if it["role"] == role]
+        parts[role] = (idx, row_vectors(annotated[role], [items[i] for i in idx], row))
+    if not parts:
+        return np.zeros((0, 0), np.float32)
+    out = np.zeros((len(items), next(v.shape[1] for _, v in parts.values())), np.float32)
+    for idx, v in parts.values():
+        out[idx] = v
+    return out
+
+
+__all__ = ["item_vectors", "FAMILIES", "MIN_PIXELS", "ROW_FAMILY", "ROW_VARIANTS", "episode_items", "frame_items", "row_vectors"]

@@ -131,7 +131,8 @@ def linear_probes(root: Path, lay: AffordancesLayout, pairs: dict[str, Any]) -> 
     out = {}
     for row in AffordancesLayout.ROWS:
         items = pairs["families"][pairs_lib.ROW_FAMILY[row]]
-        x = {part: _row_vectors(root, lay, items[part], row) for part in ("train", "val", "test")}
+        annotated = {role: root / path for role, path in lay.annotated.items()}
+        x = {part: pairs_lib.item_vectors(annotated, items[part], row) for part in ("train", "val", "test")}
         y = {part: np.array([it["target"] for it in items[part]], int) for part in x}
         scaler = StandardScaler().fit(x["train"])
         probs = {part: np.zeros(y[part].shape) for part in ("val", "test")}
@@ -145,18 +146,6 @@ def linear_probes(root: Path, lay: AffordancesLayout, pairs: dict[str, Any]) -> 
                 probs[part][:, j] = clf.predict_proba(scaler.transform(x[part]))[:, 1]
         th = tune(y["val"], probs["val"])
         out[row] = {"tuned": scores(y["test"], probs["test"] > th), "fixed": scores(y["test"], probs["test"] > 0.5)}
-    return out
-
-
-def _row_vectors(root: Path, lay: AffordancesLayout, items: list[dict[str, Any]], row: str) -> np.ndarray:
-    parts = {}
-    for role in sorted({it["role"] for it in items}):
-        idx = [i for i, it in enumerate(items) if it["role"] == role]
-        parts[role] = (idx, pairs_lib.row_vectors(root / lay.annotated[role], [items[i] for i in idx], row))
-    dim = next(v.shape[1] for _, v in parts.values())
-    out = np.zeros((len(items), dim), np.float32)
-    for idx, v in parts.values():
-        out[idx] = v
     return out
 
 

@@ -238,19 +238,6 @@ def write_pairs(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayo
         path.write_text(json.dumps(doc) + "\n")
 
 
-def _vectors(root: pathlib.Path, lay: AffordancesLayout, items: list[dict[str, Any]], row: str) -> np.ndarray:
-    out = np.zeros((len(items), 0), np.float32)
-    for role in ROLES:
-        idx = [i for i, item in enumerate(items) if item["role"] == role]
-        if not idx:
-            continue
-        vectors = pairs_lib.row_vectors(root / lay.annotated[role], [items[i] for i in idx], row)
-        if out.shape[1] == 0:
-            out = np.zeros((len(items), vectors.shape[1]), np.float32)
-        out[idx] = vectors
-    return out
-
-
 def _slot_pairs(vectors: np.ndarray, items: list[dict[str, Any]]) -> SlotPairs:
     return SlotPairs(vectors, np.array([it["target"] for it in items], np.float32), np.zeros(len(items), int),
                      np.array([it["kind"] for it in items]), np.zeros(len(items), int))
@@ -267,7 +254,9 @@ def train_heads(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayo
                                                "rows": list(AffordancesLayout.ROWS), "seeds": cfg.seeds}) as writer:
             for row in AffordancesLayout.ROWS:
                 items = doc["families"][pairs_lib.ROW_FAMILY[row]]
-                data = {part: _slot_pairs(_vectors(root, lay, items[part], row), items[part]) for part in items}
+                annotated = {role: root / path for role, path in lay.annotated.items()}
+                data = {part: _slot_pairs(pairs_lib.item_vectors(annotated, items[part], row), items[part])
+                        for part in items}
                 if min(len(d.slots) for d in data.values()) < 2:
                     raise PipelineError(f"{split}: too few Algorithm-3 items for {row} "
                                         f"({', '.join(f'{p} {len(d.slots)}' for p, d in data.items())})")

@@ -185,11 +185,7 @@ class ActTask(Task):
             scale = p.scale if p else 1.0
             x, y = p.xy if p else self._parked[name]
             z = scenes.half_height(kind, scale) + (0.002 if p else -0.748)
-            joint = model.joint(model.body(name).jntadr[0])
-            adr, dof = int(joint.qposadr[0]), int(joint.dofadr[0])
-            data.qpos[adr : adr + 3] = (x, y, z)
-            data.qpos[adr + 3 : adr + 7] = scenes.rest_quat(kind, p.yaw if p else 0.0)
-            data.qvel[dof : dof + 6] = 0.0
+            physics.set_free_body_pose(name, (x, y, z), scenes.rest_quat(kind, p.yaw if p else 0.0))
         q_home, _ = self._solver(model).solve(DOWN_SEED, START, R_DOWN, iterations=200)
         q0 = q_home + rng.normal(0.0, 0.03, 7)
         physics.set_joint_pos(q0, gripper=0.0)

@@ -12,6 +12,7 @@ import functools
 import importlib.util
 import pathlib
 import re
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
@@ -122,6 +123,14 @@ class PandaPhysics:
     def gripper_opening(self) -> float:
         """Distance between the fingers, metres."""
         return float(self.data.qpos[self._finger_qpos].sum())
+
+    def set_free_body_pose(self, body: str, position: Sequence[float], wxyz: Sequence[float]) -> None:
+        """Puts a free-jointed body (a scene object) at a world pose, at rest."""
+        joint = self.model.joint(self.model.body(body).jntadr[0])
+        adr, dof = int(joint.qposadr[0]), int(joint.dofadr[0])
+        self.data.qpos[adr : adr + 3] = position
+        self.data.qpos[adr + 3 : adr + 7] = wxyz
+        self.data.qvel[dof : dof + 6] = 0.0
 
     def set_joint_pos(self, qpos: np.ndarray, *, gripper: float | None = None) -> None:
         """Teleports the arm (and optionally the gripper) and zeroes their velocities."""

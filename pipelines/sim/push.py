@@ -113,13 +113,9 @@ class PushTask(Task):
         self._last_score = self._scores(physics)
 
     def _place(self, physics: PandaPhysics, name: str, xy: np.ndarray, yaw: float) -> None:
-        model, data = physics.model, physics.data
-        joint = model.joint(model.body(name).jntadr[0])
-        adr = joint.qposadr[0]
         height = _half_height(get_kind(name.rsplit("_", 1)[0]))
-        data.qpos[adr : adr + 3] = (xy[0], xy[1], height + 0.001)
-        data.qpos[adr + 3 : adr + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        data.qvel[joint.dofadr[0] : joint.dofadr[0] + 6] = 0.0
+        physics.set_free_body_pose(name, (xy[0], xy[1], height + 0.001),
+                                   (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)))
 
     def object_positions(self, physics: PandaPhysics) -> np.ndarray:
         """(n, 3) object centres in the world frame."""
