@@ -401,14 +401,24 @@ class Episode:
         return sorted(t[n:] for t in self._mcap.channels if t.startswith(schema.SLOT_VARIANT_PREFIX))
 
     def affordances(
-        self, *, step: int | None = None, time_ns: int | None = None, latest: bool = False
+        self, *, step: int | None = None, time_ns: int | None = None, latest: bool = False,
+        variant: str | None = None,
     ) -> AffordancePrediction | None:
-        """Returns the affordance prediction nearest a step or time (`latest`: see slots)."""
-        return self._record_near(schema.AFFORDANCES_TOPIC, step, time_ns, latest)
+        """Returns the affordance prediction nearest a step or time (`latest`: see slots),
+        of a slot variant's slots when `variant` is given (`affordance_variants`)."""
+        topic = schema.affordances_topic(variant)
+        if topic not in self._mcap.channels:
+            return None
+        return self._record_near(topic, step, time_ns, latest)
 
-    def iter_affordances(self) -> Iterator[tuple[int, AffordancePrediction]]:
-        """Yields (sim_time_ns, affordance prediction) in time order."""
-        return self.records(schema.AFFORDANCES_TOPIC)
+    def iter_affordances(self, variant: str | None = None) -> Iterator[tuple[int, AffordancePrediction]]:
+        """Yields (sim_time_ns, affordance prediction) in time order (of a slot variant's)."""
+        return self.records(schema.affordances_topic(variant))
+
+    def affordance_variants(self) -> list[str]:
+        """Slot variants whose slots have recorded affordances (e.g. "temporal")."""
+        n = len(schema.AFFORDANCE_VARIANT_PREFIX)
+        return sorted(t[n:] for t in self._mcap.channels if t.startswith(schema.AFFORDANCE_VARIANT_PREFIX))
 
     def latent_names(self) -> list[str]:
         """Names of the recorded latents."""

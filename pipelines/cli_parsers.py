@@ -80,7 +80,8 @@ def _encoder_flags(p: argparse.ArgumentParser, *, required: bool = False) -> Non
     p.add_argument("--encoder-camera", choices=CAMERA_NAMES, default="close",
                    help="camera the encoders see (added to the cameras if missing)")  # fmt: skip
     p.add_argument("--checkpoint", action="append", default=[], metavar="MODEL=PATH",
-                   help="use this checkpoint instead of the shipped one (slots, affordance, conv_vae)")  # fmt: skip
+                   help="use this checkpoint instead of the shipped one (slots, affordance, conv_vae, solv_spatial, "
+                        "temporal_binder, oace, acm_spatial, acm_temporal, acm_oace)")  # fmt: skip
 
 
 def _encoders(ns: argparse.Namespace) -> Any:
@@ -159,7 +160,8 @@ def _train_flags(p: argparse.ArgumentParser, *, camera: str, epochs: int, batch:
 def _build_train_slots(ns: argparse.Namespace) -> Any:
     model = _cls("pipelines.models.slot_attention:SlotConfig")(
         resolution=ns.resolution, num_slots=ns.num_slots, slot_dim=ns.slot_dim,
-        decoder_channels=ns.decoder_channels, predict_depth=not ns.no_depth)  # fmt: skip
+        decoder_channels=ns.decoder_channels, predict_depth=not ns.no_depth,
+        slot_init=ns.slot_init, token_stride=ns.token_stride, masks_from=ns.masks_from)  # fmt: skip
     recipe = _cls("pipelines.training.slots:SlotTrainConfig")(
         mask_supervision=ns.mask_supervision, mask_weight=ns.mask_weight,
         mask_source=ns.mask_source)  # fmt: skip
@@ -182,6 +184,13 @@ def _add_train(sub: Any) -> None:
                    help="segments of the mask loss: the simulator's (true) or the depth image's "
                         "alone (depth: self-supervised, no labels)")  # fmt: skip
     p.add_argument("--decoder-channels", type=int, default=32)
+    p.add_argument("--slot-init", choices=("learned", "gaussian"), default="learned",
+                   help="initial slots: learned per slot (bind by position) or drawn from one "
+                        "Gaussian (exchangeable, bind by content; objects anywhere)")  # fmt: skip
+    p.add_argument("--token-stride", type=int, choices=(2, 4), default=4,
+                   help="input pixels per token side (2: a 32 x 32 token grid at 64 px)")
+    p.add_argument("--masks-from", choices=("decoder", "attention"), default="decoder",
+                   help="slot masks: the decoder's alphas or the slot attention's assignment")
     p.add_argument("--no-depth", action="store_true", help="reconstruct RGB only")
     p.set_defaults(command=Command(_build_train_slots, "pipelines.train:train_slots_model"))
     p = models.add_parser("affordance", help="affordance head on a trained slot model's slots")

@@ -30,6 +30,9 @@ DEFAULTS: dict[str, pathlib.Path] = {
     "solv_spatial": CHECKPOINTS / "solv_spatial_act64.pt",
     "temporal_binder": CHECKPOINTS / "solv_temporal_act64.pt",
     "oace": CHECKPOINTS / "solv_oace_act64.pt",
+    "acm_spatial": CHECKPOINTS / "acm_spatial_act64.pt",
+    "acm_temporal": CHECKPOINTS / "acm_temporal_act64.pt",
+    "acm_oace": CHECKPOINTS / "acm_oace_act64.pt",
 }
 """Shipped checkpoints (regenerate with the commands in pipelines/checkpoints/README.md)."""
 ENCODERS: tuple[str, ...] = ("slots", "vae", "solv")
@@ -49,6 +52,8 @@ class PerceptionOutput:
     variants: tuple[tuple[str, int, SlotSet], ...] = ()
     """(variant, sim time, slot set) of slot variants to write (SOLV's "oace" of this frame,
     "temporal" of an earlier frame once its clip is complete)."""
+    variant_affordances: tuple[tuple[str, int, AffordancePrediction], ...] = ()
+    """(variant, sim time, prediction) of the heads that score slot variants' slots."""
 
 
 class Perception:
@@ -121,16 +126,29 @@ class Perception:
         the next frame starts a new episode."""
         if self.solv is None:
             return None
-        return PerceptionOutput(None, None, None, variants=tuple(("temporal", t, s) for t, s in self.solv.flush()))
+        variants = tuple(("temporal", t, s) for t, s in self.solv.flush())
+        return PerceptionOutput(None, None, None, variants=variants, variant_affordances=self._scored(variants))
+
+    def _scored(self, variants: Sequence[tuple[str, int, SlotSet]]) -> tuple[tuple[str, int, AffordancePrediction], ...]:
+        assert self.solv is not None
+        out = []
+        for variant, time_ns, slot_set in variants:
+            prediction = self.solv.score(variant, slot_set)
+            if prediction is not None:
+                out.append((variant, time_ns, prediction))
+        return tuple(out)
 
     @torch.no_grad()
     def __call__(self, frame: CameraFrame, time_ns: int = 0) -> PerceptionOutput:
         slots_rec = aff_rec = latent = None
         variants: list[tuple[str, int, SlotSet]] = []
+        scored: tuple[tuple[str, int, AffordancePrediction], ...] = ()
         if self.solv is not None:
             x = self._input(frame.rgb, self.solv.resolution)
             slots_rec, oace, due = self.solv(x, time_ns, frame.rgb.shape[:2])
             variants = [("oace", time_ns, oace), *(("temporal", t, s) for t, s in due)]
+            aff_rec = self.solv.score("spatial", slots_rec)
+            scored = self._scored(variants)
         if self.slots is not None:
             out = self.slots(self._input(frame.rgb, self.slots.config.resolution))
             vectors = out.slots[0].numpy().astype(np.float32)
@@ -152,4 +170,4 @@ class Perception:
             latent = Latent("conv_vae", out.mean[0].numpy().astype(np.float32),
                             out.logvar[0].numpy().astype(np.float32), recon, camera=self.camera,
                             source=self._source("conv_vae"))
-        return PerceptionOutput(slots_rec, aff_rec, latent, variants=tuple(variants))
+        return PerceptionOutput(slots_rec, aff_rec, latent, variants=tuple(variants), variant_affordances=scored)

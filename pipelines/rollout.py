@@ -99,6 +99,8 @@ def write_outputs(sink: Sink, sim_time_ns: int, out: PerceptionOutput) -> None:
         sink.write_latent(sim_time_ns, latent)
     for variant, time_ns, slot_set in out.variants:
         sink.write_slots(time_ns, slot_set, variant=variant)
+    for variant, time_ns, prediction in out.variant_affordances:
+        sink.write_affordances(time_ns, prediction, variant=variant)
 
 
 def scene_parts(scene: SceneBundle) -> tuple[MeshPart, ...]:

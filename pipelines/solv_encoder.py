@@ -20,12 +20,16 @@ import torch
 
 from pipelines.models.merge import cluster_slots
 from pipelines.models.registry import file_hash, load_checkpoint
-from recorder.records import ModelSource, SlotSet
+from recorder.records import AffordancePrediction, ModelSource, SlotSet
 
 MODELS: tuple[str, ...] = ("solv_spatial", "temporal_binder", "oace")
 """Checkpoint names of the three stages (`--checkpoint solv_spatial=PATH`, ...)."""
 VARIANTS: tuple[str, ...] = ("temporal", "oace")
 """Slot variants recorded beside the spatial slots."""
+HEADS: dict[str, str] = {"spatial": "acm_spatial", "temporal": "acm_temporal", "oace": "acm_oace"}
+"""Slots scored -> checkpoint name of the affordance head (ACM) trained on them; each head
+given scores every slot of its set: the spatial set's on `/perception/affordances`, a
+variant's on `/perception/affordances/<variant>`."""
 
 
 class SolvEncoder:
@@ -33,19 +37,33 @@ class SolvEncoder:
 
     Args:
         camera: The camera encoded.
-        paths: Checkpoint of each of MODELS.
+        paths: Checkpoint of each of MODELS, and of any of HEADS' values (optional).
         merge_to: Merged groups recorded with the spatial slots (None: no merge).
+        iterations: Slot-binding iterations of the spatial binder (None: those it was
+            trained with; the slot-iterations ablation varies them at inference).
     """
 
-    def __init__(self, camera: str, paths: dict[str, pathlib.Path], *, merge_to: int | None = 4) -> None:
+    def __init__(self, camera: str, paths: dict[str, pathlib.Path], *, merge_to: int | None = 4,
+                 iterations: int | None = None) -> None:
         self.camera = camera
         self.merge_to = merge_to
         self.spatial, _ = load_checkpoint(paths["solv_spatial"], expect="slots")
+        if iterations is not None:
+            if iterations < 1:
+                raise ValueError(f"iterations must be >= 1, got {iterations}")
+            self.spatial.slot_attention.iterations = int(iterations)
+        self.iterations = iterations
         self.binder, _ = load_checkpoint(paths["temporal_binder"], expect="temporal_binder")
         self.oace, _ = load_checkpoint(paths["oace"], expect="oace")
         for model in (self.spatial, self.binder, self.oace):
             model.eval()
         self.hashes = {name: file_hash(paths[name]) for name in MODELS}
+        self.heads = {}
+        for scored, name in HEADS.items():
+            if name in paths and pathlib.Path(paths[name]).is_file():
+                self.heads[scored], _ = load_checkpoint(paths[name], expect="affordance")
+                self.heads[scored].eval()
+                self.hashes[name] = file_hash(paths[name])
         self._buffer: list[tuple[int, torch.Tensor, SlotSet]] = []
         self._written = 0
 
@@ -54,7 +72,21 @@ class SolvEncoder:
         return int(self.spatial.config.resolution)
 
     def source(self, model: str) -> ModelSource:
-        return ModelSource(model, self.hashes[model], self.resolution, self.resolution, "rgb")
+        """Provenance of a stage's output; the spatial binder's names overridden iterations."""
+        name = model if model != "solv_spatial" or self.iterations is None else f"solv_spatial@{self.iterations}it"
+        return ModelSource(name, self.hashes[model], self.resolution, self.resolution, "rgb")
+
+    @torch.no_grad()
+    def score(self, scored: str, slot_set: SlotSet) -> AffordancePrediction | None:
+        """Affordances of every slot of a set by the head trained on `scored`'s slots (a key
+        of HEADS), or None without that head."""
+        head = self.heads.get(scored)
+        if head is None:
+            return None
+        probs = head(torch.from_numpy(slot_set.slots)).probabilities.numpy().astype(np.float32)
+        return AffordancePrediction(self.camera, np.arange(len(slot_set.slots), dtype=np.int32), probs,
+                                    ModelSource(HEADS[scored], self.hashes[HEADS[scored]], self.resolution,
+                                                self.resolution, "rgb"))
 
     def _spatial_set(self, vectors: torch.Tensor, soft: torch.Tensor, frame_size: tuple[int, int]) -> SlotSet:
         if soft.shape[-2:] != frame_size:
@@ -121,4 +153,4 @@ class SolvEncoder:
         return out
 
 
-__all__ = ["MODELS", "VARIANTS", "SolvEncoder"]
+__all__ = ["HEADS", "MODELS", "VARIANTS", "SolvEncoder"]

@@ -109,7 +109,10 @@ def train_slots_model(args: SlotsTrainOptions) -> int:
     _, train, val = _frames(args)
     history = train_slots(train, val, model_config=args.model, recipe=args.recipe, loop=_loop(args),
                           out=args.out, resume=args.resume)  # fmt: skip
-    console.print(f"wrote {args.out} (val object FG-ARI {history[-1].get('val/object_fg_ari', float('nan')):.3f})")
+    last = history[-1]
+    console.print(f"wrote {args.out} (val object FG-ARI {last.get('val/object_fg_ari', float('nan')):.3f}, "
+                  f"on frames with 2+ objects {last.get('val/multi_object_fg_ari', float('nan')):.3f}, "
+                  f"mIoU {last.get('val/miou', float('nan')):.3f})")
     return 0
 
 

@@ -302,9 +302,18 @@ class EpisodeWriter(Closing):
         if variant is None:
             self._last_slots[record.camera] = (int(sim_time_ns), record)
 
-    def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
+    def write_affordances(self, sim_time_ns: int, record: AffordancePrediction, *, variant: str | None = None) -> None:
         """Writes an AffordancePrediction on `/perception/affordances`, and, when the slot
-        set it scores was written at the same time, its labels on `/camera/<cam>/annotations`."""
+        set it scores was written at the same time, its labels on `/camera/<cam>/annotations`;
+        with `variant`, the scores of that slot variant's slots on
+        `/perception/affordances/<variant>` (no annotations: those follow the spatial slots)."""
+        if variant is not None:
+            if not variant or "/" in variant:
+                raise ValueError(f"affordance variant must be non-empty without '/', got {variant!r}")
+            topic = schema.affordances_topic(variant)
+            self._note_source(topic, record.camera, record.source)
+            self._write(topic, sim_time_ns, convert.affordances_to_proto(record))
+            return
         self._note_source(schema.AFFORDANCES_TOPIC, record.camera, record.source)
         self._write(schema.AFFORDANCES_TOPIC, sim_time_ns, convert.affordances_to_proto(record))
         t, slots = self._last_slots.get(record.camera, (None, None))

@@ -223,10 +223,12 @@ class RerunSink(Closing):
         if variant is None:
             self._perception.append((sim_time_ns, record))
 
-    def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
-        """Buffers affordance predictions (bars and probability series per slot)."""
+    def write_affordances(self, sim_time_ns: int, record: AffordancePrediction, *, variant: str | None = None) -> None:
+        """Buffers affordance predictions (bars and probability series per slot); a slot
+        variant's are skipped, like its slots."""
         self._live()
-        self._perception.append((sim_time_ns, record))
+        if variant is None:
+            self._perception.append((sim_time_ns, record))
 
     def write_latent(self, sim_time_ns: int, record: Latent) -> None:
         """Buffers a latent (means as series, reconstruction as an image)."""

@@ -36,6 +36,9 @@ binder's slots, "temporal"; OAcE's, "oace"). A variant whose masks are empty, sh
 (K, 0, 0), shares those of `SLOTS_TOPIC` at the same time: its slot k is that set's slot k."""
 AFFORDANCES_TOPIC = "/perception/affordances"
 """`rolldeck.AffordancePrediction`."""
+AFFORDANCE_VARIANT_PREFIX = "/perception/affordances/"
+"""`rolldeck.AffordancePrediction`, one topic per slot variant whose slots a head scored
+(`/perception/affordances/temporal` scores `/perception/slots/temporal`'s slots)."""
 LATENT_TOPIC_PREFIX = "/perception/latent/"
 """`rolldeck.Latent`, one topic per latent name."""
 SCENE_TOPIC = "/scene"
@@ -100,6 +103,12 @@ def slots_topic(variant: str | None = None) -> str:
     """Returns the topic of a slot variant: `/perception/slots` for None (the spatial slots),
     `/perception/slots/<variant>` otherwise."""
     return SLOTS_TOPIC if variant is None else f"{SLOT_VARIANT_PREFIX}{variant}"
+
+
+def affordances_topic(variant: str | None = None) -> str:
+    """Returns the topic of the affordances of a slot variant's slots: `/perception/affordances`
+    for None (the spatial slots), `/perception/affordances/<variant>` otherwise."""
+    return AFFORDANCES_TOPIC if variant is None else f"{AFFORDANCE_VARIANT_PREFIX}{variant}"
 
 
 def latent_topic(name: str) -> str:

@@ -34,8 +34,8 @@ class Sink(Protocol):
         """Writes a slot set at a simulation time (of a slot variant, e.g. "temporal", if given)."""
         ...
 
-    def write_affordances(self, sim_time_ns: int, record: AffordancePrediction) -> None:
-        """Writes affordance predictions at a simulation time."""
+    def write_affordances(self, sim_time_ns: int, record: AffordancePrediction, *, variant: str | None = None) -> None:
+        """Writes affordance predictions at a simulation time (of a slot variant's slots if given)."""
         ...
 
     def write_latent(self, sim_time_ns: int, record: Latent) -> None:

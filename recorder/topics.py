@@ -135,6 +135,8 @@ def kind_of(topic: str) -> TopicKind[Any] | None:
         return LATENT
     if topic.startswith(schema.SLOT_VARIANT_PREFIX):
         return SLOTS
+    if topic.startswith(schema.AFFORDANCE_VARIANT_PREFIX):
+        return AFFORDANCES
     return None
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import viser
 
 from analysis.replay import Episode
-from recorder.records import CameraFrame, Latent
+from recorder.records import AffordancePrediction, CameraFrame, Latent, SlotSet
 from recorder.scene_meshes import SceneMeshes
 from viewer import overlay
 from viewer.image_panel import ImagePanel
@@ -29,6 +29,8 @@ GHOST_COLOURS: tuple[tuple[int, int, int], ...] = ((235, 120, 20), (30, 130, 230
 GHOST_NAMES = dict(zip(GHOST_COLOURS, ("orange", "blue", "purple"), strict=True))
 GHOST_OPACITY = 0.35
 FOLLOW = "as the viewer"
+SPATIAL = "spatial"
+"""The slot-variant choice of the spatial slots (`/perception/slots` itself)."""
 PREDICTED, GOAL = "_predicted", "_goal"
 """Name suffixes of a latent controller's predicted next latent and goal latent."""
 
@@ -82,6 +84,9 @@ class EpisodeView:
         self.num_steps = ep.num_steps
         self.has_slots = ep.has_slots
         self.has_affordances = ep.has_affordances
+        self.slot_variants = ep.slot_variants() if self.has_slots else []
+        self.affordance_variants = ep.affordance_variants()
+        self.slot_variant: str | None = None  # None: the spatial slots; else a variant's (SOLV's)
         self.latent_names = ep.latent_names()
         self.step = -1
         self._texture_step = -1
@@ -167,7 +172,12 @@ class EpisodeView:
                 pick = server.gui.add_dropdown(f"{cam.name} shows", modes, initial_value=FOLLOW)
                 pick.on_update(lambda _, cam=cam.name, pick=pick: self.set_panel_mode(cam, pick.value))
                 self._panel_picks[cam.name] = pick
-                if cam.name == slot_camera and self.has_affordances:
+                if cam.name == slot_camera and self.slot_variants:
+                    variant = server.gui.add_dropdown(f"{cam.name} slots of", (SPATIAL, *self.slot_variants),
+                                                      initial_value=SPATIAL)
+                    variant.on_update(lambda _, v=variant: self.set_slot_variant(v.value))
+                    self._variant_pick = variant
+                if cam.name == slot_camera and (self.has_affordances or self.affordance_variants):
                     self._slot_table = server.gui.add_markdown("", visible=False)
             for name in self.latent_names:
                 self._recon[name] = server.gui.add_image(
@@ -190,11 +200,35 @@ class EpisodeView:
         if mode == "depth" and frame.depth is not None:
             return overlay.colorize_depth(frame.depth)
         if mode == "slots" and self.has_slots:
-            slots = self.ep.slots(step=step, latest=True)  # what a policy acting every few steps saw
+            slots, aff = self.shown_slots(step)
             if slots is not None and slots.camera == frame.camera:
-                aff = self.ep.affordances(step=step, latest=True) if self.has_affordances else None
                 return overlay.slot_overlay(frame.rgb, slots, aff)
         return frame.rgb
+
+    def shown_slots(self, step: int) -> tuple[SlotSet | None, AffordancePrediction | None]:
+        """The slot set drawn at a step and the affordances labelling it: the latest at or
+        before the step (what a policy acting every few steps saw), of `slot_variant`: a
+        variant recorded with shared (K, 0, 0) masks is drawn with the spatial set's masks,
+        labelled with the head that scored the variant's own slots."""
+        slots = self.ep.slots(step=step, latest=True)
+        variant = self.slot_variant
+        if slots is None or variant is None:
+            return slots, self.ep.affordances(step=step, latest=True) if self.has_affordances else None
+        own = self.ep.slots(step=step, latest=True, variant=variant)
+        if own is not None and own.masks.shape[1] > 0:
+            slots = own
+        return slots, self.ep.affordances(step=step, latest=True, variant=variant)
+
+    def set_slot_variant(self, variant: str | None) -> None:
+        """Shows a slot variant's slots (None or SPATIAL: the spatial binder's) and redraws."""
+        variant = None if variant in (None, SPATIAL) else variant
+        if variant is not None and variant not in self.slot_variants:
+            raise ValueError(f"no slot variant {variant!r} (recorded: {', '.join(self.slot_variants) or 'none'})")
+        self.slot_variant = variant
+        pick = getattr(self, "_variant_pick", None)
+        if pick is not None and pick.value != (variant or SPATIAL):
+            pick.value = variant or SPATIAL
+        self._redraw()
 
     def show(self, step: int) -> None:
         """Poses every body and updates every camera panel for a step (clamped to this
@@ -267,11 +301,10 @@ class EpisodeView:
     def _show_slot_table(self, step: int) -> None:
         """In slots mode, each slot's predicted affordances under the slot camera's image."""
         assert self._slot_table is not None
-        slots = self.ep.slots(step=step, latest=True)
+        slots, aff = self.shown_slots(step)
         if slots is None or self.panel_mode(slots.camera) != "slots":
             self._slot_table.visible = False
             return
-        aff = self.ep.affordances(step=step, latest=True)
         self._slot_table.content = overlay.slot_table(slots, aff) if slots is not None else ""
         self._slot_table.visible = slots is not None
 

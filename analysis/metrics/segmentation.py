@@ -8,6 +8,10 @@ Pure functions over arrays. Which true ids count (see `recorder.records`):
 * `object_fg_ari` scores only pixels whose true id is **>= 3** (objects only; the robot is
   excluded too). This is the figure the perception target (0.85) refers to; `fg_ari` is the
   robot-inclusive figure reported beside it.
+* `multi_object_fg_ari` is `object_fg_ari` on frames where at least two objects are
+  visible, NaN on the others: with one true cluster ARI is all-or-nothing (one stray pixel
+  in another slot scores 0.0 however well the slot fits), so a scene with one object per
+  frame says more through `miou`; scenes with 1-3 objects (task `act`) report both.
 * `miou` matches slots to the objects (ids >= 3) present in the frame one-to-one with the
   Hungarian algorithm on the IoU of hard (argmax) slot masks, and averages the matched
   IoUs over objects (an object left without a slot scores 0).
@@ -178,7 +182,8 @@ def segmentation_scores(true_ids: np.ndarray, masks: np.ndarray) -> dict[str, An
             if their size differs.
 
     Returns:
-        `ari`, `fg_ari`, `object_fg_ari`, `miou` (NaN when undefined), `robot_iou` (IoU of
+        `ari`, `fg_ari`, `object_fg_ari`, `multi_object_fg_ari`, `miou` (NaN when
+        undefined), `robot_iou` (IoU of
         the robot with its best slot, NaN without robot pixels), `n_objects` (objects
         visible), `n_slots_used`, `split`, `merged`, and `matches`: a list of
         (object id, slot index, IoU) of the Hungarian matching.
@@ -200,10 +205,12 @@ def segmentation_scores(true_ids: np.ndarray, masks: np.ndarray) -> dict[str, An
         )
     split, merged = split_and_merged(true_ids, pred, ids)
     used = np.unique(pred)
+    object_ari = _masked_ari(true_ids, pred, true_ids >= OBJECT_MIN_ID)
     return {
         "ari": _masked_ari(true_ids, pred, np.ones_like(robot)),
         "fg_ari": _masked_ari(true_ids, pred, true_ids >= ROBOT_INCLUSIVE_MIN_ID),
-        "object_fg_ari": _masked_ari(true_ids, pred, true_ids >= OBJECT_MIN_ID),
+        "object_fg_ari": object_ari,
+        "multi_object_fg_ari": object_ari if len(ids) >= 2 else float("nan"),
         "miou": float(matched.mean()) if ids else float("nan"),
         "robot_iou": robot_iou,
         "n_objects": len(ids),

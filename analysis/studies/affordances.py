@@ -78,12 +78,13 @@ def _interval(values: list[float]) -> tuple[float, float, float, float]:
     return mean, sd, mean - half, mean + half
 
 
-def split_tables(pairs: dict[str, Any], messages: list[dict[str, Any]]) -> dict[str, Any]:
+def split_tables(pairs: dict[str, Any], messages: list[dict[str, Any]],
+                 rows_of: tuple[str, ...] = AffordancesLayout.ROWS) -> dict[str, Any]:
     """Per row: per-seed scores (tuned and 0.5), their summaries, and the per-item outcomes."""
     by: dict[tuple[str, int, str], np.ndarray] = {
         (m["row"], int(m["seed"]), m["part"]): np.asarray(m["probabilities"], float) for m in messages}
     rows: dict[str, Any] = {}
-    for row in AffordancesLayout.ROWS:
+    for row in rows_of:
         items = pairs["families"][pairs_lib.ROW_FAMILY[row]]
         val_t = np.array([it["target"] for it in items["val"]], int)
         test_t = np.array([it["target"] for it in items["test"]], int)
@@ -110,6 +111,8 @@ def split_tables(pairs: dict[str, Any], messages: list[dict[str, Any]]) -> dict[
                      "item_exact": (stacked.all(axis=2).mean(axis=0) > 0.5).tolist()}
     comparisons = []
     for a, b in COMPARED:
+        if a not in rows or b not in rows:
+            continue
         ra, rb = rows[a], rows[b]
         if ra["family"] != rb["family"] or ra["n_test"] < 2:
             continue
@@ -153,20 +156,27 @@ CLIP = 5
 """Frames per clip of the video FG-ARI."""
 
 
-def segmentation(root: Path, lay: AffordancesLayout, entries: list[list[str]], every: int) -> dict[str, Any]:
-    """Segmentation of the video split's test episodes by each mask family, from the
-    annotated recordings: object FG-ARI and mBO per frame (every `every`-th step), video
-    object FG-ARI over clips of CLIP consecutive steps (slot ids must stay on their object)."""
-    out: dict[str, dict[str, list[float]]] = {f: {"object_fg_ari": [], "mbo": [], "video_object_fg_ari": []}
-                                              for f in pairs_lib.FAMILIES}
+SEGMENTATION_KEYS = ("object_fg_ari", "multi_object_fg_ari", "miou", "mbo", "video_object_fg_ari")
+
+
+def segmentation(annotated: dict[str, Path], entries: list[list[str]], every: int,
+                 families: tuple[str, ...] = tuple(pairs_lib.FAMILIES)) -> dict[str, Any]:
+    """Segmentation of some episodes (role, file) by each mask family, from the annotated
+    recordings (`annotated`: role -> folder): object FG-ARI (all frames, and frames with 2+
+    objects), mIoU and mBO per frame (every `every`-th step), video object FG-ARI over clips
+    of CLIP consecutive steps (slot ids must stay on their object)."""
+    out: dict[str, dict[str, list[float]]] = {f: {k: [] for k in SEGMENTATION_KEYS} for f in families}
     for role, name in entries:
-        with open_episode(root / lay.annotated[role] / name) as ep:
+        with open_episode(annotated[role] / name) as ep:
             segs = [f.segmentation for _, f in ep.iter_frames("close")]
-            for family, variant in pairs_lib.FAMILIES.items():
+            for family in families:
+                variant = pairs_lib.FAMILIES[family]
                 masks = [s.masks.astype(np.float32) / 255.0 for _, s in ep.iter_slots(variant)]
                 n = min(len(masks), len(segs))
                 for i in range(0, n, every):
-                    out[family]["object_fg_ari"].append(segmentation_scores(segs[i], masks[i])["object_fg_ari"])
+                    frame = segmentation_scores(segs[i], masks[i])
+                    for key in ("object_fg_ari", "multi_object_fg_ari", "miou"):
+                        out[family][key].append(frame[key])
                     out[family]["mbo"].append(mean_best_overlap(segs[i], masks[i]))
                 for i in range(0, n - CLIP + 1, CLIP):
                     out[family]["video_object_fg_ari"].append(
@@ -181,7 +191,9 @@ def compute(root: Path) -> dict[str, Any]:
     doc: dict[str, Any] = {"experiment": manifest.experiment, "config": manifest.config,
                            "stages": manifest.stages_json(), "splits": {}}
     splits = json.loads((root / lay.splits).read_text())
-    doc["segmentation"] = segmentation(root, lay, splits["video"]["test"], int(manifest.config.get("pair_every", 1)))
+    every = int(manifest.config.get("pair_every", 1))
+    annotated = {role: root / path for role, path in lay.annotated.items()}
+    doc["segmentation"] = segmentation(annotated, splits["video"]["test"], every)
     for split in AffordancesLayout.SPLITS:
         pairs = json.loads((root / lay.pairs[split]).read_text())
         facts, messages = read_prediction_run(root / lay.predictions[split])
@@ -189,7 +201,24 @@ def compute(root: Path) -> dict[str, Any]:
         tables["linear_probe"] = linear_probes(root, lay, pairs)
         tables["labels"] = pairs["labels"]
         doc["splits"][split] = tables
+    doc["iterations"] = iteration_tables(root, lay, splits, every)
     return doc
+
+
+def iteration_tables(root: Path, lay: AffordancesLayout, splits: dict[str, Any], every: int) -> dict[str, Any]:
+    """The slot-iterations ablation: per count, SOLV's rows on the video split (tuned
+    thresholds) and the spatial masks' segmentation of the test episodes."""
+    out: dict[str, Any] = {}
+    for n, files in sorted(lay.iterations.items()):
+        if not (root / files["predictions"]).is_file():
+            continue
+        pairs = json.loads((root / files["pairs"]).read_text())
+        _, messages = read_prediction_run(root / files["predictions"])
+        tables = split_tables(pairs, messages, AffordancesLayout.ITERATION_ROWS)
+        out[str(n)] = {"rows": {row: {"summary": t["summary"], "n_test": t["n_test"]} for row, t in tables["rows"].items()},
+                       "segmentation": segmentation({"video": root / files["annotated"]}, splits["video"]["test"],
+                                                    every, ("solv",))["solv"]}
+    return out
 
 
 def figures(root: Path, doc: dict[str, Any]) -> dict[str, str]:
@@ -214,6 +243,47 @@ def figures(root: Path, doc: dict[str, Any]) -> dict[str, str]:
         if png:
             out[split] = png
     return out
+
+
+SEG_NAMES = {"object_fg_ari": "object FG-ARI", "multi_object_fg_ari": "object FG-ARI, frames with 2+ objects",
+             "miou": "mIoU", "mbo": "mBO", "video_object_fg_ari": "video object FG-ARI (clips of 5)"}
+
+
+def _seg_cell(seg: dict[str, Any], key: str) -> str:
+    if key not in seg:  # a report of an older run
+        return "<td>-</td>"
+    return f"<td>{seg[key]['mean']:.3f} <small>(n {seg[key]['n']})</small></td>"
+
+
+def iterations_html(ablation: dict[str, Any], plot: Any) -> list[str]:
+    """The slot-iterations section: F1 and accuracy of SOLV's rows per binding-iteration
+    count (tuned thresholds, mean +- std over seeds), the spatial masks' segmentation, and
+    `plot(ablation)`'s figure (base64 PNG)."""
+    if not ablation:
+        return []
+    counts = sorted(ablation, key=int)
+    rows = AffordancesLayout.ITERATION_ROWS
+    parts = ["<h2>slot-iterations ablation (the thesis's Figure 43): video split, the spatial binder run with "
+             "1-5 binding iterations at inference, SOLV's rows retrained per count</h2><table><tr><th>iterations</th>"
+             + "".join(f"<th>{esc(r)} F1</th><th>{esc(r)} accuracy</th>" for r in rows)
+             + "<th>object FG-ARI (2+ objects)</th><th>mIoU</th></tr>"]
+    for n in counts:
+        a = ablation[n]
+        cells = "".join(f"<td>{a['rows'][r]['summary']['tuned'][k]['mean']:.3f} &plusmn; "
+                        f"{a['rows'][r]['summary']['tuned'][k]['std']:.3f}</td>" for r in rows for k in ("f1", "accuracy"))
+        seg = a["segmentation"]
+        parts.append(f"<tr><td>{esc(n)}</td>{cells}{_seg_cell(seg, 'multi_object_fg_ari')}{_seg_cell(seg, 'miou')}</tr>")
+    parts.append("</table>")
+    png = plot(ablation)
+    if png:
+        parts.append(f"<p><img alt='slot iterations' src='data:image/png;base64,{png}'></p>")
+    return parts
+
+
+def iteration_plot(ablation: dict[str, Any]) -> str | None:
+    from analysis.studies.affordances_plots import iterations_figure
+
+    return iterations_figure(ablation, AffordancesLayout.ITERATION_ROWS)
 
 
 def _cell(s: dict[str, float]) -> str:
@@ -262,15 +332,17 @@ def render_html(doc: dict[str, Any], pictures: dict[str, str] | None = None) -> 
         parts.append("</table>")
         if pictures and split in pictures:
             parts.append(f"<p><img alt='test episode' src='data:image/png;base64,{pictures[split]}'></p>")
-    parts.append("<h2>segmentation of the video split's test episodes (from the recorded masks)</h2><table><tr>"
-                 "<th>masks</th><th>object FG-ARI</th><th>mBO</th><th>video object FG-ARI (clips of 5)</th></tr>")
+    parts.append("<h2>segmentation of the video split's test episodes (from the recorded masks)</h2>"
+                 "<p>Object FG-ARI scores object pixels only; on a frame with one visible object it is all or "
+                 "nothing (one stray pixel scores 0), so it is also given over the frames with 2+ objects.</p>"
+                 "<table><tr><th>masks</th>" + "".join(f"<th>{esc(SEG_NAMES[k])}</th>" for k in SEGMENTATION_KEYS)
+                 + "</tr>")
     for family, label in (("solv", "SOLV spatial binder (self-supervised, no labels in its loss)"),
                           ("supervised", "mask-supervised slot model (upper bound)")):
         seg = doc["segmentation"][family]
-        parts.append(f"<tr><td>{esc(label)}</td>" + "".join(
-            f"<td>{seg[k]['mean']:.3f} <small>(n {seg[k]['n']})</small></td>"
-            for k in ("object_fg_ari", "mbo", "video_object_fg_ari")) + "</tr>")
+        parts.append(f"<tr><td>{esc(label)}</td>" + "".join(_seg_cell(seg, k) for k in SEGMENTATION_KEYS) + "</tr>")
     parts.append("</table>")
+    parts += iterations_html(doc.get("iterations") or {}, iteration_plot)
     stages = doc["stages"]
     parts.append("<h2>cost per stage</h2><table><tr><th>stage</th><th>minutes</th></tr>" + "".join(
         f"<tr><td>{esc(k)}</td><td>{v['seconds'] / 60:.1f}</td></tr>" for k, v in stages.items()) + "</table>")
@@ -295,4 +367,14 @@ def print_table(doc: dict[str, Any]) -> None:
         for row, r in tables["rows"].items():
             s = r["summary"]["tuned"]
             table.add_row(row, *(f"{s[k]['mean']:.3f} ± {s[k]['std']:.3f}" for k in ("recall", "precision", "f1", "accuracy")))
+        console.print(table)
+    ablation = doc.get("iterations") or {}
+    if ablation:
+        table = Table(title="slot-iterations ablation, video split (tuned macro F1)")
+        table.add_column("iterations")
+        for row in AffordancesLayout.ITERATION_ROWS:
+            table.add_column(row)
+        for n in sorted(ablation, key=int):
+            table.add_row(n, *(f"{ablation[n]['rows'][r]['summary']['tuned']['f1']['mean']:.3f}"
+                               for r in AffordancesLayout.ITERATION_ROWS))
         console.print(table)

@@ -4,6 +4,9 @@
 spatial binder's 8 slots, the same merged to 4 (the recorded assignment), and the acted-on
 slot's affordances at its centroid: predicted by a head (names above its tuned threshold)
 against the true ones.
+
+`iterations_figure`: the slot-iterations ablation as the thesis's Figure 43 draws it:
+accuracy and F1 against binding iterations, one line per configuration.
 """
 
 from __future__ import annotations
@@ -61,4 +64,26 @@ def episode_strip(run_dir: Path, items: list[dict[str, Any]], decisions: np.ndar
     axes[1, 0].set_ylabel("8 slots (acted-on: *)")
     axes[2, 0].set_ylabel("merged to 4")
     fig.suptitle(f"{title}: {episode}", fontsize=10)
+    return to_base64(fig)
+
+
+def iterations_figure(ablation: dict[str, Any], rows: tuple[str, ...]) -> str | None:
+    """PNG (base64): test accuracy and F1 (tuned, mean +- std over seeds) against binding
+    iterations for each row; None without counts."""
+    counts = sorted(ablation, key=int)
+    if not counts:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    x = [int(n) for n in counts]
+    for ax, key, title in ((axes[0], "accuracy", "accuracy"), (axes[1], "f1", "macro F1")):
+        for row in rows:
+            s = [ablation[n]["rows"][row]["summary"]["tuned"][key] for n in counts]
+            ax.errorbar(x, [v["mean"] for v in s], yerr=[v["std"] for v in s], marker="o", capsize=3, label=row)
+        ax.set_xticks(x)
+        ax.set_xlabel("slot-binding iterations")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=8)
+    fig.suptitle("video split, tuned thresholds, mean \u00b1 std over seeds", fontsize=9)
+    fig.tight_layout()
     return to_base64(fig)

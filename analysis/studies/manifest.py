@@ -337,6 +337,9 @@ class AffordancesLayout:
         pairs: Split ("video", "object") -> its Algorithm-3 pairs file.
         heads: Split -> row -> seed -> the affordance head's checkpoint.
         predictions: Split -> the MCAP of every head's validation and test probabilities.
+        iterations: The slot-iterations ablation (video split, SOLV's rows): binding
+            iterations -> {"annotated": the video run's copy with that many iterations at
+            inference, "pairs", "predictions", "heads": row -> seed -> checkpoint}.
     """
 
     EXPERIMENT: ClassVar[str] = AFFORDANCES
@@ -346,6 +349,8 @@ class AffordancesLayout:
     binder's; the mask-supervised slot model (an upper bound, not the study's encoder); an
     untrained CNN's features pooled per spatial mask (a floor)."""
     SPLITS: ClassVar[tuple[str, ...]] = ("video", "object")
+    ITERATION_ROWS: ClassVar[tuple[str, ...]] = ("temporal", "oace", "spatial")
+    """Rows of the slot-iterations ablation (the thesis's Figure 43 configurations)."""
 
     runs: dict[str, str]
     annotated: dict[str, str]
@@ -354,22 +359,31 @@ class AffordancesLayout:
     pairs: dict[str, str]
     heads: dict[str, dict[str, dict[int, str]]]
     predictions: dict[str, str]
+    iterations: dict[int, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
     @classmethod
-    def build(cls, *, seeds: int) -> AffordancesLayout:
+    def build(cls, *, seeds: int, iterations: tuple[int, ...] = ()) -> AffordancesLayout:
         roles = ("video", "kinds_a", "kinds_b")
+        ablation = {n: {"annotated": f"runs/video_slots_it{n}", "pairs": f"datasets/pairs_video_it{n}.json",
+                        "predictions": f"eval/video_it{n}_predictions.mcap",
+                        "heads": {r: {k: f"heads/video_it{n}/{r}/seed{k}.pt" for k in range(seeds)}
+                                  for r in cls.ITERATION_ROWS}}
+                    for n in iterations}
         return cls(runs={r: f"runs/{r}" for r in roles}, annotated={r: f"runs/{r}_slots" for r in roles},
                    splits="datasets/splits.json",
                    models={m: f"models/{m}.pt" for m in ("solv_spatial", "temporal_binder", "oace", "supervised")},
                    pairs={s: f"datasets/pairs_{s}.json" for s in cls.SPLITS},
                    heads={s: {r: {k: f"heads/{s}/{r}/seed{k}.pt" for k in range(seeds)} for r in cls.ROWS}
                           for s in cls.SPLITS},
-                   predictions={s: f"eval/{s}_predictions.mcap" for s in cls.SPLITS})
+                   predictions={s: f"eval/{s}_predictions.mcap" for s in cls.SPLITS}, iterations=ablation)
 
     def to_json(self) -> dict[str, Any]:
         doc = dataclasses.asdict(self)
         doc["heads"] = {s: {r: {str(k): p for k, p in seeds.items()} for r, seeds in rows.items()}
                         for s, rows in self.heads.items()}
+        doc["iterations"] = {str(n): {**a, "heads": {r: {str(k): p for k, p in seeds.items()}
+                                                     for r, seeds in a["heads"].items()}}
+                             for n, a in self.iterations.items()}
         return doc
 
     @classmethod
@@ -377,7 +391,9 @@ class AffordancesLayout:
         return cls(runs=dict(doc["runs"]), annotated=dict(doc["annotated"]), splits=str(doc["splits"]),
                    models=dict(doc["models"]), pairs=dict(doc["pairs"]),
                    heads={s: {r: _int_keys(seeds) for r, seeds in rows.items()} for s, rows in doc["heads"].items()},
-                   predictions=dict(doc["predictions"]))
+                   predictions=dict(doc["predictions"]),
+                   iterations={n: {**a, "heads": {r: _int_keys(seeds) for r, seeds in a["heads"].items()}}
+                               for n, a in _int_keys(doc.get("iterations") or {}).items()})
 
 
 Layout = BCPourLayout | VAEObjectsLayout | LatentControlLayout | AffordancesLayout

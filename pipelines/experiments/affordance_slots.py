@@ -34,11 +34,18 @@ class RowEncoders:
     Args:
         camera: The camera encoded.
         paths: Checkpoints "solv_spatial", "temporal_binder", "oace", "supervised".
+        iterations: The spatial binder's binding iterations (None: as trained).
+        solv_only: Only SOLV's rows (spatial, temporal, OAcE): the slot-iterations ablation.
     """
 
-    def __init__(self, camera: str, paths: dict[str, pathlib.Path]) -> None:
+    def __init__(self, camera: str, paths: dict[str, pathlib.Path], *, iterations: int | None = None,
+                 solv_only: bool = False) -> None:
         self.camera = camera
-        self.solv = SolvEncoder(camera, paths)
+        self.solv = SolvEncoder(camera, paths, iterations=iterations)
+        self.solv_only = solv_only
+        if solv_only:
+            self.hashes = dict(self.solv.hashes)
+            return
         self.supervised, _ = load_checkpoint(paths["supervised"], expect="slots")
         self.supervised.eval()
         torch_state = torch.random.get_rng_state()
@@ -61,6 +68,8 @@ class RowEncoders:
             x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True)
         frame_size = tuple(rgb.shape[1:3])
         solv = self.solv.episode(x, frame_size)  # type: ignore[arg-type]
+        if self.solv_only:
+            return [(spatial, {"temporal": temporal, "oace": oace}) for spatial, oace, temporal in solv]
         masks = torch.from_numpy(np.stack([s.masks for s, _, _ in solv]).astype(np.float32) / 255.0)
         features = self.cnn(x)  # (N, C, h, w)
         weights = F.adaptive_avg_pool2d(masks, features.shape[-2:])  # (N, K, h, w)
@@ -88,7 +97,8 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, encoders: RowEncoders,
     episodes already there; refuses a folder annotated by other checkpoints)."""
     src = open_run(source)
     writer = RunWriter(out, {"annotated_from": str(source), "experiment": experiment,
-                             "rows": sorted(encoders.hashes), "source_config": (src.manifest or {}).get("config")},
+                             "rows": sorted(encoders.hashes), "source_config": (src.manifest or {}).get("config"),
+                             "iterations": encoders.solv.iterations},
                        resume=True, checkpoints=encoders.hashes)
     camera = encoders.camera
     for path in src.episode_paths:
@@ -98,7 +108,7 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, encoders: RowEncoders,
             cameras = [c.name for c in ep.info.cameras]
             if camera not in cameras:
                 raise PipelineError(f"{path}: no {camera!r} camera to encode")
-            info = dataclasses.replace(ep.info, encoder="solv+supervised+random_cnn")
+            info = dataclasses.replace(ep.info, encoder="solv" if encoders.solv_only else "solv+supervised+random_cnn")
             index = ep.info.episode_index
             with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png",
                                meshes=scene_parts(ep.scene), background=True) as w:

@@ -20,7 +20,11 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
    per split and mask family: `datasets/pairs_<split>.json`.
 7. heads: the ACM on each row's vectors, `seeds` seeds: `heads/<split>/<row>/seed<k>.pt`;
    their validation and test probabilities: `eval/<split>_predictions.mcap`.
-8. report: `analysis.studies.affordances` recomputes every table from those files:
+8. iterations: the slot-iterations ablation (the thesis's Figure 43): for each count of
+   binding iterations, the video run annotated with the spatial binder run that many
+   times (`runs/video_slots_it<n>/`), its video-split pairs and SOLV's three rows' heads
+   (`eval/video_it<n>_predictions.mcap`).
+9. report: `analysis.studies.affordances` recomputes every table from those files:
    `report.html`, `results.json`.
 """
 
@@ -76,6 +80,9 @@ class AffordancesConfig:
         pair_every: Algorithm-3 items come from every `pair_every`-th step.
         seeds: Seeds of every head (initialisation, batch order, the negatives' draw is fixed).
         train_seed: Seed of the encoders and the splits.
+        iterations: Binding-iteration counts of the slot-iterations ablation (the thesis's
+            Figure 43): the spatial binder run with each at inference, SOLV's rows retrained
+            on the video split (empty: no ablation).
     """
 
     episodes: tuple[int, int, int] = (60, 40, 20)
@@ -94,9 +101,13 @@ class AffordancesConfig:
     pair_every: int = 2
     seeds: int = 5
     train_seed: int = 0
+    iterations: tuple[int, ...] = (1, 2, 3, 4, 5)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "episodes", tuple(int(n) for n in self.episodes))
+        object.__setattr__(self, "iterations", tuple(int(n) for n in self.iterations))
+        if any(n < 1 for n in self.iterations) or len(set(self.iterations)) != len(self.iterations):
+            raise ValueError(f"iterations must be distinct counts >= 1, got {list(self.iterations)}")
         if len(self.episodes) != 3 or min(self.episodes) < 2:
             raise ValueError(f"episodes must be 3 counts (video, kinds_a, kinds_b) of at least 2, got {list(self.episodes)}")
         if self.episodes[0] < 3:
@@ -118,12 +129,12 @@ class AffordancesConfig:
         return self.seed + 100_000 * ROLES.index(role)
 
     def layout(self) -> AffordancesLayout:
-        return AffordancesLayout.build(seeds=self.seeds)
+        return AffordancesLayout.build(seeds=self.seeds, iterations=self.iterations)
 
 
 QUICK: dict[str, Any] = {"episodes": (5, 3, 2), "resolution": 32, "spatial_epochs": 1, "supervised_epochs": 1,
                          "temporal_epochs": 1, "oace_epochs": 1, "head_epochs": 2, "pair_every": 4, "seeds": 2,
-                         "temporal_frames": 3}
+                         "temporal_frames": 3, "iterations": (1, 3)}
 """The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
 
 
@@ -222,20 +233,25 @@ def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesL
 
 def write_pairs(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout, splits: dict[str, Any]) -> None:
     """Every split's Algorithm-3 items per mask family and part (`analysis.studies.affordance_pairs`)."""
+    annotated = {role: root / path for role, path in lay.annotated.items()}
     for split, parts in splits.items():
-        path = root / lay.pairs[split]
-        if path.is_file():
-            continue
-        doc: dict[str, Any] = {"labels": list(LABELS), "every": cfg.pair_every, "camera": CAMERA, "families": {}}
-        for family in pairs_lib.FAMILIES:
-            doc["families"][family] = {part: [
-                {**item, "role": role}
-                for role, name in entries
-                for item in pairs_lib.episode_items(root / lay.annotated[role] / name, CAMERA, cfg.pair_every,
-                                                    family, cfg.train_seed)]
-                for part, entries in parts.items()}
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(doc) + "\n")
+        _pairs_file(root / lay.pairs[split], cfg, parts, annotated, pairs_lib.FAMILIES)
+
+
+def _pairs_file(path: pathlib.Path, cfg: AffordancesConfig, parts: dict[str, Any], annotated: dict[str, pathlib.Path],
+                families: Any) -> None:
+    if path.is_file():
+        return
+    doc: dict[str, Any] = {"labels": list(LABELS), "every": cfg.pair_every, "camera": CAMERA, "families": {}}
+    for family in families:
+        doc["families"][family] = {part: [
+            {**item, "role": role}
+            for role, name in entries
+            for item in pairs_lib.episode_items(annotated[role] / name, CAMERA, cfg.pair_every, family,
+                                                cfg.train_seed)]
+            for part, entries in parts.items()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc) + "\n")
 
 
 def _slot_pairs(vectors: np.ndarray, items: list[dict[str, Any]]) -> SlotPairs:
@@ -245,35 +261,63 @@ def _slot_pairs(vectors: np.ndarray, items: list[dict[str, Any]]) -> SlotPairs:
 
 def train_heads(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout) -> None:
     """Trains every (split, row, seed) head and writes each split's predictions file."""
+    annotated = {role: root / path for role, path in lay.annotated.items()}
     for split in AffordancesLayout.SPLITS:
-        predictions = root / lay.predictions[split]
-        if predictions.is_file():
-            continue
-        doc = json.loads((root / lay.pairs[split]).read_text())
-        with PredictionRunWriter(predictions, {"pairs": lay.pairs[split], "split": split, "labels": list(LABELS),
-                                               "rows": list(AffordancesLayout.ROWS), "seeds": cfg.seeds}) as writer:
-            for row in AffordancesLayout.ROWS:
-                items = doc["families"][pairs_lib.ROW_FAMILY[row]]
-                annotated = {role: root / path for role, path in lay.annotated.items()}
-                data = {part: _slot_pairs(pairs_lib.item_vectors(annotated, items[part], row), items[part])
-                        for part in items}
-                if min(len(d.slots) for d in data.values()) < 2:
-                    raise PipelineError(f"{split}: too few Algorithm-3 items for {row} "
-                                        f"({', '.join(f'{p} {len(d.slots)}' for p, d in data.items())})")
-                for seed in range(cfg.seeds):
-                    out = root / lay.heads[split][row][seed]
-                    if not _done(out, cfg.head_epochs):
-                        out.unlink(missing_ok=True)
-                        train_affordance(data["train"], data["val"], out=out, data_hash=f"{split}:{row}",
-                                         loop=LoopConfig(epochs=cfg.head_epochs, batch_size=18, warmup=100, seed=seed))
-                    head, _ = load_checkpoint(out, expect="affordance")
-                    head.eval()
-                    with torch.no_grad():
-                        for part in ("val", "test"):
-                            probs = head(torch.from_numpy(data[part].slots)).probabilities.numpy()
-                            writer.log(row, seed, part, probs.tolist())
-                console.print(f"heads {split}/{row}: {cfg.seeds} seed(s)")
-            writer.finish()
+        _heads_file(root, cfg, split, root / lay.pairs[split], root / lay.predictions[split], annotated,
+                    {row: {k: root / p for k, p in seeds.items()} for row, seeds in lay.heads[split].items()},
+                    facts={"pairs": lay.pairs[split]})
+
+
+def train_iteration_heads(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout,
+                          splits: dict[str, Any]) -> None:
+    """The slot-iterations ablation: per binding-iteration count, the video run annotated
+    by SOLV with that many iterations, its video-split pairs and SOLV's rows' heads."""
+    from pipelines.experiments.affordance_slots import RowEncoders, annotate_run
+
+    models = {name: root / path for name, path in lay.models.items()}
+    for n, files in sorted(lay.iterations.items()):
+        run_dir = root / files["annotated"]
+        if not (root / files["predictions"]).is_file():
+            annotate_run(root / lay.runs["video"], run_dir, RowEncoders(CAMERA, models, iterations=n, solv_only=True),
+                         experiment=AFFORDANCES)
+        _pairs_file(root / files["pairs"], cfg, splits["video"], {"video": run_dir}, ("solv",))
+        _heads_file(root, cfg, "video", root / files["pairs"], root / files["predictions"], {"video": run_dir},
+                    {row: {k: root / p for k, p in seeds.items()} for row, seeds in files["heads"].items()},
+                    facts={"pairs": files["pairs"], "iterations": n})
+
+
+def _heads_file(root: pathlib.Path, cfg: AffordancesConfig, split: str, pairs_path: pathlib.Path,
+                predictions: pathlib.Path, annotated: dict[str, pathlib.Path],
+                heads: dict[str, dict[int, pathlib.Path]], *, facts: dict[str, Any]) -> None:
+    """Trains the heads of `heads` (row -> seed -> checkpoint) on one pairs file and writes
+    their validation and test probabilities to `predictions` (skipped when it exists)."""
+    if predictions.is_file():
+        return
+    doc = json.loads(pairs_path.read_text())
+    rows = list(heads)
+    with PredictionRunWriter(predictions, {**facts, "split": split, "labels": list(LABELS), "rows": rows,
+                                           "seeds": cfg.seeds}) as writer:
+        for row in rows:
+            items = doc["families"][pairs_lib.ROW_FAMILY[row]]
+            data = {part: _slot_pairs(pairs_lib.item_vectors(annotated, items[part], row), items[part])
+                    for part in items}
+            if min(len(d.slots) for d in data.values()) < 2:
+                raise PipelineError(f"{split}: too few Algorithm-3 items for {row} "
+                                    f"({', '.join(f'{p} {len(d.slots)}' for p, d in data.items())})")
+            for seed in range(cfg.seeds):
+                out = heads[row][seed]
+                if not _done(out, cfg.head_epochs):
+                    out.unlink(missing_ok=True)
+                    train_affordance(data["train"], data["val"], out=out, data_hash=f"{split}:{row}",
+                                     loop=LoopConfig(epochs=cfg.head_epochs, batch_size=18, warmup=100, seed=seed))
+                head, _ = load_checkpoint(out, expect="affordance")
+                head.eval()
+                with torch.no_grad():
+                    for part in ("val", "test"):
+                        probs = head(torch.from_numpy(data[part].slots)).probabilities.numpy()
+                        writer.log(row, seed, part, probs.tolist())
+            console.print(f"heads {predictions.stem.removesuffix('_predictions')}/{row}: {cfg.seeds} seed(s)")
+        writer.finish()
 
 
 def run(args: ExperimentOptions) -> int:
@@ -304,6 +348,8 @@ def run(args: ExperimentOptions) -> int:
     exp.set_layout(lay)
     with exp.stage("heads"):
         train_heads(root, cfg, lay)
+    with exp.stage("iterations"):
+        train_iteration_heads(root, cfg, lay, splits)
     with exp.stage("report"):
         from analysis.studies.affordances import print_table, write_report
 

@@ -1,20 +1,31 @@
 """A slot-attention autoencoder sized for a CPU (Locatello et al. 2020, study A's choices).
 
-CNN encoder (strided, 64 px in -> 16 x 16 tokens) with a soft position embedding, slot
-attention (K learnable initial slots, 3 iterations, GRU update, residual MLP), and a
-spatial broadcast decoder at 16 x 16 whose per-slot RGB, depth and alpha logits are
-upsampled to the input size; alphas are softmax-normalised over slots. About 0.1-0.2
-GFLOP per 64 px frame (see `flops_per_frame`).
+CNN encoder (strided, 64 px in -> 16 x 16 tokens, or 32 x 32 with `token_stride=2`) with a
+soft position embedding, slot attention (K learnable initial slots or K draws of one learned
+Gaussian, 3 iterations, GRU update, residual MLP), and a spatial broadcast decoder at 16 x 16
+whose per-slot RGB, depth and alpha logits are upsampled to the input size; alphas are
+softmax-normalised over slots. The masks are the alphas or (`masks_from="attention"`) the
+slot attention's own assignment of the tokens. About 0.1-0.4 GFLOP per 64 px frame (see
+`flops_per_frame`).
+
+Why both: the shipped pour model binds by position (learned initial slots; its cups stand
+where they always stand). On `act`, with objects anywhere, learned initial slots turned into
+horizontal bands of the image and the alphas never followed objects (mIoU 0.10-0.18 after
+12-60 epochs); Gaussian slots with the mask loss on the attention bind by content.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import torch
 from torch import nn
 from torch.nn import functional as F
+
+SLOT_INITS: tuple[str, ...] = ("learned", "gaussian")
+MASKS_FROM: tuple[str, ...] = ("decoder", "attention")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,6 +41,17 @@ class SlotConfig:
         decoder_channels: Channels of the broadcast decoder.
         decoder_grid: Side of the broadcast grid (upsampled to `resolution`).
         predict_depth: Also reconstruct depth (an extra decoder channel).
+        slot_init: "learned": K learned initial slots, so slot k tends to bind by position
+            (what the shipped pour model uses: its cups stand where they always stand);
+            "gaussian": every slot drawn from one learned Gaussian (Locatello et al.), so
+            slots are exchangeable and bind by content, as objects anywhere need. In eval
+            mode the draw is a fixed one (seed 0), so outputs are deterministic.
+        token_stride: Input pixels per token side: 4 (16 x 16 tokens at 64 px) or 2 (32 x 32,
+            for objects of a few tokens).
+        masks_from: "decoder": the masks are the decoder's alphas (what the reconstruction
+            composites); "attention": the slot attention's own assignment of the tokens,
+            upsampled (content-bound, and as sharp as the token grid); the reconstruction
+            still composites the decoder's alphas.
     """
 
     resolution: int = 64
@@ -40,6 +62,9 @@ class SlotConfig:
     decoder_channels: int = 48
     decoder_grid: int = 16
     predict_depth: bool = True
+    slot_init: str = "learned"
+    token_stride: int = 4
+    masks_from: str = "decoder"
 
     def __post_init__(self) -> None:
         if self.resolution % 16 or self.resolution < 16:
@@ -48,6 +73,12 @@ class SlotConfig:
             raise ValueError(f"num_slots must be in [1, 32], got {self.num_slots}")
         if self.iterations < 1:
             raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+        if self.slot_init not in SLOT_INITS:
+            raise ValueError(f"slot_init must be one of {SLOT_INITS}, got {self.slot_init!r}")
+        if self.token_stride not in (2, 4):
+            raise ValueError(f"token_stride must be 2 or 4, got {self.token_stride}")
+        if self.masks_from not in MASKS_FROM:
+            raise ValueError(f"masks_from must be one of {MASKS_FROM}, got {self.masks_from!r}")
 
 
 class SlotOutput(NamedTuple):
@@ -91,12 +122,20 @@ class SoftPositionEmbed(nn.Module):
 
 
 class SlotAttention(nn.Module):
-    """Iterative slot attention with learnable initial slots."""
+    """Iterative slot attention; initial slots learned per slot or drawn from a Gaussian."""
 
-    def __init__(self, num_slots: int, dim: int, iterations: int, eps: float = 1e-8) -> None:
+    def __init__(self, num_slots: int, dim: int, iterations: int, eps: float = 1e-8,
+                 init: str = "learned") -> None:
         super().__init__()
         self.num_slots, self.dim, self.iterations, self.eps = num_slots, dim, iterations, eps
-        self.initial = nn.Parameter(torch.randn(num_slots, dim) * dim**-0.5)
+        self.init = init
+        if init == "learned":
+            self.initial = nn.Parameter(torch.randn(num_slots, dim) * dim**-0.5)
+        else:
+            self.mu = nn.Parameter(torch.randn(1, dim) * dim**-0.5)
+            self.log_sigma = nn.Parameter(torch.full((1, dim), math.log(dim**-0.5)))
+            fixed = torch.randn(num_slots, dim, generator=torch.Generator().manual_seed(0))
+            self.register_buffer("eval_noise", fixed, persistent=False)
         self.norm_inputs = nn.LayerNorm(dim)
         self.norm_slots = nn.LayerNorm(dim)
         self.norm_mlp = nn.LayerNorm(dim)
@@ -106,12 +145,22 @@ class SlotAttention(nn.Module):
         self.gru = nn.GRUCell(dim, dim)
         self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.ReLU(), nn.Linear(4 * dim, dim))
 
+    def initial_slots(self, b: int, like: torch.Tensor) -> torch.Tensor:
+        """(B, K, D) slots the iterations start from."""
+        if self.init == "learned":
+            return self.initial.unsqueeze(0).expand(b, -1, -1)
+        if self.training:
+            noise = torch.randn(b, self.num_slots, self.dim, dtype=like.dtype, device=like.device)
+        else:
+            noise = self.eval_noise.unsqueeze(0).expand(b, -1, -1)
+        return self.mu + self.log_sigma.exp() * noise
+
     def forward(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """inputs (B, N, D) -> (slots (B, K, D), attention (B, K, N))."""
         b = inputs.shape[0]
         inputs = self.norm_inputs(inputs)
         k, v = self.to_k(inputs), self.to_v(inputs)  # (B, N, D)
-        slots = self.initial.unsqueeze(0).expand(b, -1, -1)
+        slots = self.initial_slots(b, inputs)
         attn = inputs.new_zeros(b, self.num_slots, inputs.shape[1])
         for _ in range(self.iterations):
             prev = slots
@@ -134,13 +183,13 @@ class SlotAutoencoder(nn.Module):
         c, d = config.encoder_channels, config.slot_dim
         self.encoder = nn.Sequential(
             nn.Conv2d(3, c // 2, 5, stride=2, padding=2), nn.ReLU(),
-            nn.Conv2d(c // 2, c, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Conv2d(c // 2, c, 3, stride=config.token_stride // 2, padding=1), nn.ReLU(),
             nn.Conv2d(c, c, 3, padding=1), nn.ReLU(),
         )  # fmt: skip
-        tokens_side = config.resolution // 4
+        tokens_side = config.resolution // config.token_stride
         self.encoder_pos = SoftPositionEmbed(c, tokens_side)
         self.encoder_mlp = nn.Sequential(nn.LayerNorm(c), nn.Linear(c, d), nn.ReLU(), nn.Linear(d, d))
-        self.slot_attention = SlotAttention(config.num_slots, d, config.iterations)
+        self.slot_attention = SlotAttention(config.num_slots, d, config.iterations, init=config.slot_init)
         g, h = config.decoder_grid, config.decoder_channels
         self.decoder_pos = SoftPositionEmbed(d, g)
         out = 3 + int(config.predict_depth) + 1
@@ -179,9 +228,22 @@ class SlotAutoencoder(nn.Module):
         recon_depth = None if slot_depth is None else (masks.unsqueeze(2) * slot_depth).sum(dim=1)
         return recon, recon_depth, masks, logits, slot_rgb
 
+    def attention_masks(self, attention: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, K, N) attention -> (masks, logits), each (B, K, H, W): the attention upsampled
+        bilinearly to the input size (still summing to 1 over slots), and its log. Upsampling
+        the log instead would ring every boundary with whichever third slot is least unlikely."""
+        b, k, n = attention.shape
+        side = int(round(n**0.5))
+        size = self.config.resolution
+        masks = F.interpolate(attention.reshape(b, k, side, side), size=(size, size), mode="bilinear",
+                              align_corners=False)
+        return masks, torch.log(masks.clamp(min=1e-6))
+
     def forward(self, images: torch.Tensor) -> SlotOutput:
         slots, attention = self.slot_attention(self.encode(images))
         recon, recon_depth, masks, logits, slot_rgb = self.compose(slots)
+        if self.config.masks_from == "attention":
+            masks, logits = self.attention_masks(attention)
         return SlotOutput(recon, recon_depth, masks, logits, slots, attention, slot_rgb)
 
 

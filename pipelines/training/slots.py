@@ -124,7 +124,8 @@ def balanced_cross_entropy(logits: torch.Tensor, target: torch.Tensor, *, segmen
 
 def evaluate(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, batch: int = 64) -> dict[str, float]:
     """Mean segmentation scores over frames (NaN frames skipped)."""
-    scores: dict[str, list[float]] = {"ari": [], "fg_ari": [], "object_fg_ari": [], "miou": [], "robot_iou": []}
+    scores: dict[str, list[float]] = {"ari": [], "fg_ari": [], "object_fg_ari": [], "multi_object_fg_ari": [],
+                                      "miou": [], "robot_iou": []}
     with torch.no_grad():
         for i in range(0, len(rgb), batch):
             masks = model(rgb[i : i + batch]).masks.numpy()

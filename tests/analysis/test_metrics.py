@@ -151,6 +151,19 @@ def test_single_object_frame() -> None:
     halves[2:4, 3] = 0
     s = segmentation_scores(seg, _onehot(halves, 4))
     assert s["object_fg_ari"] == 0.0 and s["split"] == 1  # sklearn: 1 true vs 2 predicted
+    stray = seg.copy()
+    stray[2, 2] = 0  # one pixel of 4 astray: ARI says 0, the multi-object figure abstains
+    s = segmentation_scores(seg, _onehot(stray, 4))
+    assert s["object_fg_ari"] == 0.0 and s["miou"] == pytest.approx(0.75)
+    assert math.isnan(s["multi_object_fg_ari"]) and math.isnan(whole["multi_object_fg_ari"])
+
+
+def test_multi_object_fg_ari_is_object_fg_ari_where_two_objects_show() -> None:
+    seg = _scene()
+    rng = np.random.default_rng(1)
+    pred = rng.integers(0, 6, seg.shape)
+    s = segmentation_scores(seg, _onehot(pred, 6))
+    assert s["n_objects"] == 2 and s["multi_object_fg_ari"] == s["object_fg_ari"]
 
 
 def test_empty_masks_make_pixels_unassigned() -> None:

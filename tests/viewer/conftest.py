@@ -30,6 +30,15 @@ def perception_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def variant_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run of one pour episode with spatial and "temporal" slots, each with its affordances."""
+    run = tmp_path_factory.mktemp("variants") / "pour_variants"
+    run.mkdir()
+    write_perception_copy(POUR / "episode_0000.mcap", run / "episode_0000.mcap", variants=True)
+    return run
+
+
+@pytest.fixture(scope="session")
 def damaged_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A run with one good push episode and one truncated (damaged) file."""
     run = tmp_path_factory.mktemp("damaged") / "push_damaged"

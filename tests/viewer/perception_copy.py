@@ -38,8 +38,10 @@ def _masks(seg: np.ndarray) -> np.ndarray:
     return (e / e.sum(axis=0, keepdims=True)).astype(np.float32)
 
 
-def write_perception_copy(src: Path, dst: Path, *, camera: str = "front") -> Path:
-    """Writes `dst` (an episode file) = `src` plus slots, affordances and a latent per step."""
+def write_perception_copy(src: Path, dst: Path, *, camera: str = "front", variants: bool = False) -> Path:
+    """Writes `dst` (an episode file) = `src` plus slots, affordances and a latent per step;
+    with `variants`, also SOLV-like "temporal" slots (shared masks) whose head says the first
+    object rolls where the spatial one says it contains."""
     with open_episode(src) as ep:
         info, scene = ep.info, ep.scene
         with EpisodeWriter(dst, info, scene, image_format="png") as writer:
@@ -70,6 +72,16 @@ def write_perception_copy(src: Path, dst: Path, *, camera: str = "front") -> Pat
                         probabilities=probs,
                     ),
                 )
+                if variants:
+                    writer.write_slots(step.sim_time_ns, SlotSet(
+                        camera=camera, slots=np.ones((K_SLOTS, 16), np.float32),
+                        masks=np.zeros((K_SLOTS, 0, 0), np.uint8), assignment=np.arange(K_SLOTS, dtype=np.int32)),
+                        variant="temporal")
+                    rolls = np.full((K_SLOTS, 5), 0.1, np.float32)
+                    rolls[2, 1] = 0.9
+                    writer.write_affordances(step.sim_time_ns, AffordancePrediction(
+                        camera=camera, slot_ids=np.arange(K_SLOTS, dtype=np.int32), probabilities=rolls),
+                        variant="temporal")
                 writer.write_latent(
                     step.sim_time_ns,
                     Latent(

@@ -75,6 +75,40 @@ def test_perception_panels_and_plots_when_present(app: ViewerApp) -> None:
     assert app.a._recon["mlp_vae"].visible
 
 
+def test_slot_variants_switch_the_overlay_and_its_affordance_names(variant_run: Path) -> None:
+    with ViewerApp([variant_run], port=0) as viewer:
+        a = viewer.a
+        assert a is not None and a.slot_variants == ["temporal"] and a.affordance_variants == ["temporal"]
+        assert a._variant_pick.options == ("spatial", "temporal")
+        viewer.set_mode("slots")
+        viewer.set_step(20)
+        table = a._slot_table
+        assert table is not None and table.visible
+        spatial_image, spatial_table = a._panels["front"].image.copy(), table.content
+        a._variant_pick.value = "temporal"  # as the dropdown does
+        assert _until_true(lambda: a.slot_variant == "temporal")
+        slots, aff = a.shown_slots(20)
+        assert slots is not None and slots.masks.shape[1] > 0  # drawn with the spatial masks
+        assert aff is not None and aff.probabilities[2, 1] == pytest.approx(0.9)
+        assert table.content != spatial_table and "0.90" in table.content
+        assert not np.array_equal(a._panels["front"].image, spatial_image)  # other names at the centroids
+        a.set_slot_variant("spatial")
+        assert np.array_equal(a._panels["front"].image, spatial_image) and table.content == spatial_table
+        with pytest.raises(ValueError, match="no slot variant"):
+            a.set_slot_variant("oace")
+
+
+def _until_true(check, timeout: float = 5.0) -> bool:  # type: ignore[no-untyped-def]
+    import time
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if check():
+            return True
+        time.sleep(0.02)
+    return check()
+
+
 def test_panels_hidden_without_perception(app: ViewerApp) -> None:
     app.load("pour/episode_0001")
     assert app.a is not None and not app.a.has_slots

@@ -78,6 +78,35 @@ def test_every_cell_is_recomputed_from_the_files(experiment: Path) -> None:
     assert "video-based split" in html and "object-based split" in html and "OAcE_SOLV" in html
 
 
+def test_slot_iterations_ablation_is_recomputed_and_iterations_change_the_slots(experiment: Path) -> None:
+    results = json.loads((experiment / "results.json").read_text())
+    lay = AffordancesLayout.build(seeds=QUICK["seeds"], iterations=QUICK["iterations"])
+    assert sorted(results["iterations"], key=int) == [str(n) for n in QUICK["iterations"]]
+    slots = {}
+    for n in QUICK["iterations"]:
+        files = lay.iterations[n]
+        pairs = json.loads((experiment / files["pairs"]).read_text())
+        probs = _predictions(experiment / files["predictions"])
+        items = pairs["families"]["solv"]
+        y_val = np.array([it["target"] for it in items["val"]])
+        y_test = np.array([it["target"] for it in items["test"]])
+        for row in AffordancesLayout.ITERATION_ROWS:
+            f1s = []
+            for seed in range(QUICK["seeds"]):
+                d = probs[row, seed, "test"] > _tune(y_val, probs[row, seed, "val"])
+                f1s.append(f1_score(y_test, d, average="macro", zero_division=0))
+            got = results["iterations"][str(n)]["rows"][row]["summary"]["tuned"]["f1"]["mean"]
+            assert got == pytest.approx(np.mean(f1s), abs=1e-9), (n, row)
+        run = open_run(experiment / files["annotated"])
+        with open_episode(run.episode_paths[0]) as ep:
+            assert ep.slot_variants() == ["oace", "temporal"]
+            spatial = ep.slots(step=3)
+            assert spatial.source.model == f"solv_spatial@{n}it"
+            slots[n] = spatial.slots
+    assert not np.allclose(slots[QUICK["iterations"][0]], slots[QUICK["iterations"][-1]])
+    assert "slot-iterations ablation" in (experiment / "report.html").read_text()
+
+
 def test_items_are_algorithm_3_on_the_recorded_masks(experiment: Path) -> None:
     lay = AffordancesLayout.build(seeds=QUICK["seeds"])
     pairs = json.loads((experiment / lay.pairs["video"]).read_text())

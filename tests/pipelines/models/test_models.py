@@ -46,6 +46,31 @@ def test_slot_autoencoder_shapes_and_masks() -> None:
 
 def test_default_slot_model_is_under_a_gigaflop() -> None:
     assert flops_per_frame(SlotAutoencoder(SlotConfig())) < 1e9
+    act = SlotConfig(slot_init="gaussian", token_stride=2, masks_from="attention")  # the SOLV binder's
+    assert flops_per_frame(SlotAutoencoder(act)) < 1e9
+
+
+def test_gaussian_slots_attention_masks_and_a_finer_token_grid() -> None:
+    import dataclasses
+
+    torch.manual_seed(0)
+    config = dataclasses.replace(SMALL_SLOTS, slot_init="gaussian", token_stride=2, masks_from="attention")
+    model = SlotAutoencoder(config)
+    x = torch.rand(2, 3, 32, 32)
+    model.eval()
+    out = model(x)
+    assert out.attention.shape == (2, 4, 16 * 16)  # 32 px / stride 2
+    torch.testing.assert_close(out.masks.sum(dim=1), torch.ones(2, 32, 32))
+    up = torch.nn.functional.interpolate(out.attention.reshape(2, 4, 16, 16), size=(32, 32), mode="bilinear")
+    torch.testing.assert_close(out.masks, up)  # the attention itself, upsampled (not its log)
+    torch.testing.assert_close(model(x).slots, out.slots)  # eval: one fixed draw, deterministic
+    model.train()
+    assert not torch.allclose(model(x).slots, model(x).slots)  # training: a fresh draw each pass
+    # the draw is shared by all slots' distribution: slots are exchangeable, none is "slot 0's"
+    assert model.slot_attention.mu.shape == (1, 32) and not hasattr(model.slot_attention, "initial")
+    for bad in ({"slot_init": "sampled"}, {"token_stride": 3}, {"masks_from": "alpha"}):
+        with pytest.raises(ValueError):
+            dataclasses.replace(SMALL_SLOTS, **bad)
 
 
 def test_slot_step_lowers_loss() -> None:
