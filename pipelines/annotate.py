@@ -28,11 +28,13 @@ class AnnotateOptions:
         run: The recorded run folder (left unchanged).
         out: The new run folder.
         encoders: The models to run (at least one).
+        episodes: File names of the episodes to annotate (None: every complete one).
     """
 
     run: pathlib.Path
     out: pathlib.Path
     encoders: EncoderOptions
+    episodes: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if not self.encoders.encoders:
@@ -42,7 +44,13 @@ class AnnotateOptions:
 def run(args: AnnotateOptions) -> int:
     """Annotates every complete episode; returns the exit code."""
     source = open_run(args.run)
-    if not source.episode_paths:
+    paths = source.episode_paths
+    if args.episodes is not None:
+        missing = sorted(set(args.episodes) - {p.name for p in paths})
+        if missing:
+            raise PipelineError(f"{args.run}: no complete episode {', '.join(missing)}")
+        paths = [p for p in paths if p.name in set(args.episodes)]
+    if not paths:
         raise PipelineError(f"{args.run}: no complete episodes to annotate")
     if args.out.resolve() == args.run.resolve():
         raise UsageError("--out must be a new folder, not the run itself")
@@ -52,7 +60,7 @@ def run(args: AnnotateOptions) -> int:
     writer = RunWriter(args.out, {"annotated_from": str(args.run), "encoders": options,
                                   "source_config": (source.manifest or {}).get("config")},
                        checkpoints=perception.hashes)
-    for index, path in enumerate(track(source.episode_paths, description="annotate")):
+    for index, path in enumerate(track(paths, description="annotate")):
         with open_episode(path) as ep:
             if perception.camera not in {c.name for c in ep.info.cameras}:
                 raise PipelineError(f"{path}: no {perception.camera!r} camera to encode")
@@ -69,5 +77,5 @@ def run(args: AnnotateOptions) -> int:
                 assert ep.summary is not None
                 out.finish(ep.summary)
             writer.add_episode(index, ep.summary, ep.info.seed)
-    print(f"annotated {len(source.episode_paths)} episode(s) into {args.out}")
+    print(f"annotated {len(paths)} episode(s) into {args.out}")
     return 0

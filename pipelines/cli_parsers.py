@@ -164,7 +164,7 @@ def _build_train_slots(ns: argparse.Namespace) -> Any:
         slot_init=ns.slot_init, token_stride=ns.token_stride, masks_from=ns.masks_from)  # fmt: skip
     recipe = _cls("pipelines.training.slots:SlotTrainConfig")(
         mask_supervision=ns.mask_supervision, mask_weight=ns.mask_weight,
-        mask_source=ns.mask_source)  # fmt: skip
+        mask_source=ns.mask_source, fill_edges=ns.fill_edges)  # fmt: skip
     return _fields(_cls("pipelines.train:SlotsTrainOptions"), ns, model=model, recipe=recipe)
 
 
@@ -183,6 +183,8 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--mask-source", choices=("true", "depth"), default="true",
                    help="segments of the mask loss: the simulator's (true) or the depth image's "
                         "alone (depth: self-supervised, no labels)")  # fmt: skip
+    p.add_argument("--fill-edges", action="store_true",
+                   help="depth segments: give unlabelled edge pixels their nearest piece's label")
     p.add_argument("--decoder-channels", type=int, default=32)
     p.add_argument("--slot-init", choices=("learned", "gaussian"), default="learned",
                    help="initial slots: learned per slot (bind by position) or drawn from one "

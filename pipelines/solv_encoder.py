@@ -83,7 +83,7 @@ class SolvEncoder:
         head = self.heads.get(scored)
         if head is None:
             return None
-        probs = head(torch.from_numpy(slot_set.slots)).probabilities.numpy().astype(np.float32)
+        probs = head(torch.from_numpy(np.array(slot_set.slots, np.float32))).probabilities.numpy().astype(np.float32)
         return AffordancePrediction(self.camera, np.arange(len(slot_set.slots), dtype=np.int32), probs,
                                     ModelSource(HEADS[scored], self.hashes[HEADS[scored]], self.resolution,
                                                 self.resolution, "rgb"))

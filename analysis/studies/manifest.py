@@ -340,6 +340,8 @@ class AffordancesLayout:
         iterations: The slot-iterations ablation (video split, SOLV's rows): binding
             iterations -> {"annotated": the video run's copy with that many iterations at
             inference, "pairs", "predictions", "heads": row -> seed -> checkpoint}.
+        viewer: The video split's test episodes recorded as `record --encoder solv` records
+            them, with each SOLV row's seed-0 head (`rolldeck view` switches between them).
     """
 
     EXPERIMENT: ClassVar[str] = AFFORDANCES
@@ -360,6 +362,7 @@ class AffordancesLayout:
     heads: dict[str, dict[str, dict[int, str]]]
     predictions: dict[str, str]
     iterations: dict[int, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    viewer: str = "runs/video_test_view"
 
     @classmethod
     def build(cls, *, seeds: int, iterations: tuple[int, ...] = ()) -> AffordancesLayout:
@@ -393,7 +396,8 @@ class AffordancesLayout:
                    heads={s: {r: _int_keys(seeds) for r, seeds in rows.items()} for s, rows in doc["heads"].items()},
                    predictions=dict(doc["predictions"]),
                    iterations={n: {**a, "heads": {r: _int_keys(seeds) for r, seeds in a["heads"].items()}}
-                               for n, a in _int_keys(doc.get("iterations") or {}).items()})
+                               for n, a in _int_keys(doc.get("iterations") or {}).items()},
+                   viewer=str(doc.get("viewer", "runs/video_test_view")))
 
 
 Layout = BCPourLayout | VAEObjectsLayout | LatentControlLayout | AffordancesLayout

@@ -24,7 +24,10 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
    binding iterations, the video run annotated with the spatial binder run that many
    times (`runs/video_slots_it<n>/`), its video-split pairs and SOLV's three rows' heads
    (`eval/video_it<n>_predictions.mcap`).
-9. report: `analysis.studies.affordances` recomputes every table from those files:
+9. viewer: the video split's test episodes annotated as `record --encoder solv` records
+   them, with each SOLV row's seed-0 head: `runs/video_test_view/` (`rolldeck view` it and
+   switch the slots between spatial, temporal and OAcE).
+10. report: `analysis.studies.affordances` recomputes every table from those files:
    `report.html`, `results.json`.
 """
 
@@ -83,6 +86,9 @@ class AffordancesConfig:
         iterations: Binding-iteration counts of the slot-iterations ablation (the thesis's
             Figure 43): the spatial binder run with each at inference, SOLV's rows retrained
             on the video split (empty: no ablation).
+        slot_init, masks_from, token_stride: The slot model of the spatial binder and of the
+            supervised row (`SlotConfig`): Gaussian initial slots, the attention as masks,
+            32 x 32 tokens at 64 px; objects lie anywhere, so slots must bind by content.
     """
 
     episodes: tuple[int, int, int] = (60, 40, 20)
@@ -102,6 +108,9 @@ class AffordancesConfig:
     seeds: int = 5
     train_seed: int = 0
     iterations: tuple[int, ...] = (1, 2, 3, 4, 5)
+    slot_init: str = "gaussian"
+    masks_from: str = "attention"
+    token_stride: int = 2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "episodes", tuple(int(n) for n in self.episodes))
@@ -197,10 +206,11 @@ def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesL
     """The spatial binder (self-supervised), the supervised upper bound, the temporal binder
     and OAcE, each skipped when finished (an unfinished one resumes)."""
     video = splits["video"]
-    model = SlotConfig(resolution=cfg.resolution)
+    model = SlotConfig(resolution=cfg.resolution, slot_init=cfg.slot_init, masks_from=cfg.masks_from,
+                       token_stride=cfg.token_stride)
     loop = lambda epochs: LoopConfig(epochs=epochs, batch_size=32, warmup=200, seed=cfg.train_seed)  # noqa: E731
     train = val = None
-    for name, recipe, epochs in (("solv_spatial", SlotTrainConfig(mask_supervision=1.0, mask_source="depth"), cfg.spatial_epochs),
+    for name, recipe, epochs in (("solv_spatial", SlotTrainConfig(mask_supervision=1.0, mask_source="depth", fill_edges=True), cfg.spatial_epochs),
                                  ("supervised", SlotTrainConfig(), cfg.supervised_epochs)):
         out = root / lay.models[name]
         if _done(out, epochs):
@@ -286,6 +296,28 @@ def train_iteration_heads(root: pathlib.Path, cfg: AffordancesConfig, lay: Affor
                     facts={"pairs": files["pairs"], "iterations": n})
 
 
+def write_viewer_run(root: pathlib.Path, lay: AffordancesLayout, splits: dict[str, Any]) -> None:
+    """The video split's test episodes annotated as `record --encoder solv` records: spatial,
+    temporal and OAcE slots, each scored by its row's seed-0 head of the video split
+    (`/perception/affordances`, `/perception/affordances/temporal`, `.../oace`)."""
+    from pipelines import annotate
+    from pipelines.record import EncoderOptions
+    from pipelines.solv_encoder import HEADS, MODELS
+
+    out = root / lay.viewer
+    if (out / "run.json").is_file():
+        return
+    if out.exists():  # an interrupted copy: annotate writes a new folder
+        import shutil
+
+        shutil.rmtree(out)
+    checkpoints = [(name, str(root / lay.models[name])) for name in MODELS]
+    checkpoints += [(name, str(root / lay.heads["video"][row][0])) for row, name in HEADS.items()]
+    names = tuple(name for role, name in splits["video"]["test"] if role == "video")
+    annotate.run(annotate.AnnotateOptions(root / lay.runs["video"], out,
+                                          EncoderOptions(("solv",), CAMERA, tuple(checkpoints)), episodes=names))
+
+
 def _heads_file(root: pathlib.Path, cfg: AffordancesConfig, split: str, pairs_path: pathlib.Path,
                 predictions: pathlib.Path, annotated: dict[str, pathlib.Path],
                 heads: dict[str, dict[int, pathlib.Path]], *, facts: dict[str, Any]) -> None:
@@ -350,6 +382,8 @@ def run(args: ExperimentOptions) -> int:
         train_heads(root, cfg, lay)
     with exp.stage("iterations"):
         train_iteration_heads(root, cfg, lay, splits)
+    with exp.stage("viewer"):
+        write_viewer_run(root, lay, splits)
     with exp.stage("report"):
         from analysis.studies.affordances import print_table, write_report
 

@@ -45,7 +45,8 @@ class SlotConfig:
             (what the shipped pour model uses: its cups stand where they always stand);
             "gaussian": every slot drawn from one learned Gaussian (Locatello et al.), so
             slots are exchangeable and bind by content, as objects anywhere need. In eval
-            mode the draw is a fixed one (seed 0), so outputs are deterministic.
+            mode the draw is a fixed one (seed 0, or the one training picked: see
+            `pipelines.training.slots.pick_eval_draw`), so outputs are deterministic.
         token_stride: Input pixels per token side: 4 (16 x 16 tokens at 64 px) or 2 (32 x 32,
             for objects of a few tokens).
         masks_from: "decoder": the masks are the decoder's alphas (what the reconstruction
@@ -135,7 +136,7 @@ class SlotAttention(nn.Module):
             self.mu = nn.Parameter(torch.randn(1, dim) * dim**-0.5)
             self.log_sigma = nn.Parameter(torch.full((1, dim), math.log(dim**-0.5)))
             fixed = torch.randn(num_slots, dim, generator=torch.Generator().manual_seed(0))
-            self.register_buffer("eval_noise", fixed, persistent=False)
+            self.register_buffer("eval_noise", fixed)  # saved: training may pick another draw
         self.norm_inputs = nn.LayerNorm(dim)
         self.norm_slots = nn.LayerNorm(dim)
         self.norm_mlp = nn.LayerNorm(dim)

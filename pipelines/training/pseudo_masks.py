@@ -101,9 +101,11 @@ def fill_ignored(labels: np.ndarray) -> np.ndarray:
     return labels[rows, cols]
 
 
-def depth_segments_batch(depth: np.ndarray) -> np.ndarray:
-    """(N, H, W) labels of (N, H, W) depth images."""
-    return np.stack([depth_segments(d, seed=i) for i, d in enumerate(depth)])
+def depth_segments_batch(depth: np.ndarray, *, filled: bool = False) -> np.ndarray:
+    """(N, H, W) labels of (N, H, W) depth images; `filled`: every ignored pixel takes its
+    nearest labelled pixel's label (`fill_ignored`), so object rims get a target too."""
+    labels = [depth_segments(d, seed=i) for i, d in enumerate(depth)]
+    return np.stack([fill_ignored(x) for x in labels] if filled else labels)
 
 
-__all__ = ["IGNORE_LABEL", "depth_segments", "depth_segments_batch", "fit_plane"]
+__all__ = ["IGNORE_LABEL", "depth_segments", "depth_segments_batch", "fill_ignored", "fit_plane"]

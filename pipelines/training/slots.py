@@ -45,6 +45,10 @@ class SlotTrainConfig:
         max_depth: Depth (m) mapped to 1 when normalising.
         mask_source: Where the mask loss's segments come from: "true" (the simulator's
             segmentation) or "depth" (segments of the depth image alone; self-supervised).
+        fill_edges: With "depth": the pixels the segmenter leaves unlabelled (depth edges,
+            specks) take their nearest labelled pixel's label instead of being left out of
+            the loss; an object's rim then has a target (left out, a slot of its own grew
+            around every object).
     """
 
     mask_supervision: float = 0.5
@@ -52,6 +56,7 @@ class SlotTrainConfig:
     depth_weight: float = 0.5
     max_depth: float = 2.0
     mask_source: str = "true"
+    fill_edges: bool = False
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.mask_supervision <= 1.0:
@@ -122,6 +127,32 @@ def balanced_cross_entropy(logits: torch.Tensor, target: torch.Tensor, *, segmen
     return (per_pixel * weights).sum() / weights.sum().clamp(min=1e-9)
 
 
+def pick_eval_draw(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, draws: int = 16,
+                   seed: int = 0) -> dict[str, float]:
+    """Gaussian initial slots: keeps as the model's eval-time draw the one of `draws` random
+    draws whose masks fit the training targets best (mask cross-entropy on `rgb`, `seg`:
+    training frames and their mask-loss segments, no validation labels). A model's masks
+    depend on the draw; this picks a good one without looking at held-out data."""
+    attention = model.slot_attention
+    if attention.init != "gaussian":
+        return {}
+    model.eval()
+    generator = torch.Generator().manual_seed(seed)
+    candidates = [attention.eval_noise.clone()] + [torch.randn(attention.eval_noise.shape, generator=generator)
+                                                     for _ in range(draws - 1)]
+    losses = []
+    with torch.no_grad():
+        for noise in candidates:
+            attention.eval_noise.copy_(noise)
+            out = model(rgb)
+            target = torch.from_numpy(matched_targets(out.masks.numpy(), seg.numpy()))
+            target[seg == IGNORE_LABEL] = IGNORE
+            losses.append(float(balanced_cross_entropy(out.mask_logits, target, segments_of=seg)))
+    best = int(np.argmin(losses))
+    attention.eval_noise.copy_(candidates[best])
+    return {"draw": float(best), "draw_mask_ce": losses[best], "draw_mask_ce_first": losses[0]}
+
+
 def evaluate(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, batch: int = 64) -> dict[str, float]:
     """Mean segmentation scores over frames (NaN frames skipped)."""
     scores: dict[str, list[float]] = {"ari": [], "fg_ari": [], "object_fg_ari": [], "multi_object_fg_ari": [],
@@ -160,7 +191,7 @@ def train_slots(
     if recipe.mask_source == "depth":  # the loss never sees the simulator's labels
         seg = torch.from_numpy(depth_segments_batch(
             F.interpolate(torch.from_numpy(train.depth)[:, None].float(), size=rgb.shape[-2:],
-                          mode="nearest")[:, 0].numpy()))
+                          mode="nearest")[:, 0].numpy(), filled=recipe.fill_edges))
 
     def step(idx: torch.Tensor) -> dict[str, torch.Tensor]:
         out_ = model(rgb[idx])
@@ -182,9 +213,15 @@ def train_slots(
         losses["loss"] = loss
         return losses
 
+    pick = torch.from_numpy(np.random.default_rng(loop.seed + 2).permutation(len(train))[:96])
+    evaluations = [0]
+
     def evaluate_val() -> dict[str, float]:
+        evaluations[0] += 1  # fresh candidate draws each epoch; the kept one competes again
+        metrics = {f"train/{k}": v for k, v in pick_eval_draw(model, rgb[pick], seg[pick], draws=8,
+                                                              seed=loop.seed * 1000 + evaluations[0]).items()}
         out_ = model(v_rgb)
-        metrics = {"val/recon": float(F.mse_loss(out_.recon, v_rgb))}
+        metrics["val/recon"] = float(F.mse_loss(out_.recon, v_rgb))
         metrics.update({f"val/{k}": v for k, v in evaluate(model, v_rgb, v_seg).items()})
         return metrics
 

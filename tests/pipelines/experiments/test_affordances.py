@@ -107,6 +107,29 @@ def test_slot_iterations_ablation_is_recomputed_and_iterations_change_the_slots(
     assert "slot-iterations ablation" in (experiment / "report.html").read_text()
 
 
+def test_viewer_run_scores_every_variant_with_its_rows_head(experiment: Path) -> None:
+    """The viewer's copy of the test episodes: each SOLV row's seed-0 head scored that row's
+    slots at record time; the probabilities are that head applied to the recorded slots."""
+    import torch
+
+    from pipelines.models.registry import load_checkpoint
+
+    lay = AffordancesLayout.build(seeds=QUICK["seeds"], iterations=QUICK["iterations"])
+    splits = json.loads((experiment / lay.splits).read_text())
+    run = open_run(experiment / lay.viewer)
+    assert len(run.episode_paths) == len(splits["video"]["test"])
+    with open_episode(run.episode_paths[0]) as ep:
+        assert ep.slot_variants() == ["oace", "temporal"] and ep.affordance_variants() == ["oace", "temporal"]
+        for row, variant in (("spatial", None), ("temporal", "temporal"), ("oace", "oace")):
+            head, _ = load_checkpoint(experiment / lay.heads["video"][row][0], expect="affordance")
+            head.eval()
+            slots, aff = ep.slots(step=4, variant=variant), ep.affordances(step=4, variant=variant)
+            assert aff is not None and aff.source.model == f"acm_{row}"
+            with torch.no_grad():
+                want = head(torch.from_numpy(slots.slots)).probabilities.numpy()
+            np.testing.assert_allclose(aff.probabilities, want, atol=1e-6)
+
+
 def test_items_are_algorithm_3_on_the_recorded_masks(experiment: Path) -> None:
     lay = AffordancesLayout.build(seeds=QUICK["seeds"])
     pairs = json.loads((experiment / lay.pairs["video"]).read_text())

@@ -75,3 +75,27 @@ def test_the_depth_recipe_trains_without_labels(frames, monkeypatch: pytest.Monk
     with pytest.raises(ValueError, match="mask_source"):
         slots.SlotTrainConfig(mask_source="sim")
     assert pseudo_masks.HEIGHT > pseudo_masks.LOW > 0
+
+
+def test_filled_edges_and_the_picked_eval_draw(frames, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """`fill_edges` leaves no pixel out of the loss; a Gaussian-slot model keeps, as its
+    eval-time draw, the candidate whose masks fit the training targets best, saved with it."""
+    from pipelines.models.registry import load_checkpoint
+
+    filled = pseudo_masks.depth_segments_batch(frames.depth[:4], filled=True)
+    assert (filled != IGNORE_LABEL).all() and (pseudo_masks.depth_segments_batch(frames.depth[:4]) == IGNORE_LABEL).any()
+    train, val = frames.split_by_episode(0.5, seed=0)
+    recipe = slots.SlotTrainConfig(mask_supervision=1.0, mask_source="depth", fill_edges=True)
+    model = SlotConfig(resolution=32, num_slots=4, slot_dim=32, slot_init="gaussian", masks_from="attention")
+    history = slots.train_slots(train, val, model_config=model, recipe=recipe, out=tmp_path / "g.pt",
+                                loop=LoopConfig(epochs=1, batch_size=16, warmup=1, seed=0), max_val_frames=8)
+    assert history[-1]["train/draw_mask_ce"] <= history[-1]["train/draw_mask_ce_first"]
+    loaded, _ = load_checkpoint(tmp_path / "g.pt", expect="slots")
+    rgb, _, _ = slots.to_tensors(train, 32, 2.0)
+    seg = torch.from_numpy(pseudo_masks.depth_segments_batch(
+        torch.nn.functional.interpolate(torch.from_numpy(train.depth)[:, None].float(), size=(32, 32),
+                                        mode="nearest")[:, 0].numpy(), filled=True))
+    kept = loaded.slot_attention.eval_noise.clone()
+    again = slots.pick_eval_draw(loaded, rgb[:24], seg[:24], draws=4, seed=5)
+    assert again["draw_mask_ce"] <= again["draw_mask_ce_first"]  # the kept draw competes too
+    assert again["draw"] > 0 or torch.equal(loaded.slot_attention.eval_noise, kept)
