@@ -355,6 +355,16 @@ class Episode:
         k = self._nearest(idx, step=step, time_ns=time_ns, latest=latest)
         return None if k < 0 else self._message(topic, k)[1]
 
+    def _record_on(self, topic: str, step: int | None, time_ns: int | None, latest: bool) -> Any:
+        """`_record_near` of a topic the episode may not have (None then)."""
+        if topic not in self._mcap.channels:
+            return None
+        return self._record_near(topic, step, time_ns, latest)
+
+    def _names_under(self, prefix: str) -> list[str]:
+        """Sorted names of the episode's topics `<prefix><name>`."""
+        return sorted(t[len(prefix):] for t in self._mcap.channels if t.startswith(prefix))
+
     def records(self, topic: str) -> Iterator[tuple[int, Any]]:
         """Yields (log time, record) of every message of any rolldeck topic, in time order.
 
@@ -386,10 +396,7 @@ class Episode:
         """Returns the slot set nearest a step or time (with `latest`: the last one at or
         before it, as a policy encoding every few steps saw it), or None if none; of a
         slot variant (`slot_variants`) when `variant` is given."""
-        topic = schema.slots_topic(variant)
-        if topic not in self._mcap.channels:
-            return None
-        return self._record_near(topic, step, time_ns, latest)
+        return self._record_on(schema.slots_topic(variant), step, time_ns, latest)
 
     def iter_slots(self, variant: str | None = None) -> Iterator[tuple[int, SlotSet]]:
         """Yields (sim_time_ns, slot set) in time order (of a slot variant if given)."""
@@ -397,8 +404,7 @@ class Episode:
 
     def slot_variants(self) -> list[str]:
         """Names of the recorded slot variants beside the spatial slots (e.g. "temporal")."""
-        n = len(schema.SLOT_VARIANT_PREFIX)
-        return sorted(t[n:] for t in self._mcap.channels if t.startswith(schema.SLOT_VARIANT_PREFIX))
+        return self._names_under(schema.SLOT_VARIANT_PREFIX)
 
     def affordances(
         self, *, step: int | None = None, time_ns: int | None = None, latest: bool = False,
@@ -406,10 +412,7 @@ class Episode:
     ) -> AffordancePrediction | None:
         """Returns the affordance prediction nearest a step or time (`latest`: see slots),
         of a slot variant's slots when `variant` is given (`affordance_variants`)."""
-        topic = schema.affordances_topic(variant)
-        if topic not in self._mcap.channels:
-            return None
-        return self._record_near(topic, step, time_ns, latest)
+        return self._record_on(schema.affordances_topic(variant), step, time_ns, latest)
 
     def iter_affordances(self, variant: str | None = None) -> Iterator[tuple[int, AffordancePrediction]]:
         """Yields (sim_time_ns, affordance prediction) in time order (of a slot variant's)."""
@@ -417,8 +420,7 @@ class Episode:
 
     def affordance_variants(self) -> list[str]:
         """Slot variants whose slots have recorded affordances (e.g. "temporal")."""
-        n = len(schema.AFFORDANCE_VARIANT_PREFIX)
-        return sorted(t[n:] for t in self._mcap.channels if t.startswith(schema.AFFORDANCE_VARIANT_PREFIX))
+        return self._names_under(schema.AFFORDANCE_VARIANT_PREFIX)
 
     def latent_names(self) -> list[str]:
         """Names of the recorded latents."""

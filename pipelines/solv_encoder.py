@@ -85,8 +85,7 @@ class SolvEncoder:
             return None
         probs = head(torch.from_numpy(np.array(slot_set.slots, np.float32))).probabilities.numpy().astype(np.float32)
         return AffordancePrediction(self.camera, np.arange(len(slot_set.slots), dtype=np.int32), probs,
-                                    ModelSource(HEADS[scored], self.hashes[HEADS[scored]], self.resolution,
-                                                self.resolution, "rgb"))
+                                    self.source(HEADS[scored]))
 
     def _spatial_set(self, vectors: torch.Tensor, soft: torch.Tensor, frame_size: tuple[int, int]) -> SlotSet:
         if soft.shape[-2:] != frame_size:

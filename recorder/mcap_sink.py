@@ -44,6 +44,13 @@ def partial_path(path: str | os.PathLike[str]) -> Path:
     return path.with_name(path.name + schema.PARTIAL_SUFFIX)
 
 
+def _checked_variant(variant: str | None) -> str | None:
+    """A slot variant's name as topics take it (None: the spatial slots)."""
+    if variant is not None and (not variant or "/" in variant):
+        raise ValueError(f"slot variant must be non-empty without '/', got {variant!r}")
+    return variant
+
+
 class EpisodeWriter(Closing):
     """Writes one episode to `path` (zstd chunks, full indexes, chunk and data CRCs).
 
@@ -294,9 +301,7 @@ class EpisodeWriter(Closing):
     def write_slots(self, sim_time_ns: int, record: SlotSet, *, variant: str | None = None) -> None:
         """Writes a SlotSet on `/perception/slots`, or a slot variant's on
         `/perception/slots/<variant>` (`schema.SLOT_VARIANT_PREFIX`)."""
-        if variant is not None and (not variant or "/" in variant):
-            raise ValueError(f"slot variant must be non-empty without '/', got {variant!r}")
-        topic = schema.slots_topic(variant)
+        topic = schema.slots_topic(_checked_variant(variant))
         self._note_source(topic, record.camera, record.source)
         self._write(topic, sim_time_ns, convert.slots_to_proto(record))
         if variant is None:
@@ -307,15 +312,11 @@ class EpisodeWriter(Closing):
         set it scores was written at the same time, its labels on `/camera/<cam>/annotations`;
         with `variant`, the scores of that slot variant's slots on
         `/perception/affordances/<variant>` (no annotations: those follow the spatial slots)."""
+        topic = schema.affordances_topic(_checked_variant(variant))
+        self._note_source(topic, record.camera, record.source)
+        self._write(topic, sim_time_ns, convert.affordances_to_proto(record))
         if variant is not None:
-            if not variant or "/" in variant:
-                raise ValueError(f"affordance variant must be non-empty without '/', got {variant!r}")
-            topic = schema.affordances_topic(variant)
-            self._note_source(topic, record.camera, record.source)
-            self._write(topic, sim_time_ns, convert.affordances_to_proto(record))
             return
-        self._note_source(schema.AFFORDANCES_TOPIC, record.camera, record.source)
-        self._write(schema.AFFORDANCES_TOPIC, sim_time_ns, convert.affordances_to_proto(record))
         t, slots = self._last_slots.get(record.camera, (None, None))
         if slots is not None and t == int(sim_time_ns):
             self._submit(self._write_annotations, slots, record, t)

@@ -166,6 +166,7 @@ class EpisodeView:
             self._folder = folder
             slot_camera = ep.slots(step=0, latest=True).camera if self.has_slots and ep.num_steps else None
             self._slot_table: viser.GuiMarkdownHandle | None = None
+            self._variant_pick: viser.GuiDropdownHandle[str] | None = None
             for cam in ep.info.cameras:
                 self._panels[cam.name] = ImagePanel(server.gui, cam.name, (cam.height, cam.width))
                 modes = (FOLLOW, *(m for m in IMAGE_MODES if m != "slots" or cam.name == slot_camera))
@@ -225,7 +226,7 @@ class EpisodeView:
         if variant is not None and variant not in self.slot_variants:
             raise ValueError(f"no slot variant {variant!r} (recorded: {', '.join(self.slot_variants) or 'none'})")
         self.slot_variant = variant
-        pick = getattr(self, "_variant_pick", None)
+        pick = self._variant_pick
         if pick is not None and pick.value != (variant or SPATIAL):
             pick.value = variant or SPATIAL
         self._redraw()

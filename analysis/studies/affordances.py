@@ -250,15 +250,15 @@ SEG_NAMES = {"object_fg_ari": "object FG-ARI", "multi_object_fg_ari": "object FG
 
 
 def _seg_cell(seg: dict[str, Any], key: str) -> str:
-    if key not in seg:  # a report of an older run
-        return "<td>-</td>"
     return f"<td>{seg[key]['mean']:.3f} <small>(n {seg[key]['n']})</small></td>"
 
 
-def iterations_html(ablation: dict[str, Any], plot: Any) -> list[str]:
+def iterations_html(ablation: dict[str, Any]) -> list[str]:
     """The slot-iterations section: F1 and accuracy of SOLV's rows per binding-iteration
     count (tuned thresholds, mean +- std over seeds), the spatial masks' segmentation, and
-    `plot(ablation)`'s figure (base64 PNG)."""
+    the figure of `affordances_plots.iterations_figure`."""
+    from analysis.studies.affordances_plots import iterations_figure
+
     if not ablation:
         return []
     counts = sorted(ablation, key=int)
@@ -274,16 +274,10 @@ def iterations_html(ablation: dict[str, Any], plot: Any) -> list[str]:
         seg = a["segmentation"]
         parts.append(f"<tr><td>{esc(n)}</td>{cells}{_seg_cell(seg, 'multi_object_fg_ari')}{_seg_cell(seg, 'miou')}</tr>")
     parts.append("</table>")
-    png = plot(ablation)
+    png = iterations_figure(ablation, rows)
     if png:
         parts.append(f"<p><img alt='slot iterations' src='data:image/png;base64,{png}'></p>")
     return parts
-
-
-def iteration_plot(ablation: dict[str, Any]) -> str | None:
-    from analysis.studies.affordances_plots import iterations_figure
-
-    return iterations_figure(ablation, AffordancesLayout.ITERATION_ROWS)
 
 
 def _cell(s: dict[str, float]) -> str:
@@ -342,7 +336,7 @@ def render_html(doc: dict[str, Any], pictures: dict[str, str] | None = None) -> 
         seg = doc["segmentation"][family]
         parts.append(f"<tr><td>{esc(label)}</td>" + "".join(_seg_cell(seg, k) for k in SEGMENTATION_KEYS) + "</tr>")
     parts.append("</table>")
-    parts += iterations_html(doc.get("iterations") or {}, iteration_plot)
+    parts += iterations_html(doc.get("iterations") or {})
     stages = doc["stages"]
     parts.append("<h2>cost per stage</h2><table><tr><th>stage</th><th>minutes</th></tr>" + "".join(
         f"<tr><td>{esc(k)}</td><td>{v['seconds'] / 60:.1f}</td></tr>" for k, v in stages.items()) + "</table>")

@@ -233,9 +233,9 @@ class SlotAutoencoder(nn.Module):
         """(B, K, N) attention -> (masks, logits), each (B, K, H, W): the attention upsampled
         bilinearly to the input size (still summing to 1 over slots), and its log. Upsampling
         the log instead would ring every boundary with whichever third slot is least unlikely."""
-        b, k, n = attention.shape
-        side = int(round(n**0.5))
+        b, k, _ = attention.shape
         size = self.config.resolution
+        side = size // self.config.token_stride
         masks = F.interpolate(attention.reshape(b, k, side, side), size=(size, size), mode="bilinear",
                               align_corners=False)
         return masks, torch.log(masks.clamp(min=1e-6))

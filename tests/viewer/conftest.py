@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import shutil
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -17,6 +19,16 @@ from perception_copy import write_perception_copy  # noqa: E402
 REPO_ROOT = Path(__file__).resolve().parents[2]
 POUR = REPO_ROOT / "recordings" / "pour"
 PUSH3 = REPO_ROOT / "recordings" / "push_3obj"
+
+
+def until(cond: Callable[[], bool], timeout_s: float = 20.0) -> bool:
+    """Polls `cond` until it holds or `timeout_s` passes (viser updates land on its thread)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.1)
+    return cond()
 
 
 @pytest.fixture(scope="session")

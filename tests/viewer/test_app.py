@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import POUR, REPO_ROOT
+from conftest import POUR, REPO_ROOT, until
 
 from analysis.replay import open_episode
 from viewer.app import ViewerApp
@@ -86,7 +86,7 @@ def test_slot_variants_switch_the_overlay_and_its_affordance_names(variant_run: 
         assert table is not None and table.visible
         spatial_image, spatial_table = a._panels["front"].image.copy(), table.content
         a._variant_pick.value = "temporal"  # as the dropdown does
-        assert _until_true(lambda: a.slot_variant == "temporal")
+        assert until(lambda: a.slot_variant == "temporal")
         slots, aff = a.shown_slots(20)
         assert slots is not None and slots.masks.shape[1] > 0  # drawn with the spatial masks
         assert aff is not None and aff.probabilities[2, 1] == pytest.approx(0.9)
@@ -96,17 +96,6 @@ def test_slot_variants_switch_the_overlay_and_its_affordance_names(variant_run: 
         assert np.array_equal(a._panels["front"].image, spatial_image) and table.content == spatial_table
         with pytest.raises(ValueError, match="no slot variant"):
             a.set_slot_variant("oace")
-
-
-def _until_true(check, timeout: float = 5.0) -> bool:  # type: ignore[no-untyped-def]
-    import time
-
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if check():
-            return True
-        time.sleep(0.02)
-    return check()
 
 
 def test_panels_hidden_without_perception(app: ViewerApp) -> None:

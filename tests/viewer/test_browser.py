@@ -9,7 +9,7 @@ from __future__ import annotations
 import io
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,7 @@ try:
     from playwright.sync_api import Error as PlaywrightError
 except ImportError:  # the browser tests skip without playwright
     PlaywrightError = Exception  # type: ignore[misc,assignment]
-from conftest import POUR, REPO_ROOT
+from conftest import POUR, REPO_ROOT, until
 from PIL import Image
 
 from viewer import browser
@@ -54,15 +54,6 @@ def _screenshot_on_failure(request: pytest.FixtureRequest) -> Iterator[None]:
     if report is not None and report.failed and "page" in request.fixturenames:
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         request.getfixturevalue("page").screenshot(path=str(ARTIFACTS / f"{request.node.name}.png"))
-
-
-def _until(cond: Callable[[], bool], timeout_s: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.1)
-    return cond()
 
 
 def _panel(page: Any, label: str) -> np.ndarray:
@@ -100,40 +91,40 @@ def test_slider_moves_robot_and_camera_image(app: ViewerApp, page: Any) -> None:
     thumb.focus()
     thumb.press("End")
     last = app.a.num_steps - 1
-    assert _until(lambda: app.current_step == last), app.current_step
+    assert until(lambda: app.current_step == last), app.current_step
     # The slider's value lands before its callback has posed the scene: wait for the pose.
-    assert _until(lambda: not np.allclose(app.a.body_position("panda0_link7"), before_pose))
-    assert _until(
+    assert until(lambda: not np.allclose(app.a.body_position("panda0_link7"), before_pose))
+    assert until(
         lambda: (
             np.abs(browser.canvas_pixels(page).astype(int) - before_canvas.astype(int)).mean() > 0.5
         )
     )
-    assert _until(
+    assert until(
         lambda: np.abs(_panel(page, "front").astype(int) - before_img.astype(int)).mean() > 2.0
     )
 
 
 def test_overlay_toggle_shows_masks(app: ViewerApp, page: Any) -> None:
     page.get_by_role("button", name="rgb", exact=True).click()
-    assert _until(lambda: app.a is not None and app.a.mode == "rgb")
+    assert until(lambda: app.a is not None and app.a.mode == "rgb")
     time.sleep(0.5)
     plain = _panel(page, "front").astype(int)
     page.get_by_role("button", name="slots", exact=True).click()
-    assert _until(lambda: app.a is not None and app.a.mode == "slots")
+    assert until(lambda: app.a is not None and app.a.mode == "slots")
 
     def reddened() -> bool:  # slot 0 (the background) is red in the slot palette
         shown = _panel(page, "front").astype(int)
         return (shown[..., 0] - shown[..., 1]).mean() > (plain[..., 0] - plain[..., 1]).mean() + 40
 
-    assert _until(reddened)
+    assert until(reddened)
     page.get_by_role("button", name="rgb", exact=True).click()
 
 
 def test_selecting_another_episode_loads_it(app: ViewerApp, page: Any) -> None:
     page.get_by_role("combobox", name="episode", exact=True).click()
     page.get_by_role("option", name="pour/episode_0001", exact=True).click()
-    assert _until(lambda: app.a_key == "pour/episode_0001")
-    assert _until(lambda: page.get_by_text("pour/episode_0001 — pour").count() > 0)
+    assert until(lambda: app.a_key == "pour/episode_0001")
+    assert until(lambda: page.get_by_text("pour/episode_0001 — pour").count() > 0)
     assert browser.canvas_is_drawn(browser.canvas_pixels(page))
     assert page.get_by_text("damaged").first.is_visible()
 
@@ -146,7 +137,7 @@ def test_a_report_link_opens_its_episode_in_the_viewer(app: ViewerApp, page: Any
     viewer = f"127.0.0.1:{app.port}"
     app.load(app.catalog.entries[0].key)
     page.goto(episode_link(POUR, 1, step=7, viewer=viewer))
-    assert _until(lambda: app.a_key == "pour/episode_0001" and app.current_step == 7, 60), (app.a_key, app.current_step)
+    assert until(lambda: app.a_key == "pour/episode_0001" and app.current_step == 7, 60), (app.a_key, app.current_step)
     page.goto(episode_link(REPO_ROOT / "recordings" / "push_1obj", 0, viewer=viewer))
     browser.wait_for_scene(page)
     assert app.a_key == "pour/episode_0001"
