@@ -53,6 +53,10 @@ class SlotConfig:
             composites); "attention": the slot attention's own assignment of the tokens,
             upsampled (content-bound, and as sharp as the token grid); the reconstruction
             still composites the decoder's alphas.
+        implicit: Gradients through the last iteration only, the earlier ones detached
+            (implicit differentiation of the fixed point, Chang et al. 2022), with the
+            initial slots' gradient passed straight through to them (BO-QSA, Jia et al.
+            2023): learned initial slots then bind by content, and deterministically.
     """
 
     resolution: int = 64
@@ -66,6 +70,7 @@ class SlotConfig:
     slot_init: str = "learned"
     token_stride: int = 4
     masks_from: str = "decoder"
+    implicit: bool = False
 
     def __post_init__(self) -> None:
         if self.resolution % 16 or self.resolution < 16:
@@ -126,10 +131,10 @@ class SlotAttention(nn.Module):
     """Iterative slot attention; initial slots learned per slot or drawn from a Gaussian."""
 
     def __init__(self, num_slots: int, dim: int, iterations: int, eps: float = 1e-8,
-                 init: str = "learned") -> None:
+                 init: str = "learned", implicit: bool = False) -> None:
         super().__init__()
         self.num_slots, self.dim, self.iterations, self.eps = num_slots, dim, iterations, eps
-        self.init = init
+        self.init, self.implicit = init, implicit
         if init == "learned":
             self.initial = nn.Parameter(torch.randn(num_slots, dim) * dim**-0.5)
         else:
@@ -161,9 +166,11 @@ class SlotAttention(nn.Module):
         b = inputs.shape[0]
         inputs = self.norm_inputs(inputs)
         k, v = self.to_k(inputs), self.to_v(inputs)  # (B, N, D)
-        slots = self.initial_slots(b, inputs)
+        initial = slots = self.initial_slots(b, inputs)
         attn = inputs.new_zeros(b, self.num_slots, inputs.shape[1])
-        for _ in range(self.iterations):
+        for i in range(self.iterations):
+            if self.implicit and i == self.iterations - 1:  # BO-QSA's straight-through
+                slots = slots.detach() + initial - initial.detach()
             prev = slots
             q = self.to_q(self.norm_slots(slots)) * self.dim**-0.5  # (B, K, D)
             attn = torch.softmax(q @ k.transpose(1, 2), dim=1)  # (B, K, N), over slots
@@ -190,7 +197,8 @@ class SlotAutoencoder(nn.Module):
         tokens_side = config.resolution // config.token_stride
         self.encoder_pos = SoftPositionEmbed(c, tokens_side)
         self.encoder_mlp = nn.Sequential(nn.LayerNorm(c), nn.Linear(c, d), nn.ReLU(), nn.Linear(d, d))
-        self.slot_attention = SlotAttention(config.num_slots, d, config.iterations, init=config.slot_init)
+        self.slot_attention = SlotAttention(config.num_slots, d, config.iterations, init=config.slot_init,
+                                            implicit=config.implicit)
         g, h = config.decoder_grid, config.decoder_channels
         self.decoder_pos = SoftPositionEmbed(d, g)
         out = 3 + int(config.predict_depth) + 1

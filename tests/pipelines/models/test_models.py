@@ -73,6 +73,25 @@ def test_gaussian_slots_attention_masks_and_a_finer_token_grid() -> None:
             dataclasses.replace(SMALL_SLOTS, **bad)
 
 
+def test_implicit_slots_change_the_gradient_not_the_output() -> None:
+    import dataclasses
+
+    x = torch.rand(2, 3, 32, 32)
+    grads, outputs = {}, {}
+    for implicit in (False, True):
+        torch.manual_seed(0)
+        model = SlotAutoencoder(dataclasses.replace(SMALL_SLOTS, iterations=3, implicit=implicit))
+        out = model(x)
+        out.slots.square().sum().backward()
+        outputs[implicit] = out.slots.detach()
+        grads[implicit] = {n: p.grad.clone() for n, p in model.slot_attention.named_parameters()}
+    torch.testing.assert_close(outputs[True], outputs[False])  # detaching changes no value
+    # the learned initial slots still learn (BO-QSA's straight-through), from the last iteration only
+    assert grads[True]["initial"].abs().sum() > 0
+    assert not torch.allclose(grads[True]["initial"], grads[False]["initial"])
+    assert not torch.allclose(grads[True]["gru.weight_hh"], grads[False]["gru.weight_hh"])
+
+
 def test_slot_step_lowers_loss() -> None:
     x = torch.rand(4, 3, 32, 32)
     _one_step_lowers(SlotAutoencoder(SMALL_SLOTS), lambda m, b: ((m(b).recon - b) ** 2).mean(), x)
