@@ -31,8 +31,11 @@ demo: $(STAMP)
 demo-full: $(STAMP)
 	$(PY) -m pipelines.demo --out runs/demo --view $(VIEW) --experiments 1
 
+# Test files run on TEST_WORKERS processes (pytest-xdist; a file's tests stay on one, so its
+# module fixtures are built once); TEST_WORKERS=0 runs them in this process.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # The one deliberate upgrade step: resolve pyproject.toml afresh (newest releases), rewrite
 # the lock, reinstall from it, re-record the fixtures and show what that changed.

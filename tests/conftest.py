@@ -1,4 +1,5 @@
-"""Shared pytest setup: headless rendering, no analytics, a private cache, the repo root."""
+"""Shared pytest setup: headless rendering, no analytics, a private cache, one thread per
+parallel worker, the repo root."""
 
 import os
 import pathlib
@@ -8,6 +9,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("RERUN_ANALYTICS", "off")
 os.environ["ROLLDECK_CACHE"] = tempfile.mkdtemp(prefix="rolldeck-test-cache-")  # not the user's ~/.cache
+if os.environ.get("PYTEST_XDIST_WORKER"):  # one of `make test`'s workers, a core each: no oversubscription
+    os.environ.setdefault("OMP_NUM_THREADS", os.environ.get("ROLLDECK_TEST_THREADS", "1"))
 
 import pytest  # noqa: E402
 
