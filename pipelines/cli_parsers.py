@@ -161,7 +161,8 @@ def _build_train_slots(ns: argparse.Namespace) -> Any:
     model = _cls("pipelines.models.slot_attention:SlotConfig")(
         resolution=ns.resolution, num_slots=ns.num_slots, slot_dim=ns.slot_dim,
         decoder_channels=ns.decoder_channels, predict_depth=not ns.no_depth,
-        slot_init=ns.slot_init, token_stride=ns.token_stride, masks_from=ns.masks_from)  # fmt: skip
+        slot_init=ns.slot_init, token_stride=ns.token_stride, masks_from=ns.masks_from,
+        implicit=ns.implicit)  # fmt: skip
     recipe = _cls("pipelines.training.slots:SlotTrainConfig")(
         mask_supervision=ns.mask_supervision, mask_weight=ns.mask_weight,
         mask_source=ns.mask_source, fill_edges=ns.fill_edges)  # fmt: skip
@@ -186,9 +187,12 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--fill-edges", action="store_true",
                    help="depth segments: give unlabelled edge pixels their nearest piece's label")
     p.add_argument("--decoder-channels", type=int, default=32)
-    p.add_argument("--slot-init", choices=("learned", "gaussian"), default="learned",
-                   help="initial slots: learned per slot (bind by position) or drawn from one "
-                        "Gaussian (exchangeable, bind by content; objects anywhere)")  # fmt: skip
+    p.add_argument("--slot-init", choices=("learned", "gaussian", "segments"), default="learned",
+                   help="initial slots: learned per slot (bind by position), drawn from one "
+                        "Gaussian (exchangeable, bind by content; objects anywhere), or pooled over "
+                        "the depth segmenter's pieces (SAVi++-style conditioning, no labels)")  # fmt: skip
+    p.add_argument("--implicit", action="store_true",
+                   help="gradients through the last slot iteration only (implicit / BO-QSA)")
     p.add_argument("--token-stride", type=int, choices=(2, 4), default=4,
                    help="input pixels per token side (2: a 32 x 32 token grid at 64 px)")
     p.add_argument("--masks-from", choices=("decoder", "attention"), default="decoder",

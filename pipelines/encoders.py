@@ -145,7 +145,7 @@ class Perception:
         scored: tuple[tuple[str, int, AffordancePrediction], ...] = ()
         if self.solv is not None:
             x = self._input(frame.rgb, self.solv.resolution)
-            slots_rec, oace, due = self.solv(x, time_ns, frame.rgb.shape[:2])
+            slots_rec, oace, due = self.solv(x, time_ns, frame.rgb.shape[:2], frame.depth)
             variants = [("oace", time_ns, oace), *(("temporal", t, s) for t, s in due)]
             aff_rec = self.solv.score("spatial", slots_rec)
             scored = self._scored(variants)

@@ -18,8 +18,10 @@ import pathlib
 import numpy as np
 import torch
 
+from pipelines.errors import PipelineError
 from pipelines.models.merge import cluster_slots
 from pipelines.models.registry import file_hash, load_checkpoint
+from pipelines.training.slots import depth_conditioning
 from recorder.records import AffordancePrediction, ModelSource, SlotSet
 
 MODELS: tuple[str, ...] = ("solv_spatial", "temporal_binder", "oace")
@@ -71,6 +73,25 @@ class SolvEncoder:
     def resolution(self) -> int:
         return int(self.spatial.config.resolution)
 
+    @property
+    def needs_depth(self) -> bool:
+        """Whether the spatial binder starts from the depth segmenter's pieces (the camera's
+        depth frames are then an input)."""
+        return self.spatial.config.slot_init == "segments"
+
+    def segments(self, depth: np.ndarray | None) -> torch.Tensor | None:
+        """What the spatial binder starts from, for (N, H, W) depth frames (metres); None when
+        it needs none.
+
+        Raises:
+            PipelineError: The binder needs depth and `depth` is None.
+        """
+        if not self.needs_depth:
+            return None
+        if depth is None:
+            raise PipelineError(f"the SOLV spatial binder starts from depth segments: {self.camera!r} has no depth frames")
+        return depth_conditioning(np.asarray(depth, np.float32), self.spatial.config)
+
     def source(self, model: str) -> ModelSource:
         """Provenance of a stage's output; the spatial binder's names overridden iterations."""
         name = model if model != "solv_spatial" or self.iterations is None else f"solv_spatial@{self.iterations}it"
@@ -107,10 +128,12 @@ class SolvEncoder:
         return np.clip(centres[:, None] + np.arange(-half, half + 1)[None], 0, upto)
 
     @torch.no_grad()
-    def episode(self, x: torch.Tensor, frame_size: tuple[int, int]) -> list[tuple[SlotSet, SlotSet, SlotSet]]:
+    def episode(self, x: torch.Tensor, frame_size: tuple[int, int],
+                depth: np.ndarray | None = None) -> list[tuple[SlotSet, SlotSet, SlotSet]]:
         """(spatial, OAcE, temporal) sets of every frame of a whole episode's (N, 3, R, R)
-        inputs, batched (what `__call__` then `flush` give frame by frame)."""
-        out = self.spatial(x)
+        inputs and (N, H, W) depth frames, batched (what `__call__` then `flush` give frame
+        by frame)."""
+        out = self.spatial(x, self.segments(depth))
         oace = self.oace(out.slots)
         bound = self.binder(out.slots[torch.from_numpy(self._windows(np.arange(len(x)), len(x) - 1))])
         sets = []
@@ -121,10 +144,11 @@ class SolvEncoder:
         return sets
 
     @torch.no_grad()
-    def __call__(self, x: torch.Tensor, time_ns: int,
-                 frame_size: tuple[int, int]) -> tuple[SlotSet, SlotSet, list[tuple[int, SlotSet]]]:
-        """(spatial set, OAcE set, temporal sets now due as (time, set)) of one (1, 3, R, R) input."""
-        out = self.spatial(x)
+    def __call__(self, x: torch.Tensor, time_ns: int, frame_size: tuple[int, int],
+                 depth: np.ndarray | None = None) -> tuple[SlotSet, SlotSet, list[tuple[int, SlotSet]]]:
+        """(spatial set, OAcE set, temporal sets now due as (time, set)) of one (1, 3, R, R)
+        input and its (H, W) depth frame (needed by a depth-conditioned binder)."""
+        out = self.spatial(x, self.segments(None if depth is None else depth[None]))
         spatial = self._spatial_set(out.slots[0], out.masks[0], frame_size)
         oace = self._variant(self.oace(out.slots[0]), spatial, "oace")
         self._buffer.append((int(time_ns), out.slots[0], spatial))

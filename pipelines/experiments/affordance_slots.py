@@ -23,6 +23,7 @@ from pipelines.models.registry import file_hash, load_checkpoint
 from pipelines.representations import RandomCNN
 from pipelines.rollout import scene_parts
 from pipelines.solv_encoder import SolvEncoder
+from pipelines.training.slots import depth_conditioning
 from recorder.mcap_sink import EpisodeWriter
 from recorder.records import ModelSource, SlotSet
 from recorder.run import RunWriter
@@ -59,15 +60,16 @@ class RowEncoders:
         return ModelSource(model, self.hashes[model], size, size, "rgb")
 
     @torch.no_grad()
-    def episode(self, rgb: np.ndarray) -> list[tuple[SlotSet, dict[str, SlotSet]]]:
-        """Per frame of a whole episode's (N, H, W, 3) frames: the spatial set and the
-        variants' sets by name, every model batched over the episode."""
+    def episode(self, rgb: np.ndarray, depth: np.ndarray | None = None) -> list[tuple[SlotSet, dict[str, SlotSet]]]:
+        """Per frame of a whole episode's (N, H, W, 3) frames (and (N, H, W) depth frames, for
+        a depth-conditioned binder): the spatial set and the variants' sets by name, every
+        model batched over the episode."""
         size = self.solv.resolution
         x = torch.from_numpy(np.array(rgb)).permute(0, 3, 1, 2).float() / 255.0
         if x.shape[-1] != size:
             x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True)
         frame_size = tuple(rgb.shape[1:3])
-        solv = self.solv.episode(x, frame_size)  # type: ignore[arg-type]
+        solv = self.solv.episode(x, frame_size, depth)  # type: ignore[arg-type]
         if self.solv_only:
             return [(spatial, {"temporal": temporal, "oace": oace}) for spatial, oace, temporal in solv]
         masks = torch.from_numpy(np.stack([s.masks for s, _, _ in solv]).astype(np.float32) / 255.0)
@@ -75,7 +77,7 @@ class RowEncoders:
         weights = F.adaptive_avg_pool2d(masks, features.shape[-2:])  # (N, K, h, w)
         weights = weights / weights.sum(dim=(2, 3), keepdim=True).clamp(min=1e-6)
         pooled = torch.einsum("nkhw,nchw->nkc", weights, features).numpy().astype(np.float32)
-        sup = self.supervised(x)
+        sup = self.supervised(x, None if depth is None else depth_conditioning(depth, self.supervised.config))
         sup_masks = sup.masks
         if sup_masks.shape[-2:] != frame_size:
             sup_masks = F.interpolate(sup_masks, size=frame_size, mode="bilinear")
@@ -114,7 +116,9 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, encoders: RowEncoders,
                                meshes=scene_parts(ep.scene), background=True) as w:
                 steps = list(ep.steps())
                 frames = [[ep.frame(cam, step=i) for cam in cameras] for i in range(len(steps))]
-                encoded = encoders.episode(np.stack([f[cameras.index(camera)].rgb for f in frames]))
+                shown = [f[cameras.index(camera)] for f in frames]
+                depth = np.stack([f.depth for f in shown]) if all(f.depth is not None for f in shown) else None
+                encoded = encoders.episode(np.stack([f.rgb for f in shown]), depth)
                 for i, step in enumerate(steps):
                     w.write_step(step, ep.poses(i), frames[i])
                     spatial, variants = encoded[i]

@@ -87,8 +87,10 @@ class AffordancesConfig:
             Figure 43): the spatial binder run with each at inference, SOLV's rows retrained
             on the video split (empty: no ablation).
         slot_init, masks_from, token_stride: The slot model of the spatial binder and of the
-            supervised row (`SlotConfig`): Gaussian initial slots, the attention as masks,
-            32 x 32 tokens at 64 px; objects lie anywhere, so slots must bind by content.
+            supervised row (`SlotConfig`): initial slots pooled over the depth segmenter's
+            pieces of each frame (SAVi++-style conditioning, no label; "gaussian": Gaussian
+            draws, session 10's binder), the attention as masks, 32 x 32 tokens at 64 px;
+            objects lie anywhere, so slots must bind by content.
     """
 
     episodes: tuple[int, int, int] = (60, 40, 20)
@@ -108,7 +110,7 @@ class AffordancesConfig:
     seeds: int = 5
     train_seed: int = 0
     iterations: tuple[int, ...] = (1, 2, 3, 4, 5)
-    slot_init: str = "gaussian"
+    slot_init: str = "segments"
     masks_from: str = "attention"
     token_stride: int = 2
 

@@ -24,7 +24,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-SLOT_INITS: tuple[str, ...] = ("learned", "gaussian")
+SLOT_INITS: tuple[str, ...] = ("learned", "gaussian", "segments")
 MASKS_FROM: tuple[str, ...] = ("decoder", "attention")
 
 
@@ -46,7 +46,11 @@ class SlotConfig:
             "gaussian": every slot drawn from one learned Gaussian (Locatello et al.), so
             slots are exchangeable and bind by content, as objects anywhere need. In eval
             mode the draw is a fixed one (seed 0, or the one training picked: see
-            `pipelines.training.slots.pick_eval_draw`), so outputs are deterministic.
+            `pipelines.training.slots.pick_eval_draw`), so outputs are deterministic;
+            "segments": conditioned on a segmentation given with the images (SAVi++'s
+            first-frame cues; the SOLV binder uses the depth segmenter's pieces, no label):
+            slot j starts from the tokens pooled over the j-th largest segment (a small MLP
+            maps them), the slots left over from the Gaussian's draws.
         token_stride: Input pixels per token side: 4 (16 x 16 tokens at 64 px) or 2 (32 x 32,
             for objects of a few tokens).
         masks_from: "decoder": the masks are the decoder's alphas (what the reconstruction
@@ -161,12 +165,12 @@ class SlotAttention(nn.Module):
             noise = self.eval_noise.unsqueeze(0).expand(b, -1, -1)
         return self.mu + self.log_sigma.exp() * noise
 
-    def forward(self, inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """inputs (B, N, D) -> (slots (B, K, D), attention (B, K, N))."""
+    def forward(self, inputs: torch.Tensor, initial: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """inputs (B, N, D), optional initial slots (B, K, D) -> (slots (B, K, D), attention (B, K, N))."""
         b = inputs.shape[0]
         inputs = self.norm_inputs(inputs)
         k, v = self.to_k(inputs), self.to_v(inputs)  # (B, N, D)
-        initial = slots = self.initial_slots(b, inputs)
+        initial = slots = self.initial_slots(b, inputs) if initial is None else initial
         attn = inputs.new_zeros(b, self.num_slots, inputs.shape[1])
         for i in range(self.iterations):
             if self.implicit and i == self.iterations - 1:  # BO-QSA's straight-through
@@ -199,6 +203,8 @@ class SlotAutoencoder(nn.Module):
         self.encoder_mlp = nn.Sequential(nn.LayerNorm(c), nn.Linear(c, d), nn.ReLU(), nn.Linear(d, d))
         self.slot_attention = SlotAttention(config.num_slots, d, config.iterations, init=config.slot_init,
                                             implicit=config.implicit)
+        if config.slot_init == "segments":
+            self.condition = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, d), nn.ReLU(), nn.Linear(d, d))
         g, h = config.decoder_grid, config.decoder_channels
         self.decoder_pos = SoftPositionEmbed(d, g)
         out = 3 + int(config.predict_depth) + 1
@@ -248,8 +254,39 @@ class SlotAutoencoder(nn.Module):
                               align_corners=False)
         return masks, torch.log(masks.clamp(min=1e-6))
 
-    def forward(self, images: torch.Tensor) -> SlotOutput:
-        slots, attention = self.slot_attention(self.encode(images))
+    def conditioned_slots(self, tokens: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
+        """(B, K, D) initial slots: slot j from the tokens (B, N, D) pooled over the j-th
+        largest segment of `segments` (B, H, W) (labels >= 0; negative ones are ignored),
+        the rest the Gaussian's draws."""
+        b, k = tokens.shape[0], self.config.num_slots
+        side = self.config.resolution // self.config.token_stride
+        if segments.shape[-1] != self.config.resolution:
+            segments = F.interpolate(segments[:, None].float(), size=(self.config.resolution,) * 2,
+                                     mode="nearest")[:, 0].long()
+        weights = tokens.new_zeros(b, k, tokens.shape[1])  # (B, K, N) pooling weights
+        for i in range(b):
+            labels, counts = torch.unique(segments[i][segments[i] >= 0], return_counts=True)
+            order = labels[torch.argsort(counts, descending=True, stable=True)][:k]
+            onehot = (segments[i][None] == order[:, None, None]).to(tokens.dtype)  # (L, H, W)
+            weights[i, : len(order)] = F.adaptive_avg_pool2d(onehot[None], side)[0].flatten(1)
+        mass = weights.sum(-1, keepdim=True)
+        pooled = self.condition((weights / mass.clamp(min=1e-6)) @ tokens)  # (B, K, D)
+        drawn = self.slot_attention.initial_slots(b, tokens)
+        return torch.where(mass > 0, pooled, drawn)
+
+    def bind(self, images: torch.Tensor, segments: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(slots (B, K, D), attention (B, K, N)) of images, without decoding; `segments`
+        (B, H, W) labels: required by `slot_init="segments"`, unused otherwise."""
+        tokens = self.encode(images)
+        initial = None
+        if self.config.slot_init == "segments":
+            if segments is None:
+                raise ValueError("slot_init='segments' needs the frames' segments")
+            initial = self.conditioned_slots(tokens, segments)
+        return self.slot_attention(tokens, initial)
+
+    def forward(self, images: torch.Tensor, segments: torch.Tensor | None = None) -> SlotOutput:
+        slots, attention = self.bind(images, segments)
         recon, recon_depth, masks, logits, slot_rgb = self.compose(slots)
         if self.config.masks_from == "attention":
             masks, logits = self.attention_masks(attention)
@@ -279,7 +316,7 @@ def flops_per_frame(model: SlotAutoencoder) -> float:
             hooks.append(module.register_forward_hook(linear_hook))
     size = model.config.resolution
     with torch.no_grad():
-        model(torch.zeros(1, 3, size, size))
+        model(torch.zeros(1, 3, size, size), torch.zeros(1, size, size, dtype=torch.long))
     for hook in hooks:
         hook.remove()
     return total

@@ -28,7 +28,12 @@ from analysis.metrics.segmentation import segmentation_scores
 from pipelines.datasets import FrameSet
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
 from pipelines.training.common import LoopConfig, train_loop
-from pipelines.training.pseudo_masks import IGNORE_LABEL, depth_segments_batch
+from pipelines.training.pseudo_masks import (
+    IGNORE_LABEL,
+    depth_segments,
+    depth_segments_batch,
+    fill_ignored,
+)
 
 IGNORE = -100
 MASK_SOURCES: tuple[str, ...] = ("true", "depth")
@@ -127,14 +132,26 @@ def balanced_cross_entropy(logits: torch.Tensor, target: torch.Tensor, *, segmen
     return (per_pixel * weights).sum() / weights.sum().clamp(min=1e-9)
 
 
+def depth_conditioning(depth: np.ndarray, config: SlotConfig) -> torch.Tensor | None:
+    """The segments a `slot_init="segments"` model starts from: the depth segmenter's pieces
+    of (N, H, W) depth images (metres), at the model's resolution; None for other models."""
+    if config.slot_init != "segments":
+        return None
+    if depth.shape[-1] != config.resolution:
+        depth = F.interpolate(torch.from_numpy(depth)[:, None].float(), size=(config.resolution,) * 2,
+                              mode="nearest")[:, 0].numpy()
+    # every frame with the same RANSAC seed: a frame's segments do not depend on its batch
+    return torch.from_numpy(np.stack([fill_ignored(depth_segments(d, seed=0)) for d in depth]))
+
+
 def pick_eval_draw(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, draws: int = 16,
-                   seed: int = 0) -> dict[str, float]:
+                   seed: int = 0, segments: torch.Tensor | None = None) -> dict[str, float]:
     """Gaussian initial slots: keeps as the model's eval-time draw the one of `draws` random
     draws whose masks fit the training targets best (mask cross-entropy on `rgb`, `seg`:
     training frames and their mask-loss segments, no validation labels). A model's masks
     depend on the draw; this picks a good one without looking at held-out data."""
     attention = model.slot_attention
-    if attention.init != "gaussian":
+    if attention.init == "learned":
         return {}
     model.eval()
     generator = torch.Generator().manual_seed(seed)
@@ -144,7 +161,7 @@ def pick_eval_draw(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor,
     with torch.no_grad():
         for noise in candidates:
             attention.eval_noise.copy_(noise)
-            out = model(rgb)
+            out = model(rgb, segments)
             target = torch.from_numpy(matched_targets(out.masks.numpy(), seg.numpy()))
             target[seg == IGNORE_LABEL] = IGNORE
             losses.append(float(balanced_cross_entropy(out.mask_logits, target, segments_of=seg)))
@@ -153,13 +170,15 @@ def pick_eval_draw(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor,
     return {"draw": float(best), "draw_mask_ce": losses[best], "draw_mask_ce_first": losses[0]}
 
 
-def evaluate(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, batch: int = 64) -> dict[str, float]:
-    """Mean segmentation scores over frames (NaN frames skipped)."""
+def evaluate(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, batch: int = 64,
+             segments: torch.Tensor | None = None) -> dict[str, float]:
+    """Mean segmentation scores over frames (NaN frames skipped); `segments`: what a
+    conditioned model starts from (`depth_conditioning`)."""
     scores: dict[str, list[float]] = {"ari": [], "fg_ari": [], "object_fg_ari": [], "multi_object_fg_ari": [],
                                       "miou": [], "robot_iou": []}
     with torch.no_grad():
         for i in range(0, len(rgb), batch):
-            masks = model(rgb[i : i + batch]).masks.numpy()
+            masks = model(rgb[i : i + batch], None if segments is None else segments[i : i + batch]).masks.numpy()
             for m, s in zip(masks, seg[i : i + batch].numpy(), strict=True):
                 result = segmentation_scores(s, m)
                 for key in scores:
@@ -183,8 +202,9 @@ def train_slots(
     model = SlotAutoencoder(model_config)
     rgb, depth, seg = to_tensors(train, model_config.resolution, recipe.max_depth)
     pick = np.random.default_rng(loop.seed).permutation(len(val))[:max_val_frames]
-    v_rgb, v_depth, v_seg = to_tensors(val.subset(np.isin(np.arange(len(val)), pick)),
-                                       model_config.resolution, recipe.max_depth)
+    val = val.subset(np.isin(np.arange(len(val)), pick))
+    v_rgb, v_depth, v_seg = to_tensors(val, model_config.resolution, recipe.max_depth)
+    cond, v_cond = depth_conditioning(train.depth, model_config), depth_conditioning(val.depth, model_config)
     supervised = torch.from_numpy(
         np.random.default_rng(loop.seed + 1).random(len(train)) < recipe.mask_supervision
     )
@@ -194,7 +214,7 @@ def train_slots(
                           mode="nearest")[:, 0].numpy(), filled=recipe.fill_edges))
 
     def step(idx: torch.Tensor) -> dict[str, torch.Tensor]:
-        out_ = model(rgb[idx])
+        out_ = model(rgb[idx], None if cond is None else cond[idx])
         rec = F.mse_loss(out_.recon, rgb[idx])
         losses = {"recon": rec}
         loss = rec
@@ -218,11 +238,12 @@ def train_slots(
 
     def evaluate_val() -> dict[str, float]:
         evaluations[0] += 1  # fresh candidate draws each epoch; the kept one competes again
-        metrics = {f"train/{k}": v for k, v in pick_eval_draw(model, rgb[pick], seg[pick], draws=8,
-                                                              seed=loop.seed * 1000 + evaluations[0]).items()}
-        out_ = model(v_rgb)
+        metrics = {f"train/{k}": v for k, v in pick_eval_draw(
+            model, rgb[pick], seg[pick], draws=8, seed=loop.seed * 1000 + evaluations[0],
+            segments=None if cond is None else cond[pick]).items()}
+        out_ = model(v_rgb, v_cond)
         metrics["val/recon"] = float(F.mse_loss(out_.recon, v_rgb))
-        metrics.update({f"val/{k}": v for k, v in evaluate(model, v_rgb, v_seg).items()})
+        metrics.update({f"val/{k}": v for k, v in evaluate(model, v_rgb, v_seg, segments=v_cond).items()})
         return metrics
 
     meta = {"recipe": dataclasses.asdict(recipe), "train_episodes": len(set(train.episode.tolist())),

@@ -23,7 +23,7 @@ from pipelines.datasets import FrameSet
 from pipelines.models.slot_attention import SlotAutoencoder
 from pipelines.models.temporal import OAcE, OAcEConfig, TemporalBinder, TemporalBinderConfig
 from pipelines.training.common import LoopConfig, train_loop
-from pipelines.training.slots import to_tensors
+from pipelines.training.slots import depth_conditioning, to_tensors
 
 
 def clip_index(frames: FrameSet, length: int) -> np.ndarray:
@@ -39,10 +39,13 @@ def clip_index(frames: FrameSet, length: int) -> np.ndarray:
 
 
 @torch.no_grad()
-def spatial_slots(model: SlotAutoencoder, rgb: torch.Tensor, *, batch: int = 64) -> torch.Tensor:
-    """(N, K, D) slots of the frozen spatial binder for (N, 3, H, W) frames."""
+def spatial_slots(model: SlotAutoencoder, rgb: torch.Tensor, *, segments: torch.Tensor | None = None,
+                  batch: int = 64) -> torch.Tensor:
+    """(N, K, D) slots of the frozen spatial binder for (N, 3, H, W) frames (`segments`:
+    what a conditioned binder starts from, `pipelines.training.slots.depth_conditioning`)."""
     model.eval()
-    return torch.cat([model.slot_attention(model.encode(rgb[i : i + batch]))[0] for i in range(0, len(rgb), batch)])
+    return torch.cat([model.bind(rgb[i : i + batch], None if segments is None else segments[i : i + batch])[0]
+                      for i in range(0, len(rgb), batch)])
 
 
 def reconstruction_loss(model: SlotAutoencoder, slots: torch.Tensor, rgb: torch.Tensor,
@@ -69,7 +72,8 @@ def train_temporal_binder(spatial: SlotAutoencoder, train: FrameSet, val: FrameS
         clips = torch.from_numpy(clip_index(frames, config.frames))
         if not len(clips):
             raise ValueError(f"no clip of {config.frames} consecutive frames in {len(frames)} frames")
-        sets.append((spatial_slots(spatial, rgb), rgb, depth, clips))
+        segments = depth_conditioning(frames.depth, spatial.config)
+        sets.append((spatial_slots(spatial, rgb, segments=segments), rgb, depth, clips))
     (slots, rgb, depth, clips), (v_slots, v_rgb, v_depth, v_clips) = sets
     centre = config.frames // 2
 
@@ -94,7 +98,7 @@ def bound_slots(spatial: SlotAutoencoder, binder: TemporalBinder, frames: FrameS
                 *, max_depth: float = 2.0) -> tuple[torch.Tensor, torch.Tensor]:
     """(spatial slots of each clip's central frame (M, K, D), the binder's slots (M, K, D))."""
     rgb, _, _ = to_tensors(frames, spatial.config.resolution, max_depth)
-    slots = spatial_slots(spatial, rgb)
+    slots = spatial_slots(spatial, rgb, segments=depth_conditioning(frames.depth, spatial.config))
     clips = torch.from_numpy(clip_index(frames, binder.config.frames))
     binder.eval()
     return slots[clips[:, binder.centre]], binder(slots[clips])

@@ -193,11 +193,13 @@ def test_record_encoder_solv_matches_the_batched_stages(experiment: Path, tmp_pa
         assert ep.slot_variants() == ["oace", "temporal"]
         base = [s for _, s in ep.iter_slots()]
         online = {v: [s.slots for _, s in ep.iter_slots(v)] for v in ("oace", "temporal")}
-        rgb = np.stack([f.rgb for _, f in ep.iter_frames("close")])
+        frames = [f for _, f in ep.iter_frames("close")]
+    rgb, depth = np.stack([f.rgb for f in frames]), np.stack([f.depth for f in frames])
     assert len(base) == len(online["temporal"]) == len(online["oace"]) == len(rgb)
     encoder = SolvEncoder("close", {name: models / f"{file}.pt" for name, file in names.items()})
+    assert encoder.needs_depth  # the binder starts from each frame's depth segments
     x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float() / 255.0
-    batched = encoder.episode(x, rgb.shape[1:3])
+    batched = encoder.episode(x, rgb.shape[1:3], depth)
     for i, (spatial, oace, temporal) in enumerate(batched):
         np.testing.assert_allclose(spatial.slots, base[i].slots, atol=1e-4)
         np.testing.assert_allclose(oace.slots, online["oace"][i], atol=1e-4)

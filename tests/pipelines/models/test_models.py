@@ -193,3 +193,31 @@ def test_backbone_loads_from_a_local_file_and_drives_slots(tmp_path: Path) -> No
         load_vit(bad)
     with pytest.raises(FileNotFoundError):
         load_vit(tmp_path / "none.pth")
+
+
+def test_segment_conditioned_slots_start_from_their_segments() -> None:
+    import dataclasses
+
+    torch.manual_seed(0)
+    model = SlotAutoencoder(dataclasses.replace(SMALL_SLOTS, slot_init="segments", masks_from="attention"))
+    model.eval()
+    x = torch.rand(2, 3, 32, 32)
+    segments = torch.zeros(2, 32, 32, dtype=torch.long)
+    segments[:, 4:12, 4:12] = 2  # one piece; frame 1 has a second one
+    segments[1, 20:28, 16:30] = 3
+    with pytest.raises(ValueError, match="segments"):
+        model(x)
+    tokens = model.encode(x)
+    initial = model.conditioned_slots(tokens, segments)
+    drawn = model.slot_attention.initial_slots(2, tokens)
+    # frame 0: background and the piece condition slots 0-1; frame 1: three segments, by area
+    assert not torch.allclose(initial[0, :2], drawn[0, :2]) and torch.equal(initial[0, 2:], drawn[0, 2:])
+    assert not torch.allclose(initial[1, :3], drawn[1, :3]) and torch.equal(initial[1, 3:], drawn[1, 3:])
+    side = 32 // SMALL_SLOTS.token_stride
+    pooled = torch.nn.functional.adaptive_avg_pool2d((segments[0] == 2).float()[None, None], side).flatten()
+    want = model.condition((pooled / pooled.sum()) @ tokens[0])
+    torch.testing.assert_close(initial[0, 1], want)  # the piece's tokens, pooled by area
+    out = model(x, segments)
+    assert out.masks.shape == (2, SMALL_SLOTS.num_slots, 32, 32)
+    torch.testing.assert_close(model(x, segments).slots, out.slots)  # deterministic in eval
+    assert flops_per_frame(model) < 1e9
