@@ -1,8 +1,9 @@
 """A slot-attention autoencoder sized for a CPU (Locatello et al. 2020, study A's choices).
 
 CNN encoder (strided, 64 px in -> 16 x 16 tokens, or 32 x 32 with `token_stride=2`) with a
-soft position embedding, slot attention (K learnable initial slots or K draws of one learned
-Gaussian, 3 iterations, GRU update, residual MLP), and a spatial broadcast decoder at 16 x 16
+soft position embedding, slot attention (K learnable initial slots, K draws of one learned
+Gaussian, or slots started from given segments; 3 iterations, GRU update, residual MLP), and a
+spatial broadcast decoder at 16 x 16
 whose per-slot RGB, depth and alpha logits are upsampled to the input size; alphas are
 softmax-normalised over slots. The masks are the alphas or (`masks_from="attention"`) the
 slot attention's own assignment of the tokens. About 0.1-0.4 GFLOP per 64 px frame (see
@@ -11,7 +12,11 @@ slot attention's own assignment of the tokens. About 0.1-0.4 GFLOP per 64 px fra
 Why both: the shipped pour model binds by position (learned initial slots; its cups stand
 where they always stand). On `act`, with objects anywhere, learned initial slots turned into
 horizontal bands of the image and the alphas never followed objects (mIoU 0.10-0.18 after
-12-60 epochs); Gaussian slots with the mask loss on the attention bind by content.
+12-60 epochs); Gaussian slots with the mask loss on the attention bind by content, but split
+objects: on the act test frames showing 2+ objects, 111 of 165 had an object with over 20% of
+its pixels in a second slot, mostly a spare one (88 of 123 such objects), and the split moved
+with the eval-time draw (object FG-ARI 0.50-0.70 over 6 draws). Slots started from the depth
+segmenter's pieces (`slot_init="segments"`) leave no spare slot the room to do so.
 """
 
 from __future__ import annotations
