@@ -100,8 +100,8 @@ class AffordancesConfig:
     val_fraction: float = 0.15
     test_fraction: float = 0.2
     every: int = 2
-    spatial_epochs: int = 60
-    supervised_epochs: int = 20
+    spatial_epochs: int = 20
+    supervised_epochs: int = 15
     temporal_frames: int = 5
     temporal_epochs: int = 10
     oace_epochs: int = 10

@@ -17,6 +17,7 @@ from sklearn.metrics import f1_score, precision_score, recall_score
 from analysis.replay import open_episode, open_run
 from analysis.studies import affordance_pairs as pairs_lib
 from analysis.studies.manifest import AffordancesLayout, read_experiment
+from pipelines.errors import PipelineError
 from pipelines.experiments.affordances import QUICK, AffordancesConfig
 
 
@@ -198,6 +199,8 @@ def test_record_encoder_solv_matches_the_batched_stages(experiment: Path, tmp_pa
     assert len(base) == len(online["temporal"]) == len(online["oace"]) == len(rgb)
     encoder = SolvEncoder("close", {name: models / f"{file}.pt" for name, file in names.items()})
     assert encoder.needs_depth  # the binder starts from each frame's depth segments
+    with pytest.raises(PipelineError, match="no depth frames"):
+        encoder(torch.zeros(1, 3, 32, 32), 0, (32, 32), None)
     x = torch.from_numpy(rgb).permute(0, 3, 1, 2).float() / 255.0
     batched = encoder.episode(x, rgb.shape[1:3], depth)
     for i, (spatial, oace, temporal) in enumerate(batched):
