@@ -10,7 +10,7 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
 3. spatial: SOLV's spatial binder, self-supervised (`mask_source="depth"`: the mask loss's
    segments come from each frame's depth alone), on the video split's training episodes:
    `models/solv_spatial.pt`. supervised: the same model with the simulator's masks on
-   half the frames (the upper-bound row, never the study's encoder): `models/supervised.pt`.
+   every frame (the labelled row, never the study's encoder): `models/supervised.pt`.
 4. temporal: the temporal binder over T = 5 frames, trained with the spatial binder's
    objective on the central frame: `models/temporal_binder.pt`; then OAcE, predicting its
    slots from the central frame's spatial slots: `models/oace.pt`.
@@ -213,7 +213,7 @@ def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesL
     loop = lambda epochs: LoopConfig(epochs=epochs, batch_size=32, warmup=200, seed=cfg.train_seed)  # noqa: E731
     train = val = None
     for name, recipe, epochs in (("solv_spatial", SlotTrainConfig(mask_supervision=1.0, mask_source="depth", fill_edges=True), cfg.spatial_epochs),
-                                 ("supervised", SlotTrainConfig(), cfg.supervised_epochs)):
+                                 ("supervised", SlotTrainConfig(mask_supervision=1.0), cfg.supervised_epochs)):
         out = root / lay.models[name]
         if _done(out, epochs):
             continue
