@@ -128,12 +128,12 @@ class SolvEncoder:
         return np.clip(centres[:, None] + np.arange(-half, half + 1)[None], 0, upto)
 
     @torch.no_grad()
-    def episode(self, x: torch.Tensor, frame_size: tuple[int, int],
-                depth: np.ndarray | None = None) -> list[tuple[SlotSet, SlotSet, SlotSet]]:
+    def episode(self, x: torch.Tensor, frame_size: tuple[int, int], depth: np.ndarray | None = None, *,
+                segments: torch.Tensor | None = None) -> list[tuple[SlotSet, SlotSet, SlotSet]]:
         """(spatial, OAcE, temporal) sets of every frame of a whole episode's (N, 3, R, R)
-        inputs and (N, H, W) depth frames, batched (what `__call__` then `flush` give frame
-        by frame)."""
-        out = self.spatial(x, self.segments(depth))
+        inputs and (N, H, W) depth frames (or their `segments`, already computed), batched
+        (what `__call__` then `flush` give frame by frame)."""
+        out = self.spatial(x, segments if segments is not None else self.segments(depth))
         oace = self.oace(out.slots)
         bound = self.binder(out.slots[torch.from_numpy(self._windows(np.arange(len(x)), len(x) - 1))])
         sets = []

@@ -69,7 +69,8 @@ class RowEncoders:
         if x.shape[-1] != size:
             x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True)
         frame_size = tuple(rgb.shape[1:3])
-        solv = self.solv.episode(x, frame_size, depth)  # type: ignore[arg-type]
+        segments = self.solv.segments(depth)  # the depth segmenter runs once per frame, for both binders
+        solv = self.solv.episode(x, frame_size, segments=segments)  # type: ignore[arg-type]
         if self.solv_only:
             return [(spatial, {"temporal": temporal, "oace": oace}) for spatial, oace, temporal in solv]
         masks = torch.from_numpy(np.stack([s.masks for s, _, _ in solv]).astype(np.float32) / 255.0)
@@ -77,7 +78,9 @@ class RowEncoders:
         weights = F.adaptive_avg_pool2d(masks, features.shape[-2:])  # (N, K, h, w)
         weights = weights / weights.sum(dim=(2, 3), keepdim=True).clamp(min=1e-6)
         pooled = torch.einsum("nkhw,nchw->nkc", weights, features).numpy().astype(np.float32)
-        sup = self.supervised(x, None if depth is None else depth_conditioning(depth, self.supervised.config))
+        if segments is None and depth is not None:
+            segments = depth_conditioning(depth, self.supervised.config)
+        sup = self.supervised(x, segments)
         sup_masks = sup.masks
         if sup_masks.shape[-2:] != frame_size:
             sup_masks = F.interpolate(sup_masks, size=frame_size, mode="bilinear")

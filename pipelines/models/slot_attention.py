@@ -264,10 +264,7 @@ class SlotAutoencoder(nn.Module):
         largest segment of `segments` (B, H, W) (labels >= 0; negative ones are ignored),
         the rest the Gaussian's draws."""
         b, k = tokens.shape[0], self.config.num_slots
-        side = self.config.resolution // self.config.token_stride
-        if segments.shape[-1] != self.config.resolution:
-            segments = F.interpolate(segments[:, None].float(), size=(self.config.resolution,) * 2,
-                                     mode="nearest")[:, 0].long()
+        side = self.config.resolution // self.config.token_stride  # segments of any size pool to it
         weights = tokens.new_zeros(b, k, tokens.shape[1])  # (B, K, N) pooling weights
         for i in range(b):
             labels, counts = torch.unique(segments[i][segments[i] >= 0], return_counts=True)
