@@ -23,7 +23,7 @@ import torch
 
 from pipelines.errors import PipelineError
 from pipelines.models.registry import CheckpointError, file_hash, load_checkpoint
-from pipelines.representations import FamilyEncoder, RepresentationSpec, vector
+from pipelines.representations import RepresentationSpec, family_encoder, vector
 from pipelines.sim.task import CHUNK, ActionChunk
 
 if TYPE_CHECKING:
@@ -65,8 +65,9 @@ class BCController:
             if source is not None and source.is_file() and file_hash(source) != digest:
                 raise CheckpointError(f"{path}: encoder checkpoint {source} changed since the policy was trained")
         backbone = extra.get("backbone")
-        self.encoder_model = FamilyEncoder(self.spec.family, self.camera, checkpoints=checkpoints,
-                                           backbone=pathlib.Path(backbone) if backbone else None)
+        self.encoder_model = family_encoder(self.spec, self.camera, checkpoints=checkpoints,
+                                            backbone=pathlib.Path(backbone) if backbone else None)
+        self._passes = ("depth",) if self.spec.family == "solv" else ()  # the SOLV binder starts from depth
         self.ensemble = ensemble
         default = ENSEMBLE_REPLAN if ensemble else extra.get("replan") or self.model.config.chunk
         self.replan = int(replan or default)
@@ -82,7 +83,7 @@ class BCController:
         self._plan, self._k, self._chunks, self._t = None, 0, [], 0
 
     def _predict(self, env: PandaTaskEnv) -> tuple[np.ndarray, PerceptionOutput | None]:
-        frames = env.frames(passes=()) if self.spec.family != "proprio" else ()
+        frames = env.frames(passes=self._passes) if self.spec.family != "proprio" else ()
         frame = next((f for f in frames if f.camera == self.camera), None)
         if frame is None and self.spec.family != "proprio":
             raise PipelineError(f"the policy sees camera {self.camera!r}, which the task does not render")

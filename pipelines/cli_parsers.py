@@ -25,7 +25,7 @@ ENCODERS: tuple[str, ...] = ("slots", "vae", "solv")
 TASK_NAMES: tuple[str, ...] = ("pour", "push", "pour-hard", "act")
 CAMERA_NAMES: tuple[str, ...] = ("front", "top", "close")
 MESH_MODES: tuple[str, ...] = ("visual", "collision")
-SPLITS: tuple[str, ...] = ("train", "ood", "ood-colour", "ood-kind", "kinds-a", "kinds-b")
+SPLITS: tuple[str, ...] = ("train", "ood", "ood-colour", "ood-kind", "kinds-a", "kinds-b", "observe")
 
 Builder = Callable[[argparse.Namespace], Any]
 
@@ -116,7 +116,8 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--split", choices=SPLITS, default=None,
                    help="pour-hard: scene distribution (train; ood-colour, ood-kind, ood: held-out "
                         "colours, a held-out distractor kind, both); act: every kind (train) or "
-                        "only those of kinds-a or kinds-b")  # fmt: skip
+                        "only those of kinds-a or kinds-b; observe: train's scenes, the tool hovering "
+                        "over them, touching nothing")  # fmt: skip
     p.add_argument("--image-format", choices=("png", "jpeg"), default="jpeg",
                    help="RGB encoding: jpeg (default, quality 90, cheap to write) or png (lossless)")  # fmt: skip
     p.add_argument("--frame-every", type=_positive, default=1, metavar="K",
@@ -198,6 +199,9 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--masks-from", choices=("decoder", "attention"), default="decoder",
                    help="slot masks: the decoder's alphas or the slot attention's assignment")
     p.add_argument("--no-depth", action="store_true", help="reconstruct RGB only")
+    p.add_argument("--init", type=Path, default=None,
+                   help="fine-tune: start from this slot checkpoint's weights and model settings "
+                        "(the model flags above are then ignored), with a fresh schedule")  # fmt: skip
     p.set_defaults(command=Command(_build_train_slots, "pipelines.train:train_slots_model"))
     p = models.add_parser("affordance", help="affordance head on a trained slot model's slots")
     _train_flags(p, camera="close", epochs=20, batch=18)

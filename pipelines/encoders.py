@@ -33,6 +33,8 @@ DEFAULTS: dict[str, pathlib.Path] = {
     "acm_spatial": CHECKPOINTS / "acm_spatial_act64.pt",
     "acm_temporal": CHECKPOINTS / "acm_temporal_act64.pt",
     "acm_oace": CHECKPOINTS / "acm_oace_act64.pt",
+    "solv_pretrained": CHECKPOINTS / "solv_pretrained_observe64.pt",
+    "solv_finetuned": CHECKPOINTS / "solv_finetuned_act64.pt",
 }
 """Shipped checkpoints (regenerate with the commands in pipelines/checkpoints/README.md)."""
 ENCODERS: tuple[str, ...] = ("slots", "vae", "solv")

@@ -13,6 +13,13 @@ A representation is a flat vector per camera frame. Families and the presets bui
   scale 10), `slots_where_unmerged` (merged "what", "where" of the K unmerged masks,
   ordered by area: 4 x 128 + 8 x 100) and `slots_occupied` (the merge that sets empty
   slots aside and mixes in mask overlap, `analysis.slot_merge_options`).
+- solv: the self-supervised SOLV spatial binder (depth-conditioned, `pipelines.solv_encoder`)
+  on the frame and its depth, its 8 slots merged and laid out as the slots family's; or
+  OAcE's slots of them (`oace`), with the spatial masks. The fine-tuning comparison
+  (study A's OcE_SOLV_SS against OcE_SOLV_YT): `solv_pretrained` (the binder pretrained on
+  `act` episodes of split "observe", no object interaction), `solv_finetuned` (that binder
+  trained further on the action videos), `solv_act` (the shipped binder, action videos
+  only) and `solv_oace` (the shipped OAcE MLP on the shipped binder's slots).
 - conv_vae: the convolutional VAE's posterior mean.
 - random_cnn: the slot model's CNN, randomly initialised (seed 0) and frozen, average-pooled
   to 4 x 4 (a floor: what a policy gets from an untrained encoder of similar size).
@@ -37,6 +44,7 @@ from analysis.slot_merge import slot_set_arrays
 from analysis.slot_merge_options import MERGES, merge_named
 from pipelines.encoders import Perception, PerceptionOutput
 from pipelines.errors import UsageError
+from pipelines.models.merge import cluster_slots
 from recorder.records import CameraFrame, SlotSet
 
 WHERE_SIDE = 10
@@ -45,7 +53,9 @@ WHERE_SCALES = {"slot": 100.0, "across": 10.0}
 """Softmax scale per "where" design: "slot" (study A: over each slot's own cells), "across"
 (the earlier design here: over the slots, per cell)."""
 WHERE_SOURCES = ("merged", "unmerged")
-FAMILIES = ("slots", "conv_vae", "random_cnn", "backbone", "proprio")
+FAMILIES = ("slots", "solv", "conv_vae", "random_cnn", "backbone", "proprio")
+SLOT_FAMILIES = ("slots", "solv")
+"""Families whose vector is a recorded slot set's, merged (`slot_vector`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +72,9 @@ class RepresentationSpec:
         where_from: "merged" (a grid per merged slot) or "unmerged" (per slot of the K).
         merge: "vector" (cosine on the slot vectors: the merge the metrics score) or
             "occupied" (empty slots set aside, cosine mixed with mask overlap).
+        binder: solv: the spatial binder's checkpoint name (`pipelines.encoders.DEFAULTS`).
+        oace: solv: OAcE's slots of the binder's (the shipped OAcE was trained on the
+            shipped binder, "solv_spatial").
     """
 
     name: str
@@ -71,6 +84,8 @@ class RepresentationSpec:
     where_mode: str = "slot"
     where_from: str = "merged"
     merge: str = "vector"
+    binder: str = "solv_spatial"
+    oace: bool = False
 
     def __post_init__(self) -> None:
         if self.family not in FAMILIES:
@@ -99,6 +114,10 @@ PRESETS: dict[str, RepresentationSpec] = {
         RepresentationSpec("slots_where_across", "slots", 4, True, where_mode="across"),
         RepresentationSpec("slots_where_unmerged", "slots", 4, True, where_from="unmerged"),
         RepresentationSpec("slots_occupied", "slots", 4, True, merge="occupied"),
+        RepresentationSpec("solv_pretrained", "solv", 4, True, binder="solv_pretrained"),
+        RepresentationSpec("solv_finetuned", "solv", 4, True, binder="solv_finetuned"),
+        RepresentationSpec("solv_act", "solv", 4, True),
+        RepresentationSpec("solv_oace", "solv", 4, True, oace=True),
         RepresentationSpec("conv_vae", "conv_vae"),
         RepresentationSpec("random_cnn", "random_cnn"),
         RepresentationSpec("backbone", "backbone"),
@@ -180,20 +199,33 @@ class FamilyEncoder:
     Args:
         family: One of FAMILIES.
         camera: The camera it sees.
-        checkpoints: Overrides of the shipped slot/affordance/conv_vae checkpoints.
+        checkpoints: Overrides of the shipped checkpoints (`pipelines.encoders.DEFAULTS`).
         backbone: The ViT weights file (family "backbone").
+        binder, oace: Family "solv": the spatial binder's checkpoint name, and whether the
+            slots are OAcE's (`RepresentationSpec`).
 
     Raises:
         ValueError: Unknown family, or "backbone" without a weights file.
     """
 
     def __init__(self, family: str, camera: str, *, checkpoints: dict[str, pathlib.Path] | None = None,
-                 backbone: pathlib.Path | None = None) -> None:
+                 backbone: pathlib.Path | None = None, binder: str = "solv_spatial", oace: bool = False) -> None:
         self.family, self.camera = family, camera
         self.perception: Perception | None = None
         self.net: torch.nn.Module | None = None
+        self.solv: Any = None
         self.hashes: dict[str, str] = {}
-        if family in ("slots", "conv_vae"):
+        if family == "solv":
+            from pipelines.encoders import DEFAULTS
+            from pipelines.solv_encoder import SolvEncoder
+
+            paths = {**DEFAULTS, **{k: pathlib.Path(v) for k, v in (checkpoints or {}).items()}}
+            if binder not in paths:
+                raise UsageError(f"unknown SOLV binder {binder!r} (known: {', '.join(n for n in paths if 'solv' in n)})")
+            stages = {"solv_spatial": paths[binder], **({"oace": paths["oace"]} if oace else {})}
+            self.solv = SolvEncoder(camera, stages, spatial_name=binder)
+            self.hashes = dict(self.solv.hashes)
+        elif family in ("slots", "conv_vae"):
             self.perception = Perception(camera, ["slots" if family == "slots" else "vae"],
                                          checkpoints=checkpoints)
             self.hashes = dict(self.perception.hashes)
@@ -220,6 +252,8 @@ class FamilyEncoder:
         if self.family == "proprio":
             return Encoded(None, np.zeros(0, np.float32))
         assert frame is not None, f"the {self.family} encoder needs a frame"
+        if self.solv is not None:
+            return Encoded(PerceptionOutput(self._solv_slots(frame), None, None), None)
         if self.perception is not None:
             return Encoded(self.perception(frame), None)
         if self.net is None:
@@ -235,9 +269,33 @@ class FamilyEncoder:
         return Encoded(None, self.net((x - mean) / std).mean(dim=1)[0].numpy().astype(np.float32))
 
 
+    def _solv_slots(self, frame: CameraFrame) -> SlotSet:
+        """The binder's slot set of a frame (RGB and depth); with OAcE, OAcE's slots with the
+        binder's masks, merged by their own vectors (the set the policy's vector is of)."""
+        x = Perception._input(frame.rgb, self.solv.resolution)
+        spatial, oace, _ = self.solv.frame(x, frame.rgb.shape[:2], frame.depth)
+        if oace is None:
+            return spatial
+        assignment = None if spatial.assignment is None else cluster_slots(oace.slots, num=self.solv.merge_to)
+        return SlotSet(spatial.camera, oace.slots, spatial.masks,
+                       None if assignment is None else assignment.astype(np.int32), oace.source)
+
+
+def encoder_key(spec: RepresentationSpec) -> tuple[str, str, bool]:
+    """Specs with equal keys share one `FamilyEncoder` (and one encoding of a frame)."""
+    return (spec.family, spec.binder, spec.oace) if spec.family == "solv" else (spec.family, "", False)
+
+
+def family_encoder(spec: RepresentationSpec, camera: str, *, checkpoints: dict[str, pathlib.Path] | None = None,
+                   backbone: pathlib.Path | None = None) -> FamilyEncoder:
+    """The `FamilyEncoder` of a spec."""
+    return FamilyEncoder(spec.family, camera, checkpoints=checkpoints, backbone=backbone, binder=spec.binder,
+                         oace=spec.oace)
+
+
 def vector(spec: RepresentationSpec, encoded: Encoded) -> np.ndarray:
     """The representation vector of an encoded frame."""
-    if spec.family == "slots":
+    if spec.family in SLOT_FAMILIES:
         assert encoded.output is not None and encoded.output.slots is not None
         return spec_vector(spec, encoded.output.slots)
     if spec.family == "conv_vae":

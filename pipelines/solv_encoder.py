@@ -37,16 +37,25 @@ variant's on `/perception/affordances/<variant>`."""
 class SolvEncoder:
     """The three frozen stages, with the frame buffer the temporal binder needs.
 
+    The depth segments of the last frame segmented are kept (for every instance): the
+    binders of several representations encoding one frame segment it once.
+
     Args:
         camera: The camera encoded.
-        paths: Checkpoint of each of MODELS, and of any of HEADS' values (optional).
+        paths: Checkpoint of each of MODELS, and of any of HEADS' values (optional). Without
+            "temporal_binder" (and "oace") only `frame` works: the spatial slots (and OAcE's)
+            of single frames, what a visuomotor policy's representation needs.
         merge_to: Merged groups recorded with the spatial slots (None: no merge).
         iterations: Slot-binding iterations of the spatial binder (None: those it was
             trained with; the slot-iterations ablation varies them at inference).
+        spatial_name: The spatial binder's name in provenance and `hashes` (a binder other
+            than the shipped one, e.g. "solv_pretrained").
     """
 
+    _last_segments: tuple[tuple[int, tuple[int, ...]], np.ndarray, torch.Tensor] | None = None
+
     def __init__(self, camera: str, paths: dict[str, pathlib.Path], *, merge_to: int | None = 4,
-                 iterations: int | None = None) -> None:
+                 iterations: int | None = None, spatial_name: str = "solv_spatial") -> None:
         self.camera = camera
         self.merge_to = merge_to
         self.spatial, _ = load_checkpoint(paths["solv_spatial"], expect="slots")
@@ -55,11 +64,17 @@ class SolvEncoder:
                 raise ValueError(f"iterations must be >= 1, got {iterations}")
             self.spatial.slot_attention.iterations = int(iterations)
         self.iterations = iterations
-        self.binder, _ = load_checkpoint(paths["temporal_binder"], expect="temporal_binder")
-        self.oace, _ = load_checkpoint(paths["oace"], expect="oace")
+        self.spatial_name = spatial_name
+        self.binder = self.oace = None
+        if "temporal_binder" in paths:
+            self.binder, _ = load_checkpoint(paths["temporal_binder"], expect="temporal_binder")
+        if "oace" in paths:
+            self.oace, _ = load_checkpoint(paths["oace"], expect="oace")
         for model in (self.spatial, self.binder, self.oace):
-            model.eval()
-        self.hashes = {name: file_hash(paths[name]) for name in MODELS}
+            if model is not None:
+                model.eval()
+        self.hashes = {spatial_name if name == "solv_spatial" else name: file_hash(paths[name])
+                       for name in MODELS if name in paths}
         self.heads = {}
         for scored, name in HEADS.items():
             if name in paths and pathlib.Path(paths[name]).is_file():
@@ -90,11 +105,22 @@ class SolvEncoder:
             return None
         if depth is None:
             raise PipelineError(f"the SOLV spatial binder starts from depth segments: {self.camera!r} has no depth frames")
-        return depth_conditioning(np.asarray(depth, np.float32), self.spatial.config)
+        depth = np.asarray(depth, np.float32)
+        key = (self.spatial.config.resolution, depth.shape)
+        memo = SolvEncoder._last_segments  # binders of several rows see the same frame in turn
+        if memo is not None and memo[0] == key and np.array_equal(memo[1], depth):
+            return memo[2]
+        segments = depth_conditioning(depth, self.spatial.config)
+        SolvEncoder._last_segments = (key, depth.copy(), segments)
+        return segments
 
     def source(self, model: str) -> ModelSource:
         """Provenance of a stage's output; the spatial binder's names overridden iterations."""
-        name = model if model != "solv_spatial" or self.iterations is None else f"solv_spatial@{self.iterations}it"
+        if model == "solv_spatial":
+            model = self.spatial_name
+            name = model if self.iterations is None else f"{model}@{self.iterations}it"
+        else:
+            name = model
         return ModelSource(name, self.hashes[model], self.resolution, self.resolution, "rgb")
 
     @torch.no_grad()
@@ -144,14 +170,22 @@ class SolvEncoder:
         return sets
 
     @torch.no_grad()
+    def frame(self, x: torch.Tensor, frame_size: tuple[int, int],
+              depth: np.ndarray | None = None) -> tuple[SlotSet, SlotSet | None, torch.Tensor]:
+        """(spatial set, OAcE set or None without OAcE, the (K, D) spatial slots) of one
+        (1, 3, R, R) input and its (H, W) depth frame (needed by a depth-conditioned binder)."""
+        out = self.spatial(x, self.segments(None if depth is None else depth[None]))
+        spatial = self._spatial_set(out.slots[0], out.masks[0], frame_size)
+        oace = None if self.oace is None else self._variant(self.oace(out.slots[0]), spatial, "oace")
+        return spatial, oace, out.slots[0]
+
     def __call__(self, x: torch.Tensor, time_ns: int, frame_size: tuple[int, int],
                  depth: np.ndarray | None = None) -> tuple[SlotSet, SlotSet, list[tuple[int, SlotSet]]]:
         """(spatial set, OAcE set, temporal sets now due as (time, set)) of one (1, 3, R, R)
         input and its (H, W) depth frame (needed by a depth-conditioned binder)."""
-        out = self.spatial(x, self.segments(None if depth is None else depth[None]))
-        spatial = self._spatial_set(out.slots[0], out.masks[0], frame_size)
-        oace = self._variant(self.oace(out.slots[0]), spatial, "oace")
-        self._buffer.append((int(time_ns), out.slots[0], spatial))
+        spatial, oace, slots = self.frame(x, frame_size, depth)
+        assert oace is not None and self.binder is not None, "the temporal stages need every checkpoint of MODELS"
+        self._buffer.append((int(time_ns), slots, spatial))
         return spatial, oace, self._due(final=False)
 
     def flush(self) -> list[tuple[int, SlotSet]]:

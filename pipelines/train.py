@@ -66,6 +66,8 @@ class SlotsTrainOptions(TrainOptions):
 
     model: SlotConfig = dataclasses.field(default_factory=SlotConfig)
     recipe: SlotTrainConfig = dataclasses.field(default_factory=SlotTrainConfig)
+    init: pathlib.Path | None = None
+    """Fine-tune: start from this checkpoint's weights, with its model settings."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -106,9 +108,12 @@ def _frames(args: TrainOptions):  # noqa: ANN202
 def train_slots_model(args: SlotsTrainOptions) -> int:
     from pipelines.training.slots import train_slots
 
+    model_config = args.model
+    if args.init is not None:  # fine-tuning keeps the pretrained model's settings
+        model_config = load_checkpoint(args.init, expect="slots")[0].config
     _, train, val = _frames(args)
-    history = train_slots(train, val, model_config=args.model, recipe=args.recipe, loop=_loop(args),
-                          out=args.out, resume=args.resume)  # fmt: skip
+    history = train_slots(train, val, model_config=model_config, recipe=args.recipe, loop=_loop(args),
+                          out=args.out, resume=args.resume, init=args.init)  # fmt: skip
     last = history[-1]
     console.print(f"wrote {args.out} (val object FG-ARI {last.get('val/object_fg_ari', float('nan')):.3f}, "
                   f"on frames with 2+ objects {last.get('val/multi_object_fg_ari', float('nan')):.3f}, "

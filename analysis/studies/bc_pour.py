@@ -9,7 +9,8 @@ interval of the mean reward over agents. Each cell links to the runs behind it. 
 the merged-mask figures of the demos (`analysis.studies.bc_pour_merge`), and every row
 compared with the reference row (`slots`) on the same scenes: pairs are (agent seed, scene
 seed), exact McNemar on success and a paired t interval on reward
-(`analysis.studies.paired`).
+(`analysis.studies.paired`). With the SOLV rows, the fine-tuning comparison (study A's
+OcE_SOLV_SS against OcE_SOLV_YT) pairs them as FINE_TUNING lists.
 """
 
 from __future__ import annotations
@@ -54,15 +55,26 @@ REFERENCE = "slots"
 """The row every other row is compared with (study A's design: 4 merged slots, what+where)."""
 
 
-def comparisons(encoders: list[dict[str, Any]], reference: str = REFERENCE) -> list[dict[str, Any]]:
-    """Each row against `reference` (difference = row - reference), paired on the same scenes."""
+FINE_TUNING: tuple[tuple[str, str], ...] = (
+    ("solv_pretrained", "solv_finetuned"),  # does fine-tuning on action videos help? (0.46 -> 0.61 in study A)
+    ("solv_finetuned", "solv_oace"),
+    ("solv_act", "solv_finetuned"),  # does pretraining without interaction add to action videos alone?
+    ("solv_act", "solv_oace"),  # OAcE's slots against the spatial slots it maps
+)
+"""(a, b) row pairs of the fine-tuning comparison (difference = b - a), where both ran."""
+
+
+def comparisons(encoders: list[dict[str, Any]], reference: str = REFERENCE,
+                pairs: tuple[tuple[str, str], ...] | None = None) -> list[dict[str, Any]]:
+    """Each row against `reference` (difference = row - reference), paired on the same scenes;
+    or, given `pairs`, each (a, b) of them that both ran (difference = b - a)."""
     rows = {e["name"]: {s["seed"]: s["episodes"] for s in e["seeds"]} for e in encoders}
-    if reference not in rows:
-        return []
+    if pairs is None:
+        pairs = tuple((reference, name) for name in rows if name != reference) if reference in rows else ()
     out = []
-    for name, row in rows.items():
-        if name != reference:
-            out += [{"a": reference, "b": name, **c} for c in compare_rows(rows[reference], row, value="reward", better=1)]
+    for a, b in pairs:
+        if a in rows and b in rows:
+            out += [{"a": a, "b": b, **c} for c in compare_rows(rows[a], rows[b], value="reward", better=1)]
     return out
 
 
@@ -119,7 +131,8 @@ def compute(root: Path) -> dict[str, Any]:
     return {"experiment": BC_POUR, "config": manifest.config, "stages": manifest.stages_json(),
             "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
             "merge": merge_figures(root / layout.demos), "encoders": encoders,
-            "comparisons": comparisons(encoders), "splits": splits}
+            "comparisons": comparisons(encoders), "fine_tuning": comparisons(encoders, pairs=FINE_TUNING),
+            "splits": splits}
 
 
 def _pm(mean: float, std: float, digits: int) -> str:
@@ -157,9 +170,27 @@ def _table_html(encoders: list[dict[str, Any]], prefix: str = "") -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
-def _comparison_html(rows: list[dict[str, Any]], heading: str = "h2") -> str:
+def _fine_tuning_html(rows: list[dict[str, Any]]) -> str:
+    if not rows:
+        return ""
+    note = ("<p class='note'>Study A's headline: its SOLV encoder fine-tuned on action videos (OcE_SOLV_SS, "
+            "0.61 ± 0.04) against the same encoder pretrained on general videos only (OcE_SOLV_YT, 0.46 ± 0.06). "
+            "Here: <code>solv_pretrained</code>, the self-supervised binder trained on <code>act</code> episodes of "
+            "split <code>observe</code> (no object interaction); <code>solv_finetuned</code>, it trained further "
+            "on the action videos; <code>solv_act</code>, the binder trained on the action videos only; "
+            "<code>solv_oace</code>, the OAcE MLP's slots of <code>solv_act</code>'s. None of them saw a pour frame. "
+            "Same tests as above, b − a.</p>")
+    return _comparison_html(rows, "h2", title="Fine-tuning comparison (SOLV rows)", note=note)
+
+
+def _comparison_html(rows: list[dict[str, Any]], heading: str = "h2", *, title: str = "Paired comparisons",
+                     note: str | None = None) -> str:
     if not rows:
         return "<p class='note'>No paired comparison (the reference row did not run).</p>"
+    if note is None:
+        note = (f"<p class='note'>Every row against <code>{esc(rows[0]['a'])}</code> on the "
+                "same scenes: pairs are (agent seed, scene seed); exact McNemar on success, paired t on reward, Holm "
+                "within each row. Resolved: the 95% interval of the difference excludes 0.</p>")
     head = ("<tr><th>row − reference</th><th>figure</th><th>pairs</th><th>reference</th><th>row</th>"
             "<th>difference</th><th>95% interval</th><th>p (Holm)</th><th>test</th><th>verdict</th></tr>")
     body = "".join(
@@ -167,10 +198,7 @@ def _comparison_html(rows: list[dict[str, Any]], heading: str = "h2") -> str:
         f"<td>{c['mean_a']:.3f}</td><td>{c['mean_b']:.3f}</td><td>{c['diff']:+.3f}</td>"
         f"<td>[{c['low']:+.3f}, {c['high']:+.3f}]</td><td>{c['p_holm']:.3g}</td><td>{esc(c['test'])}</td>"
         f"<td>{esc(c['verdict'])}{' (resolved)' if resolved(c) else ''}</td></tr>" for c in rows)
-    return (f"<{heading}>Paired comparisons</{heading}><p class='note'>Every row against <code>{esc(rows[0]['a'])}</code> on the "
-            "same scenes: pairs are (agent seed, scene seed); exact McNemar on success, paired t on reward, Holm "
-            "within each row. Resolved: the 95% interval of the difference excludes 0.</p>"
-            f"<table>{head}{body}</table>")
+    return f"<{heading}>{esc(title)}</{heading}>{note}<table>{head}{body}</table>"
 
 
 SPLIT_NOTES = {"ood-colour": "target and distractors in hues held out of training",
@@ -259,7 +287,8 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
-        f"{_comparison_html(doc.get('comparisons') or [])}{_splits_html(splits)}{merge_table_html(doc.get('merge'))}"
+        f"{_comparison_html(doc.get('comparisons') or [])}{_fine_tuning_html(doc.get('fine_tuning') or [])}"
+        f"{_splits_html(splits)}{merge_table_html(doc.get('merge'))}"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}"
         + "".join(_runs_html(root, d["encoders"], viewer, f"{s}-") for s, d in splits.items())
         + "</body></html>")
@@ -297,7 +326,7 @@ def print_table(doc: dict[str, Any]) -> None:
                       _pm(t["success_mean"], t["success_std"], 2), _ci(t["success_ci95"]),
                       _pm(t["reward_mean"], t["reward_std"], 2), _ci(t["reward_ci95"]))
     Console().print(table)
-    for split, rows in [("train", doc.get("comparisons") or []),
+    for split, rows in [("train", doc.get("comparisons") or []), ("fine-tuning", doc.get("fine_tuning") or []),
                         *((s, d["comparisons"]) for s, d in (doc.get("splits") or {}).items())]:
         for c in rows:
             if resolved(c):

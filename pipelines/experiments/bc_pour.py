@@ -49,7 +49,9 @@ class BCPourConfig:
             agent is also evaluated on, each a table of its own.
         demos: Expert demonstrations recorded (the study had about 100, 82 for training).
         demo_seed: Seed of demo 0 (demo i uses demo_seed + i).
-        encoders: Representations of the main table (names in `representations.PRESETS`).
+        encoders: Representations of the main table (names in `representations.PRESETS`;
+            the SOLV rows `solv_pretrained`, `solv_finetuned`, `solv_act`, `solv_oace` are
+            the fine-tuning comparison, and make every episode record depth).
         ablations: Further representations for the ablation plots (slot counts).
         backbone: A local ViT weights file (DINOv2 layout); adds the `backbone` encoder.
         agents: Agent seeds per representation.
@@ -135,13 +137,20 @@ class BCPourConfig:
         """The `--policy` name of an agent executed as `kind`."""
         return f"bc:{agent}" if kind == "bc" else f"bc-ensemble:{agent}@{self.ensemble_replan}"
 
+    @property
+    def needs_depth(self) -> bool:
+        """Whether an encoder sees depth (the SOLV binder starts from depth segments): demos
+        and evaluation episodes then render and record the camera's depth."""
+        return any(get_spec(n).family == "solv" for n in self.all_encoders)
+
     def task_config(self, split: str = "train") -> TaskConfig:
         return default_config(self.task, cameras=(self.camera,), resolution=self.resolution, mesh=self.mesh,
-                              episode_seconds=self.episode_seconds, depth=False, split=split)
+                              episode_seconds=self.episode_seconds, depth=self.needs_depth, split=split)
 
 
 QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6",),
-                         "episode_seconds": 9.0}
+                         "episode_seconds": 9.0,
+                         "encoders": (*BCPourConfig.encoders, "solv_pretrained", "solv_finetuned")}
 """The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
 
 
@@ -178,6 +187,12 @@ def _train_agents(exp: ExperimentDir, cfg: BCPourConfig, pairs: pathlib.Path, de
                   workers: int) -> None:
     checkpoints = {"slots": str(DEFAULTS["slots"]), "affordance": str(DEFAULTS["affordance"]),
                    "conv_vae": str(DEFAULTS["conv_vae"])}
+    for name in cfg.all_encoders:  # the SOLV rows' binders (and OAcE)
+        spec = get_spec(name)
+        if spec.family == "solv":
+            checkpoints[spec.binder] = str(DEFAULTS[spec.binder])
+            if spec.oace:
+                checkpoints["oace"] = str(DEFAULTS["oace"])
     tasks = []
     for encoder in cfg.all_encoders:
         for seed in range(cfg.agents):

@@ -20,8 +20,16 @@ and tearable are carried by appearance only: paper and towel are thin rigid boxe
 flex bodies could fold a cloth; tearing is not simulated).
 
 Success: push, the object moved at least 3 cm; poke, the tool touched it or entered it.
-Either way the object stays on the table. The model holds every kind as a free body; each
-episode scales, colours and places those it uses and parks the rest on the floor behind the
+Either way the object stays on the table.
+
+Split "observe" replaces the action by **hover**: the tool passes over the acted-on object,
+holds, then over each other object, HOVER_CLEARANCE above the tallest object's top (never
+below HOVER_MIN_Z), and leaves. Success: the robot touched no object (episodes without
+object interaction, for pretraining an encoder; `largest_displacement` shows that objects
+only settled).
+
+The model holds every kind as a free body; each episode scales, colours and places those it
+uses and parks the rest on the floor behind the
 robot, out of every camera's view (`pipelines.sim.scaling`).
 """
 
@@ -64,6 +72,9 @@ STROKE_END_RISE = 0.008
 """Rise of the tool tip in one control step (m) that ends a lowered tool's stroke."""
 PUSH_SPEED = 0.15
 POKE_DEPTH = 0.025
+HOVER_CLEARANCE = 0.05
+HOVER_MIN_Z = 0.10
+"""Hover: tool-tip height above the tallest object's top, and its least height (m)."""
 
 
 def _fmt(values: Any) -> str:
@@ -124,6 +135,8 @@ class ActTask(Task):
         self._release_xy: np.ndarray | None = None
         self._rolled = False
         self._squeezed = False
+        self.touched_any = False
+        self._start_all: dict[str, np.ndarray] = {}
 
     # -- scene -------------------------------------------------------------------------
     def scene(self) -> SceneXml:
@@ -195,6 +208,7 @@ class ActTask(Task):
             mujoco.mj_step(model, data)
         self._reset_tracking()
         self.start_xy = self.target_position(physics)[:2].copy()
+        self._start_all = {name: data.body(name).xpos[:2].copy() for name in self._placed()}
         self._last_tip = data.site("tool_tip").xpos.copy()
 
     def target_position(self, physics: PandaPhysics) -> np.ndarray:
@@ -228,6 +242,22 @@ class ActTask(Task):
     def _is_robot(model: mujoco.MjModel, body: int) -> bool:
         return model.body(body).name.startswith("panda0_")
 
+    def _robot_touches_an_object(self, physics: PandaPhysics) -> bool:
+        model, data = physics.model, physics.data
+        placed = {model.body(name).id for name in self._placed()}
+        for c in data.contact[: data.ncon]:
+            b1, b2 = int(model.geom_bodyid[int(c.geom1)]), int(model.geom_bodyid[int(c.geom2)])
+            if (b1 in placed and self._is_robot(model, b2)) or (b2 in placed and self._is_robot(model, b1)):
+                return True
+        return False
+
+    def _hover_evaluation(self, physics: PandaPhysics, pos: np.ndarray) -> Evaluation:
+        self.touched_any |= self._robot_touches_an_object(physics)
+        moved = max(float(np.linalg.norm(physics.data.body(name).xpos[:2] - xy)) for name, xy in self._start_all.items())
+        success = not self.touched_any and bool(pos[2] > 0.0)
+        terms = {"touched": float(self.touched_any), "largest_displacement": moved}
+        return Evaluation(reward=100.0 * success, success=success, terms=terms)
+
     def _inside(self, physics: PandaPhysics) -> bool:
         t = self.layout.target  # type: ignore[union-attr]
         if t.kind not in (*scenes.VESSELS, "box"):
@@ -244,6 +274,8 @@ class ActTask(Task):
             return Evaluation(reward=0.0, success=False, terms={})
         t = self.layout.target
         pos = self.target_position(physics)
+        if self.layout.action == scenes.HOVER:
+            return self._hover_evaluation(physics, pos)
         touching, depth = self._tool_contacts(physics)
         events: list[str] = []
         if touching and not self.touched:
@@ -307,7 +339,7 @@ class ActTask(Task):
 
 
 def plan_expert(task: ActTask, physics: PandaPhysics) -> PlannedExpert:
-    """The scripted action: approach, push or poke, retreat to PARK, hold (planned once)."""
+    """The scripted action: approach, push, poke or hover, retreat to PARK, hold (planned once)."""
     assert task.layout is not None
     layout, ik = task.layout, task._solver(physics.model)
     t = layout.target
@@ -315,7 +347,12 @@ def plan_expert(task: ActTask, physics: PandaPhysics) -> PlannedExpert:
     centre = task.target_position(physics)
     top = task.target_top()
     safe = top + 0.07
-    if layout.action == "push":
+    if layout.action == scenes.HOVER:
+        tallest = max(2 * scenes.half_height(get_kind(p.kind), p.scale) for p in (t, *layout.others))
+        z = max(tallest + HOVER_CLEARANCE, HOVER_MIN_Z)
+        path = [(np.array([*centre[:2], z]), 1.2), (np.array([*centre[:2], z]), 0.6)]
+        path += [(np.array([*p.xy, z]), 1.0) for p in layout.others]
+    elif layout.action == "push":
         heading = np.array([math.cos(layout.direction), math.sin(layout.direction)])
         a = centre[:2] - heading * (scenes.footprint(kind, t.scale) + 0.025)
         b = centre[:2] + heading * 0.07

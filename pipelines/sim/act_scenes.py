@@ -11,6 +11,9 @@ cylinder on its side); every other kind stands upright.
 Splits (`TaskConfig.split` of `act`): "train" draws every kind; "kinds-a" and "kinds-b" only
 those of KIND_SETS' set A or set B (the object-based split: a head trained on set A is
 tested on the unseen kinds of set B). Each set holds every one of the five affordances.
+"observe" draws the scene "train" draws from the same seed, but its action is "hover": the
+tool passes over the acted-on object and touches nothing (episodes without object
+interaction, what a binder is pretrained on before it is fine-tuned on action videos).
 """
 
 from __future__ import annotations
@@ -46,6 +49,9 @@ ACTIONS: tuple[str, ...] = ("push", "poke")
 """push: slide the tool through the object along a direction (it slides, or rolls on);
 poke: lower the tool onto the object's centre (it stops on a rigid top, sinks into a soft
 one, enters an open vessel)."""
+HOVER = "hover"
+"""The action of split "observe": the tool passes high over the acted-on object, touching nothing."""
+OBSERVE = "observe"
 TARGET_REGION = ((0.44, 0.58), (-0.10, 0.10))
 """x, y ranges of the acted-on object's centre, metres."""
 REGION_X = (0.34, 0.68)
@@ -191,7 +197,8 @@ def sample_layout(rng: np.random.Generator, split: str) -> Layout:
             placed.append(Placement(body_name(kind_name), kind_name, rgba, scale,
                                     (float(spot[0]), float(spot[1])), yaw))
             break
-    return Layout(target, tuple(placed[1:]), action, direction)
+    # "observe" consumes the draws "train" does (same seed, same scene), then hovers instead.
+    return Layout(target, tuple(placed[1:]), HOVER if split == OBSERVE else action, direction)
 
 
-__all__ = ["ACT_KINDS", "ACTIONS", "KIND_SETS", "Layout", "Placement", "sample_layout"]
+__all__ = ["ACT_KINDS", "ACTIONS", "HOVER", "OBSERVE", "KIND_SETS", "Layout", "Placement", "sample_layout"]

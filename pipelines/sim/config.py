@@ -13,9 +13,9 @@ MESH_MODES: tuple[str, ...] = ("visual", "collision")
 SPLITS: tuple[str, ...] = ("train", "ood", "ood-colour", "ood-kind")
 """Scene distributions of `pour-hard` (see `pipelines.sim.pour_hard`): train, or held-out
 colours and a held-out distractor kind together or alone."""
-ACT_SPLITS: tuple[str, ...] = ("train", "kinds-a", "kinds-b")
+ACT_SPLITS: tuple[str, ...] = ("train", "kinds-a", "kinds-b", "observe")
 """Scene distributions of `act` (see `pipelines.sim.act_scenes`): every kind, or only the
-object-based split's set A or set B."""
+object-based split's set A or set B; "observe": train's scenes, the tool hovering (no contact)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,7 +22,14 @@ import torch
 from analysis.replay import open_episode, open_run
 from pipelines.encoders import PerceptionOutput
 from pipelines.models.bc import BCConfig, BCPolicy
-from pipelines.representations import Encoded, FamilyEncoder, RepresentationSpec, vector
+from pipelines.representations import (
+    Encoded,
+    FamilyEncoder,
+    RepresentationSpec,
+    encoder_key,
+    family_encoder,
+    vector,
+)
 from pipelines.training.common import LoopConfig, train_loop
 from recorder.schema import SLOTS_TOPIC, latent_topic
 
@@ -87,8 +94,8 @@ def demo_pairs(run_dir: pathlib.Path, specs: Sequence[RepresentationSpec], camer
     paths = open_run(run_dir).episode_paths
     if not paths:
         raise ValueError(f"{run_dir}: no finished demonstration episodes")
-    families = sorted({s.family for s in specs})
-    encoders: dict[str, FamilyEncoder] = {}
+    keys = {encoder_key(s): s for s in specs}
+    encoders: dict[tuple[str, str, bool], FamilyEncoder] = {}
     feats: dict[str, list[np.ndarray]] = {s.name: [] for s in specs}
     joints, targets, episode, steps, grippers = [], [], [], [], []
     for e, path in enumerate(paths):
@@ -101,16 +108,16 @@ def demo_pairs(run_dir: pathlib.Path, specs: Sequence[RepresentationSpec], camer
                 chunk = records[t + 1].action_chunk
                 if chunk is None:
                     raise ValueError(f"{path}: step {t + 1} has no action chunk to learn from")
-                encoded: dict[str, Encoded] = {}
-                for family in families:
-                    got = _recorded(ep, family, t, topics)
+                encoded: dict[tuple[str, str, bool], Encoded] = {}
+                for key, first in keys.items():
+                    got = _recorded(ep, key[0], t, topics)
                     if got is None:
-                        if family not in encoders:
-                            encoders[family] = FamilyEncoder(family, camera, backbone=backbone)
-                        got = encoders[family](ep.frame(camera, step=t))
-                    encoded[family] = got
+                        if key not in encoders:
+                            encoders[key] = family_encoder(first, camera, backbone=backbone)
+                        got = encoders[key](ep.frame(camera, step=t))
+                    encoded[key] = got
                 for spec in specs:
-                    feats[spec.name].append(vector(spec, encoded[spec.family]))
+                    feats[spec.name].append(vector(spec, encoded[encoder_key(spec)]))
                 joints.append(records[t].joint_pos[:7])
                 targets.append(np.asarray(chunk, np.float32))
                 grippers.append(float(records[t + 1].action[7]))

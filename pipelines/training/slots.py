@@ -26,6 +26,8 @@ from torch.nn import functional as F
 
 from analysis.metrics.segmentation import segmentation_scores
 from pipelines.datasets import FrameSet
+from pipelines.errors import PipelineError
+from pipelines.models.registry import file_hash, load_checkpoint
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
 from pipelines.training.common import LoopConfig, train_loop
 from pipelines.training.pseudo_masks import (
@@ -195,11 +197,28 @@ def train_slots(
     loop: LoopConfig,
     out: pathlib.Path,
     resume: pathlib.Path | None = None,
+    init: pathlib.Path | None = None,
     max_val_frames: int = 256,
 ) -> list[dict[str, float]]:
-    """Trains a slot autoencoder on `train`, scoring segmentation on `val` every epoch."""
+    """Trains a slot autoencoder on `train`, scoring segmentation on `val` every epoch.
+
+    `init` fine-tunes: the model starts from that checkpoint's weights (its `SlotConfig`
+    must be `model_config`) with a fresh optimizer and schedule; `resume` continues a run.
+
+    Raises:
+        PipelineError: `init`'s model settings differ from `model_config`.
+    """
     torch.manual_seed(loop.seed)
     model = SlotAutoencoder(model_config)
+    meta_init: dict[str, str] = {}
+    if init is not None:
+        start, _ = load_checkpoint(init, expect="slots")
+        if start.config != model_config:
+            differ = [f.name for f in dataclasses.fields(model_config)
+                      if getattr(start.config, f.name) != getattr(model_config, f.name)]
+            raise PipelineError(f"{init}: its slot model differs in {', '.join(differ)}; fine-tune with its settings")
+        model.load_state_dict(start.state_dict())
+        meta_init = {"init": str(init), "init_hash": file_hash(init)}
     rgb, depth, seg = to_tensors(train, model_config.resolution, recipe.max_depth)
     pick = np.random.default_rng(loop.seed).permutation(len(val))[:max_val_frames]
     val = val.subset(np.isin(np.arange(len(val)), pick))
@@ -247,6 +266,6 @@ def train_slots(
         return metrics
 
     meta = {"recipe": dataclasses.asdict(recipe), "train_episodes": len(set(train.episode.tolist())),
-            "val_episodes": len(set(val.episode.tolist())), "train_frames": len(train)}
+            "val_episodes": len(set(val.episode.tolist())), "train_frames": len(train), **meta_init}
     return train_loop(model, n_train=len(train), step_fn=step, eval_fn=evaluate_val, cfg=loop, out=out,
                       data_hash=train.data_hash(), resume=resume, meta=meta)

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from analysis.slot_merge_options import merge_named
+from pipelines.errors import PipelineError
 from pipelines.models.backbone import VisionTransformer, ViTConfig
 from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.registry import load_checkpoint, save_checkpoint
@@ -16,6 +17,7 @@ from pipelines.representations import (
     WHERE_SIDE,
     FamilyEncoder,
     RepresentationSpec,
+    family_encoder,
     get_spec,
     slot_vector,
     spec_vector,
@@ -99,6 +101,36 @@ def test_random_cnn_is_fixed_and_backbone_reads_a_local_file(tmp_path: Path) -> 
     with pytest.raises(ValueError, match="weights file"):
         FamilyEncoder("backbone", "close")
     assert vector(get_spec("proprio"), FamilyEncoder("proprio", "close")(None)).shape == (0,)
+
+
+@pytest.fixture(scope="module")
+def pour_frame(recordings_dir: Path) -> CameraFrame:
+    from analysis.replay import open_episode, open_run
+
+    with open_episode(open_run(recordings_dir / "pour_perception").episode_paths[0]) as ep:
+        return ep.frame("close", step=20)
+
+
+def test_solv_rows_encode_rgb_and_depth_and_their_vector_is_the_recorded_sets(pour_frame: CameraFrame) -> None:
+    """The fine-tuning comparison's rows: each binder's slot set of a frame, the OAcE row's
+    OAcE vectors on the binder's masks; the vector is `spec_vector` of the set recorded."""
+    assert pour_frame.depth is not None
+    sets = {}
+    for name in ("solv_pretrained", "solv_finetuned", "solv_act", "solv_oace"):
+        spec = get_spec(name)
+        encoded = family_encoder(spec, "close")(pour_frame)
+        slot_set = encoded.output.slots
+        assert slot_set.slots.shape == (8, 128) and slot_set.masks.shape == (8, 64, 64)
+        assert slot_set.source.model == ("oace" if spec.oace else spec.binder)
+        np.testing.assert_array_equal(vector(spec, encoded), spec_vector(spec, slot_set))
+        assert vector(spec, encoded).shape == (912,)
+        sets[name] = slot_set
+    # OAcE keeps the binder's masks and changes the vectors; the three binders differ
+    np.testing.assert_array_equal(sets["solv_oace"].masks, sets["solv_act"].masks)
+    assert not np.allclose(sets["solv_oace"].slots, sets["solv_act"].slots)
+    assert not np.allclose(sets["solv_pretrained"].slots, sets["solv_finetuned"].slots)
+    with pytest.raises(PipelineError, match="no depth frames"):
+        family_encoder(get_spec("solv_act"), "close")(CameraFrame("close", pour_frame.rgb, None, None))
 
 
 def test_bc_policy_denormalises_and_keeps_its_statistics(tmp_path: Path) -> None:

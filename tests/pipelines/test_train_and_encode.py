@@ -52,6 +52,26 @@ def test_slot_training_writes_checkpoint_curves_and_resumes(workdir: Path) -> No
     assert "val/object_fg_ari" in rows[-1]
 
 
+def test_fine_tuning_starts_from_the_pretrained_weights_with_its_settings(workdir: Path) -> None:
+    import torch
+
+    from pipelines.models.registry import file_hash, load_checkpoint
+
+    # the model flags are the defaults (K = 8, D = 128): --init's settings win
+    proc = _rolldeck("train", "slots", "--runs", workdir / "run", "--out", workdir / "tuned.pt", "--epochs", "1",
+                     "--batch-size", "8", "--warmup", "5", "--lr", "1e-12", "--init", workdir / "slots.pt")
+    assert proc.returncode == 0, proc.stderr
+    payload = read_checkpoint(workdir / "tuned.pt")
+    assert payload["epoch"] == 1 and payload["extra"]["init_hash"] == file_hash(workdir / "slots.pt")
+    tuned, start = load_checkpoint(workdir / "tuned.pt")[0], load_checkpoint(workdir / "slots.pt")[0]
+    assert tuned.config == start.config and tuned.config.num_slots == 4
+    for (name, a), b in zip(tuned.state_dict().items(), start.state_dict().values(), strict=True):
+        assert torch.allclose(a, b, atol=1e-6), name  # a vanishing step: still the pretrained weights
+    proc = _rolldeck("train", "slots", "--runs", workdir / "run", "--out", workdir / "x.pt",
+                     "--init", workdir / "nowhere.pt")
+    assert proc.returncode != 0 and len(proc.stderr.strip().splitlines()) == 1
+
+
 def test_affordance_and_vae_training(workdir: Path) -> None:
     proc = _rolldeck("train", "affordance", "--runs", workdir / "run", "--slots", workdir / "slots.pt",
                      "--out", workdir / "aff.pt", "--epochs", "1", "--warmup", "2", "--val-fraction", "0.34")

@@ -74,11 +74,14 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
     by = {e["name"]: e for e in results["encoders"]}
     comparisons = results["comparisons"]
     assert {c["b"] for c in comparisons} == set(names) - {"slots"} and {c["a"] for c in comparisons} == {"slots"}
-    for c in comparisons:
+    # the fine-tuning comparison: the SOLV rows QUICK runs, paired the same way
+    assert {(c["a"], c["b"]) for c in results["fine_tuning"]} == {("solv_pretrained", "solv_finetuned")}
+    for c in comparisons + results["fine_tuning"]:
         assert c["n"] == cfg.agents * cfg.eval_episodes
         if c["figure"] == "success_rate":
-            assert c["mean_a"] == pytest.approx(by["slots"]["table"]["success_mean"])
+            assert c["mean_a"] == pytest.approx(by[c["a"]]["table"]["success_mean"])
             assert c["mean_b"] == pytest.approx(by[c["b"]]["table"]["success_mean"])
+    assert sizes["solv_finetuned"] == 912
 
 
 def test_report_cells_link_to_runs_that_exist(experiment: Path) -> None:
@@ -101,22 +104,27 @@ def test_report_cells_link_to_runs_that_exist(experiment: Path) -> None:
         assert any(p.name == f"episode_{index:04d}.mcap" for p in open_run(run).episode_paths) and step == 0
 
 
-def test_recorded_slots_reproduce_the_policy_chunk(experiment: Path) -> None:
+@pytest.mark.parametrize("row", ["slots", "solv_finetuned"])
+def test_recorded_slots_reproduce_the_policy_chunk(experiment: Path, row: str) -> None:
     """The slot set recorded at a query step, through the representation and the saved
-    policy, gives exactly the chunk the episode recorded: the table traces to the file."""
-    agent = experiment / "agents" / "slots" / "seed0.pt"
+    policy, gives exactly the chunk the episode recorded: the table traces to the file (a
+    SOLV row's set is its binder's, of the frame's RGB and depth, both recorded)."""
+    agent = experiment / "agents" / row / "seed0.pt"
     controller = BCController(agent)
-    path = open_run(experiment / "eval" / "slots" / "seed0").episode_paths[0]
+    path = open_run(experiment / "eval" / row / "seed0").episode_paths[0]
     with open_episode(path) as ep:
         steps = list(ep.steps())
         slot_times = [t for t, _ in ep.iter_slots()]
         assert len(slot_times) == -(-(len(steps) - 1) // 10)  # one encoding per chunk
         slots = ep.slots(step=0)
-        rep = vector(get_spec("slots"), Encoded(PerceptionOutput(slots, None, None), None))
+        rep = vector(get_spec(row), Encoded(PerceptionOutput(slots, None, None), None))
         with torch.no_grad():
             chunk = controller.model(torch.from_numpy(rep)[None], torch.from_numpy(steps[0].joint_pos[:7].astype(np.float32))[None])[0]
         np.testing.assert_allclose(steps[1].action_chunk, chunk.numpy(), atol=1e-5)
-        assert ep.affordances(step=0) is not None
+        if row == "slots":
+            assert ep.affordances(step=0) is not None
+        else:
+            assert slots.source.model == "solv_finetuned" and ep.frame("close", step=0).depth is not None
 
 
 def test_ensembled_actions_are_the_weighted_chunks_of_the_recorded_slots(experiment: Path) -> None:

@@ -134,3 +134,24 @@ def test_a_poke_sinks_into_a_sponge_stops_on_a_cube_and_enters_a_glass(outcomes:
     assert cube["sink_depth"] < 0.003 and cube["touched"] == 1.0
     assert glass["entered"] == 1.0 and "inside:obj_glass" in glass["events"]
     assert glass["displacement"] < 0.01
+
+
+def test_observe_draws_the_train_scenes_and_its_hover_touches_nothing() -> None:
+    """Split "observe" (episodes without object interaction): train's scene of each seed,
+    the tool passing over every object; success means no robot contact with any object."""
+    for seed in range(50):
+        train, observe = (scenes.sample_layout(np.random.default_rng(seed), split) for split in ("train", "observe"))
+        assert (observe.target, observe.others, observe.direction) == (train.target, train.others, train.direction)
+        assert observe.action == scenes.HOVER
+    env = PandaTaskEnv(default_config("act", split="observe", **CHEAP))
+    _, info = env.reset(seed=2)  # a can between a cup and a mug, the tallest kinds but the glass
+    assert info["task"]["action"] == scenes.HOVER and len(info["task"]["others"]) == 2
+    expert, truncated, step, lowest = env.expert(), False, 0, np.inf
+    while not truncated:
+        _, _, _, truncated, info = env.step(expert.act(env.physics, step).action)
+        lowest = min(lowest, float(env.physics.data.site("tool_tip").xpos[2]))
+        step += 1
+    env.close()
+    assert info["success"] and info["reward_terms"]["touched"] == 0.0
+    assert info["reward_terms"]["largest_displacement"] < 0.005
+    assert lowest < 0.25  # it came down among the objects' heights, into the close camera's view
