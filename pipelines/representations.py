@@ -268,12 +268,25 @@ class FamilyEncoder:
         std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
         return Encoded(None, self.net((x - mean) / std).mean(dim=1)[0].numpy().astype(np.float32))
 
+    def encode_frames(self, frames: list[CameraFrame]) -> list[Encoded]:
+        """`self(frame)` of each frame; a SOLV binder encodes them in one batch (the same sets
+        up to float rounding)."""
+        if self.solv is None or not frames:
+            return [self(f) for f in frames]
+        x = torch.cat([Perception._input(f.rgb, self.solv.resolution) for f in frames])
+        depths = [f.depth for f in frames]
+        depth = None if any(d is None for d in depths) else np.stack(depths)  # type: ignore[arg-type]
+        sets = self.solv.frames(x, frames[0].rgb.shape[:2], depth)
+        return [Encoded(PerceptionOutput(self._solv_set(*pair), None, None), None) for pair in sets]
 
     def _solv_slots(self, frame: CameraFrame) -> SlotSet:
         """The binder's slot set of a frame (RGB and depth); with OAcE, OAcE's slots with the
         binder's masks, merged by their own vectors (the set the policy's vector is of)."""
         x = Perception._input(frame.rgb, self.solv.resolution)
         spatial, oace, _ = self.solv.frame(x, frame.rgb.shape[:2], frame.depth)
+        return self._solv_set(spatial, oace)
+
+    def _solv_set(self, spatial: SlotSet, oace: SlotSet | None) -> SlotSet:
         if oace is None:
             return spatial
         assignment = None if spatial.assignment is None else cluster_slots(oace.slots, num=self.solv.merge_to)

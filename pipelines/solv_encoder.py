@@ -179,6 +179,19 @@ class SolvEncoder:
         oace = None if self.oace is None else self._variant(self.oace(out.slots[0]), spatial, "oace")
         return spatial, oace, out.slots[0]
 
+    @torch.no_grad()
+    def frames(self, x: torch.Tensor, frame_size: tuple[int, int],
+               depth: np.ndarray | None = None) -> list[tuple[SlotSet, SlotSet | None]]:
+        """(spatial set, OAcE set or None) of each of (N, 3, R, R) inputs and (N, H, W) depth
+        frames, in one batch (`frame` of each, up to float rounding)."""
+        out = self.spatial(x, self.segments(depth))
+        oace = None if self.oace is None else self.oace(out.slots)
+        sets = []
+        for i in range(len(x)):
+            spatial = self._spatial_set(out.slots[i], out.masks[i], frame_size)
+            sets.append((spatial, None if oace is None else self._variant(oace[i], spatial, "oace")))
+        return sets
+
     def __call__(self, x: torch.Tensor, time_ns: int, frame_size: tuple[int, int],
                  depth: np.ndarray | None = None) -> tuple[SlotSet, SlotSet, list[tuple[int, SlotSet]]]:
         """(spatial set, OAcE set, temporal sets now due as (time, set)) of one (1, 3, R, R)

@@ -254,8 +254,12 @@ def run(args: ExperimentOptions) -> int:
     with exp.stage("features"):
         if not pairs.is_file():
             specs = [get_spec(n) for n in cfg.all_encoders]
-            demos = demo_pairs(demos_dir, specs, cfg.camera,
-                               backbone=pathlib.Path(cfg.backbone) if cfg.backbone else None)
+            with Progress(TextColumn("[bold]encode demos"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                          console=console) as progress:
+                bar = progress.add_task("", total=None)
+                demos = demo_pairs(demos_dir, specs, cfg.camera,
+                                   backbone=pathlib.Path(cfg.backbone) if cfg.backbone else None,
+                                   progress=lambda done, total: progress.update(bar, completed=done, total=total))
             demos.save(pairs)
         demos = DemoPairs.load(pairs)
         sizes = {n: int(demos.features[n].shape[1]) for n in cfg.all_encoders}

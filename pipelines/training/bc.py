@@ -104,20 +104,23 @@ def demo_pairs(run_dir: pathlib.Path, specs: Sequence[RepresentationSpec], camer
                 raise ValueError(f"{path}: no {camera!r} camera")
             records = list(ep.steps())
             topics = set(ep.topics())
-            for t in range(len(records) - 1):
+            n = len(records) - 1
+            encoded: dict[tuple[str, str, bool], list[Encoded | None]] = {}
+            for key, first in keys.items():
+                encoded[key] = [_recorded(ep, key[0], t, topics) for t in range(n)]
+                missing = [t for t in range(n) if encoded[key][t] is None]
+                if missing:  # the episode's frames encoded in one batch (SOLV binders)
+                    if key not in encoders:
+                        encoders[key] = family_encoder(first, camera, backbone=backbone)
+                    fresh = encoders[key].encode_frames([ep.frame(camera, step=t) for t in missing])
+                    for t, got in zip(missing, fresh, strict=True):
+                        encoded[key][t] = got
+            for t in range(n):
                 chunk = records[t + 1].action_chunk
                 if chunk is None:
                     raise ValueError(f"{path}: step {t + 1} has no action chunk to learn from")
-                encoded: dict[tuple[str, str, bool], Encoded] = {}
-                for key, first in keys.items():
-                    got = _recorded(ep, key[0], t, topics)
-                    if got is None:
-                        if key not in encoders:
-                            encoders[key] = family_encoder(first, camera, backbone=backbone)
-                        got = encoders[key](ep.frame(camera, step=t))
-                    encoded[key] = got
                 for spec in specs:
-                    feats[spec.name].append(vector(spec, encoded[encoder_key(spec)]))
+                    feats[spec.name].append(vector(spec, encoded[encoder_key(spec)][t]))  # type: ignore[arg-type]
                 joints.append(records[t].joint_pos[:7])
                 targets.append(np.asarray(chunk, np.float32))
                 grippers.append(float(records[t + 1].action[7]))

@@ -133,6 +133,21 @@ def test_solv_rows_encode_rgb_and_depth_and_their_vector_is_the_recorded_sets(po
         family_encoder(get_spec("solv_act"), "close")(CameraFrame("close", pour_frame.rgb, None, None))
 
 
+def test_solv_batched_encoding_is_the_per_frame_one(recordings_dir: Path) -> None:
+    """demo_pairs encodes an episode's frames in one batch; the policy encodes one at a time."""
+    from analysis.replay import open_episode, open_run
+
+    with open_episode(open_run(recordings_dir / "pour_perception").episode_paths[0]) as ep:
+        frames = [ep.frame("close", step=t) for t in (0, 15, 30)]
+    spec = get_spec("solv_oace")
+    encoder = family_encoder(spec, "close")
+    for one, batched in zip([encoder(f) for f in frames], encoder.encode_frames(frames), strict=True):
+        a, b = one.output.slots, batched.output.slots
+        np.testing.assert_allclose(a.slots, b.slots, atol=1e-4)
+        assert np.abs(a.masks.astype(int) - b.masks.astype(int)).max() <= 1
+        np.testing.assert_allclose(vector(spec, one), vector(spec, batched), atol=1e-3)
+
+
 def test_bc_policy_denormalises_and_keeps_its_statistics(tmp_path: Path) -> None:
     torch.manual_seed(0)
     policy = BCPolicy(BCConfig(rep_dim=5, hidden=16))
