@@ -31,7 +31,12 @@ from analysis.metrics.stats import policy_summary, seed_table, t_interval
 from analysis.output_files import replace_files
 from analysis.replay import open_episode, open_run
 from analysis.studies import bc_pour_plots
-from analysis.studies.bc_pour_merge import merge_figures, merge_table_html
+from analysis.studies.bc_pour_merge import (
+    merge_figures,
+    merge_table_html,
+    row_merge_table_html,
+    row_merges,
+)
 from analysis.studies.manifest import BC_POUR, BCPourLayout, read_layout
 from analysis.studies.paired import compare_rows, resolved
 from analysis.training_runs import read_training_run
@@ -130,7 +135,7 @@ def compute(root: Path) -> dict[str, Any]:
     demo_summary = policy_summary([e["success"] for e in demos], [e["reward"] for e in demos]) if demos else None
     return {"experiment": BC_POUR, "config": manifest.config, "stages": manifest.stages_json(),
             "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
-            "merge": merge_figures(root / layout.demos), "encoders": encoders,
+            "merge": merge_figures(root / layout.demos), "row_merge": row_merges(root, encoders), "encoders": encoders,
             "comparisons": comparisons(encoders), "fine_tuning": comparisons(encoders, pairs=FINE_TUNING),
             "splits": splits}
 
@@ -288,7 +293,7 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
         f"{_comparison_html(doc.get('comparisons') or [])}{_fine_tuning_html(doc.get('fine_tuning') or [])}"
-        f"{_splits_html(splits)}{merge_table_html(doc.get('merge'))}"
+        f"{_splits_html(splits)}{merge_table_html(doc.get('merge'))}{row_merge_table_html(doc.get('row_merge'))}"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}"
         + "".join(_runs_html(root, d["encoders"], viewer, f"{s}-") for s, d in splits.items())
         + "</body></html>")

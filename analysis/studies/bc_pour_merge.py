@@ -3,7 +3,9 @@ from segment the demos, for the K recorded slots and for each merge count of the
 (4: `slots`/`slots_what`, 6 and 8: the slot-count ablation), and how stable the merge is.
 
 Every figure is `analysis.episode_eval.segmentation_section` over the first episodes of
-the demos run (the policy's training frames), pooled over their scored frames.
+the demos run (the policy's training frames), pooled over their scored frames. Per row
+with recorded slot sets (`slots`, the SOLV rows), `row_merges` scores the same way the sets
+its seed-0 agent's evaluation episodes recorded: what that row's "where" grids came from.
 """
 
 from __future__ import annotations
@@ -115,4 +117,37 @@ def merge_table_html(doc: dict[str, Any] | None) -> str:
         "groupings per episode.</p>"
         f"<table><tr><th>masks</th>{head}<th>partition changes</th><th>partitions</th></tr>"
         f"{''.join(rows)}</table>"
+    )
+
+
+def row_merges(root: Path, encoders: list[dict[str, Any]], *, episodes: int = EPISODES) -> dict[str, Any]:
+    """Per main-table row whose evaluation episodes record slot sets: `merge_figures` of its
+    first agent's evaluation run, unmerged and merged to 4 (the policy's merge)."""
+    out = {}
+    for e in encoders:
+        if e["ablation"] or not e["seeds"]:
+            continue
+        doc = merge_figures(root / e["seeds"][0]["run"], counts=(4,), episodes=episodes, variants=())
+        if doc is not None:
+            out[e["name"]] = doc
+    return out
+
+
+def row_merge_table_html(docs: dict[str, Any] | None) -> str:
+    """The report's "Merged masks per row" section ('' without figures)."""
+    if not docs:
+        return ""
+    head = "".join(f"<th>{esc(label)} unmerged</th><th>{esc(label)} merged to 4</th>" for _, label in FIGURES)
+    rows = []
+    for name, doc in docs.items():
+        merged = doc["merged"][0]
+        cells = "".join(f"<td>{_fmt(doc['unmerged'][k])}</td><td>{_fmt(merged[k])}</td>" for k, _ in FIGURES)
+        rows.append(f"<tr><td>{esc(name)}</td><td>{doc['frames']}</td>{cells}"
+                    f"<td>{_fmt(merged['merge_changes'])}</td></tr>")
+    return (
+        "<h2>Merged masks per row</h2><p class='note'>Each row's slot sets as its seed-0 agent's evaluation "
+        f"episodes recorded them (the first {EPISODES}; a set every policy query), scored against the true "
+        "segmentation recorded at the same steps: all 8 masks, and merged to 4 as the row's policy merges "
+        "them. Partition changes: fraction of consecutive queries whose grouping changes.</p>"
+        f"<table><tr><th>row</th><th>frames</th>{head}<th>partition changes</th></tr>{''.join(rows)}</table>"
     )

@@ -82,6 +82,13 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
             assert c["mean_a"] == pytest.approx(by[c["a"]]["table"]["success_mean"])
             assert c["mean_b"] == pytest.approx(by[c["b"]]["table"]["success_mean"])
     assert sizes["solv_finetuned"] == 912
+    # merged-mask figures of every main row that records slot sets, from its seed-0 evaluation run
+    row_merge = results["row_merge"]
+    assert set(row_merge) == {"slots", "slots_what", "solv_pretrained", "solv_finetuned"}
+    for name, doc in row_merge.items():
+        assert doc["run"] == str(experiment / by[name]["seeds"][0]["run"]) and doc["frames"] > 0
+        assert [m["merge_to"] for m in doc["merged"]] == [4]
+        assert -1 <= doc["unmerged"]["object_fg_ari"] <= 1 and 0 <= doc["merged"][0]["merge_changes"] <= 1
 
 
 def test_report_cells_link_to_runs_that_exist(experiment: Path) -> None:
