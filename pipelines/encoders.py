@@ -35,6 +35,7 @@ DEFAULTS: dict[str, pathlib.Path] = {
     "acm_oace": CHECKPOINTS / "acm_oace_act64.pt",
     "solv_pretrained": CHECKPOINTS / "solv_pretrained_observe64.pt",
     "solv_finetuned": CHECKPOINTS / "solv_finetuned_act64.pt",
+    "oace_finetuned": CHECKPOINTS / "solv_oace_finetuned64.pt",
 }
 """Shipped checkpoints (regenerate with the commands in pipelines/checkpoints/README.md)."""
 ENCODERS: tuple[str, ...] = ("slots", "vae", "solv")

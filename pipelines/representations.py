@@ -19,7 +19,8 @@ A representation is a flat vector per camera frame. Families and the presets bui
   (study A's OcE_SOLV_SS against OcE_SOLV_YT): `solv_pretrained` (the binder pretrained on
   `act` episodes of split "observe", no object interaction), `solv_finetuned` (that binder
   trained further on the action videos), `solv_act` (the shipped binder, action videos
-  only) and `solv_oace` (the shipped OAcE MLP on the shipped binder's slots).
+  only), `solv_oace` (the shipped OAcE MLP on the shipped binder's slots) and
+  `solv_oace_finetuned` (an OAcE trained the same way on `solv_finetuned`'s slots).
 - conv_vae: the convolutional VAE's posterior mean.
 - random_cnn: the slot model's CNN, randomly initialised (seed 0) and frozen, average-pooled
   to 4 x 4 (a floor: what a policy gets from an untrained encoder of similar size).
@@ -73,8 +74,9 @@ class RepresentationSpec:
         merge: "vector" (cosine on the slot vectors: the merge the metrics score) or
             "occupied" (empty slots set aside, cosine mixed with mask overlap).
         binder: solv: the spatial binder's checkpoint name (`pipelines.encoders.DEFAULTS`).
-        oace: solv: OAcE's slots of the binder's (the shipped OAcE was trained on the
-            shipped binder, "solv_spatial").
+        oace: solv: the checkpoint name of the OAcE MLP whose slots of the binder's are the
+            representation ("oace": the shipped one, trained on the shipped binder
+            "solv_spatial"; "oace_finetuned": on "solv_finetuned"), "" for the binder's.
     """
 
     name: str
@@ -85,9 +87,11 @@ class RepresentationSpec:
     where_from: str = "merged"
     merge: str = "vector"
     binder: str = "solv_spatial"
-    oace: bool = False
+    oace: str = ""
 
     def __post_init__(self) -> None:
+        if isinstance(self.oace, bool):  # session 12's first checkpoints stored a flag
+            object.__setattr__(self, "oace", "oace" if self.oace else "")
         if self.family not in FAMILIES:
             raise UsageError(f"unknown representation family {self.family!r} (known: {', '.join(FAMILIES)})")
         for key, known in (("where_mode", tuple(WHERE_SCALES)), ("where_from", WHERE_SOURCES), ("merge", MERGES)):
@@ -117,7 +121,8 @@ PRESETS: dict[str, RepresentationSpec] = {
         RepresentationSpec("solv_pretrained", "solv", 4, True, binder="solv_pretrained"),
         RepresentationSpec("solv_finetuned", "solv", 4, True, binder="solv_finetuned"),
         RepresentationSpec("solv_act", "solv", 4, True),
-        RepresentationSpec("solv_oace", "solv", 4, True, oace=True),
+        RepresentationSpec("solv_oace", "solv", 4, True, oace="oace"),
+        RepresentationSpec("solv_oace_finetuned", "solv", 4, True, binder="solv_finetuned", oace="oace_finetuned"),
         RepresentationSpec("conv_vae", "conv_vae"),
         RepresentationSpec("random_cnn", "random_cnn"),
         RepresentationSpec("backbone", "backbone"),
@@ -201,15 +206,15 @@ class FamilyEncoder:
         camera: The camera it sees.
         checkpoints: Overrides of the shipped checkpoints (`pipelines.encoders.DEFAULTS`).
         backbone: The ViT weights file (family "backbone").
-        binder, oace: Family "solv": the spatial binder's checkpoint name, and whether the
-            slots are OAcE's (`RepresentationSpec`).
+        binder, oace: Family "solv": the spatial binder's checkpoint name, and that of the
+            OAcE whose slots are the representation ("": the binder's; `RepresentationSpec`).
 
     Raises:
         ValueError: Unknown family, or "backbone" without a weights file.
     """
 
     def __init__(self, family: str, camera: str, *, checkpoints: dict[str, pathlib.Path] | None = None,
-                 backbone: pathlib.Path | None = None, binder: str = "solv_spatial", oace: bool = False) -> None:
+                 backbone: pathlib.Path | None = None, binder: str = "solv_spatial", oace: str = "") -> None:
         self.family, self.camera = family, camera
         self.perception: Perception | None = None
         self.net: torch.nn.Module | None = None
@@ -220,10 +225,11 @@ class FamilyEncoder:
             from pipelines.solv_encoder import SolvEncoder
 
             paths = {**DEFAULTS, **{k: pathlib.Path(v) for k, v in (checkpoints or {}).items()}}
-            if binder not in paths:
-                raise UsageError(f"unknown SOLV binder {binder!r} (known: {', '.join(n for n in paths if 'solv' in n)})")
-            stages = {"solv_spatial": paths[binder], **({"oace": paths["oace"]} if oace else {})}
-            self.solv = SolvEncoder(camera, stages, spatial_name=binder)
+            for name in (binder, oace):
+                if name and name not in paths:
+                    raise UsageError(f"unknown SOLV checkpoint {name!r} (known: {', '.join(paths)})")
+            stages = {"solv_spatial": paths[binder], **({"oace": paths[oace]} if oace else {})}
+            self.solv = SolvEncoder(camera, stages, names={"solv_spatial": binder, **({"oace": oace} if oace else {})})
             self.hashes = dict(self.solv.hashes)
         elif family in ("slots", "conv_vae"):
             self.perception = Perception(camera, ["slots" if family == "slots" else "vae"],
@@ -294,9 +300,9 @@ class FamilyEncoder:
                        None if assignment is None else assignment.astype(np.int32), oace.source)
 
 
-def encoder_key(spec: RepresentationSpec) -> tuple[str, str, bool]:
+def encoder_key(spec: RepresentationSpec) -> tuple[str, str, str]:
     """Specs with equal keys share one `FamilyEncoder` (and one encoding of a frame)."""
-    return (spec.family, spec.binder, spec.oace) if spec.family == "solv" else (spec.family, "", False)
+    return (spec.family, spec.binder, spec.oace) if spec.family == "solv" else (spec.family, "", "")
 
 
 def family_encoder(spec: RepresentationSpec, camera: str, *, checkpoints: dict[str, pathlib.Path] | None = None,

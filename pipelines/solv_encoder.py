@@ -48,14 +48,14 @@ class SolvEncoder:
         merge_to: Merged groups recorded with the spatial slots (None: no merge).
         iterations: Slot-binding iterations of the spatial binder (None: those it was
             trained with; the slot-iterations ablation varies them at inference).
-        spatial_name: The spatial binder's name in provenance and `hashes` (a binder other
-            than the shipped one, e.g. "solv_pretrained").
+        names: Stage of MODELS -> its checkpoint's name in provenance and `hashes`, for
+            stages other than the shipped ones (e.g. {"solv_spatial": "solv_pretrained"}).
     """
 
     _last_segments: tuple[tuple[int, tuple[int, ...]], np.ndarray, torch.Tensor] | None = None
 
     def __init__(self, camera: str, paths: dict[str, pathlib.Path], *, merge_to: int | None = 4,
-                 iterations: int | None = None, spatial_name: str = "solv_spatial") -> None:
+                 iterations: int | None = None, names: dict[str, str] | None = None) -> None:
         self.camera = camera
         self.merge_to = merge_to
         self.spatial, _ = load_checkpoint(paths["solv_spatial"], expect="slots")
@@ -64,7 +64,7 @@ class SolvEncoder:
                 raise ValueError(f"iterations must be >= 1, got {iterations}")
             self.spatial.slot_attention.iterations = int(iterations)
         self.iterations = iterations
-        self.spatial_name = spatial_name
+        self.names = {**{m: m for m in MODELS}, **(names or {})}
         self.binder = self.oace = None
         if "temporal_binder" in paths:
             self.binder, _ = load_checkpoint(paths["temporal_binder"], expect="temporal_binder")
@@ -73,8 +73,7 @@ class SolvEncoder:
         for model in (self.spatial, self.binder, self.oace):
             if model is not None:
                 model.eval()
-        self.hashes = {spatial_name if name == "solv_spatial" else name: file_hash(paths[name])
-                       for name in MODELS if name in paths}
+        self.hashes = {self.names[m]: file_hash(paths[m]) for m in MODELS if m in paths}
         self.heads = {}
         for scored, name in HEADS.items():
             if name in paths and pathlib.Path(paths[name]).is_file():
@@ -116,12 +115,9 @@ class SolvEncoder:
 
     def source(self, model: str) -> ModelSource:
         """Provenance of a stage's output; the spatial binder's names overridden iterations."""
-        if model == "solv_spatial":
-            model = self.spatial_name
-            name = model if self.iterations is None else f"{model}@{self.iterations}it"
-        else:
-            name = model
-        return ModelSource(name, self.hashes[model], self.resolution, self.resolution, "rgb")
+        name = self.names.get(model, model)
+        label = name if model != "solv_spatial" or self.iterations is None else f"{name}@{self.iterations}it"
+        return ModelSource(label, self.hashes[name], self.resolution, self.resolution, "rgb")
 
     @torch.no_grad()
     def score(self, scored: str, slot_set: SlotSet) -> AffordancePrediction | None:

@@ -65,6 +65,8 @@ FINE_TUNING: tuple[tuple[str, str], ...] = (
     ("solv_finetuned", "solv_oace"),
     ("solv_act", "solv_finetuned"),  # does pretraining without interaction add to action videos alone?
     ("solv_act", "solv_oace"),  # OAcE's slots against the spatial slots it maps
+    ("solv_finetuned", "solv_oace_finetuned"),  # the same, on the fine-tuned binder
+    ("solv_oace", "solv_oace_finetuned"),
 )
 """(a, b) row pairs of the fine-tuning comparison (difference = b - a), where both ran."""
 
@@ -183,7 +185,8 @@ def _fine_tuning_html(rows: list[dict[str, Any]]) -> str:
             "Here: <code>solv_pretrained</code>, the self-supervised binder trained on <code>act</code> episodes of "
             "split <code>observe</code> (no object interaction); <code>solv_finetuned</code>, it trained further "
             "on the action videos; <code>solv_act</code>, the binder trained on the action videos only; "
-            "<code>solv_oace</code>, the OAcE MLP's slots of <code>solv_act</code>'s. None of them saw a pour frame. "
+            "<code>solv_oace</code>, the OAcE MLP's slots of <code>solv_act</code>'s (<code>solv_oace_finetuned</code>: "
+            "an OAcE trained the same way on <code>solv_finetuned</code>'s). None of them saw a pour frame. "
             "Same tests as above, b − a.</p>")
     return _comparison_html(rows, "h2", title="Fine-tuning comparison (SOLV rows)", note=note)
 

@@ -192,7 +192,7 @@ def _train_agents(exp: ExperimentDir, cfg: BCPourConfig, pairs: pathlib.Path, de
         if spec.family == "solv":
             checkpoints[spec.binder] = str(DEFAULTS[spec.binder])
             if spec.oace:
-                checkpoints["oace"] = str(DEFAULTS["oace"])
+                checkpoints[spec.oace] = str(DEFAULTS[spec.oace])
     tasks = []
     for encoder in cfg.all_encoders:
         for seed in range(cfg.agents):

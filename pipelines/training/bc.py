@@ -95,7 +95,7 @@ def demo_pairs(run_dir: pathlib.Path, specs: Sequence[RepresentationSpec], camer
     if not paths:
         raise ValueError(f"{run_dir}: no finished demonstration episodes")
     keys = {encoder_key(s): s for s in specs}
-    encoders: dict[tuple[str, str, bool], FamilyEncoder] = {}
+    encoders: dict[tuple[str, str, str], FamilyEncoder] = {}
     feats: dict[str, list[np.ndarray]] = {s.name: [] for s in specs}
     joints, targets, episode, steps, grippers = [], [], [], [], []
     for e, path in enumerate(paths):
@@ -105,7 +105,7 @@ def demo_pairs(run_dir: pathlib.Path, specs: Sequence[RepresentationSpec], camer
             records = list(ep.steps())
             topics = set(ep.topics())
             n = len(records) - 1
-            encoded: dict[tuple[str, str, bool], list[Encoded | None]] = {}
+            encoded: dict[tuple[str, str, str], list[Encoded | None]] = {}
             for key, first in keys.items():
                 encoded[key] = [_recorded(ep, key[0], t, topics) for t in range(n)]
                 missing = [t for t in range(n) if encoded[key][t] is None]

@@ -116,17 +116,18 @@ def test_solv_rows_encode_rgb_and_depth_and_their_vector_is_the_recorded_sets(po
     OAcE vectors on the binder's masks; the vector is `spec_vector` of the set recorded."""
     assert pour_frame.depth is not None
     sets = {}
-    for name in ("solv_pretrained", "solv_finetuned", "solv_act", "solv_oace"):
+    for name in ("solv_pretrained", "solv_finetuned", "solv_act", "solv_oace", "solv_oace_finetuned"):
         spec = get_spec(name)
         encoded = family_encoder(spec, "close")(pour_frame)
         slot_set = encoded.output.slots
         assert slot_set.slots.shape == (8, 128) and slot_set.masks.shape == (8, 64, 64)
-        assert slot_set.source.model == ("oace" if spec.oace else spec.binder)
+        assert slot_set.source.model == (spec.oace or spec.binder)
         np.testing.assert_array_equal(vector(spec, encoded), spec_vector(spec, slot_set))
         assert vector(spec, encoded).shape == (912,)
         sets[name] = slot_set
     # OAcE keeps the binder's masks and changes the vectors; the three binders differ
     np.testing.assert_array_equal(sets["solv_oace"].masks, sets["solv_act"].masks)
+    np.testing.assert_array_equal(sets["solv_oace_finetuned"].masks, sets["solv_finetuned"].masks)
     assert not np.allclose(sets["solv_oace"].slots, sets["solv_act"].slots)
     assert not np.allclose(sets["solv_pretrained"].slots, sets["solv_finetuned"].slots)
     with pytest.raises(PipelineError, match="no depth frames"):
@@ -162,3 +163,9 @@ def test_bc_policy_denormalises_and_keeps_its_statistics(tmp_path: Path) -> None
     loaded, _ = load_checkpoint(path, expect="bc")
     torch.testing.assert_close(loaded(rep, joints), out)
     assert loaded.config.rep_dim == 5 and torch.equal(loaded.in_std, policy.in_std)
+
+
+def test_solv_specs_stored_with_an_oace_flag_name_the_shipped_oace() -> None:
+    facts = {**get_spec("solv_oace").as_dict(), "oace": True}  # session 12's first BC checkpoints
+    assert RepresentationSpec.from_checkpoint(facts) == get_spec("solv_oace")
+    assert RepresentationSpec.from_checkpoint({**facts, "oace": False}).oace == ""

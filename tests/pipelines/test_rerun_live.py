@@ -112,6 +112,8 @@ def test_record_spawns_rerun_and_streams_to_it(tmp_path: Path) -> None:
         deadline = time.monotonic() + 30
         while _saving_to(rrd) and time.monotonic() < deadline:
             time.sleep(0.2)
+        for pid in _saving_to(rrd):  # never leave a viewer holding the port for the next run
+            os.kill(pid, signal.SIGKILL)
     assert pids, "no spawned rerun process"
     _arrived(rrd, tmp_path / "run")
 
