@@ -259,7 +259,7 @@ class FamilyEncoder:
             return Encoded(None, np.zeros(0, np.float32))
         assert frame is not None, f"the {self.family} encoder needs a frame"
         if self.solv is not None:
-            return Encoded(PerceptionOutput(self._solv_slots(frame), None, None), None)
+            return self.encode_frames([frame])[0]
         if self.perception is not None:
             return Encoded(self.perception(frame), None)
         if self.net is None:
@@ -285,14 +285,9 @@ class FamilyEncoder:
         sets = self.solv.frames(x, frames[0].rgb.shape[:2], depth)
         return [Encoded(PerceptionOutput(self._solv_set(*pair), None, None), None) for pair in sets]
 
-    def _solv_slots(self, frame: CameraFrame) -> SlotSet:
-        """The binder's slot set of a frame (RGB and depth); with OAcE, OAcE's slots with the
-        binder's masks, merged by their own vectors (the set the policy's vector is of)."""
-        x = Perception._input(frame.rgb, self.solv.resolution)
-        spatial, oace, _ = self.solv.frame(x, frame.rgb.shape[:2], frame.depth)
-        return self._solv_set(spatial, oace)
-
     def _solv_set(self, spatial: SlotSet, oace: SlotSet | None) -> SlotSet:
+        """The binder's set; with OAcE, OAcE's slots on the binder's masks, merged by their
+        own vectors (the set the policy's vector is of)."""
         if oace is None:
             return spatial
         assignment = None if spatial.assignment is None else cluster_slots(oace.slots, num=self.solv.merge_to)

@@ -43,7 +43,7 @@ class SolvEncoder:
     Args:
         camera: The camera encoded.
         paths: Checkpoint of each of MODELS, and of any of HEADS' values (optional). Without
-            "temporal_binder" (and "oace") only `frame` works: the spatial slots (and OAcE's)
+            "temporal_binder" (and "oace") only `frames` works: the spatial slots (and OAcE's)
             of single frames, what a visuomotor policy's representation needs.
         merge_to: Merged groups recorded with the spatial slots (None: no merge).
         iterations: Slot-binding iterations of the spatial binder (None: those it was
@@ -149,53 +149,46 @@ class SolvEncoder:
         half = self.binder.config.frames // 2
         return np.clip(centres[:, None] + np.arange(-half, half + 1)[None], 0, upto)
 
+    def _sets(self, x: torch.Tensor, frame_size: tuple[int, int],
+              segments: torch.Tensor | None) -> tuple[list[tuple[SlotSet, SlotSet | None]], torch.Tensor]:
+        """((spatial set, OAcE set or None) per input, the (N, K, D) spatial slots) of (N, 3,
+        R, R) inputs and what the binder starts from, in one batch."""
+        out = self.spatial(x, segments)
+        oace = None if self.oace is None else self.oace(out.slots)
+        sets = []
+        for i in range(len(x)):
+            spatial = self._spatial_set(out.slots[i], out.masks[i], frame_size)
+            sets.append((spatial, None if oace is None else self._variant(oace[i], spatial, "oace")))
+        return sets, out.slots
+
     @torch.no_grad()
     def episode(self, x: torch.Tensor, frame_size: tuple[int, int], depth: np.ndarray | None = None, *,
                 segments: torch.Tensor | None = None) -> list[tuple[SlotSet, SlotSet, SlotSet]]:
         """(spatial, OAcE, temporal) sets of every frame of a whole episode's (N, 3, R, R)
         inputs and (N, H, W) depth frames (or their `segments`, already computed), batched
         (what `__call__` then `flush` give frame by frame)."""
-        out = self.spatial(x, segments if segments is not None else self.segments(depth))
-        oace = self.oace(out.slots)
-        bound = self.binder(out.slots[torch.from_numpy(self._windows(np.arange(len(x)), len(x) - 1))])
-        sets = []
-        for i in range(len(x)):
-            spatial = self._spatial_set(out.slots[i], out.masks[i], frame_size)
-            sets.append((spatial, self._variant(oace[i], spatial, "oace"),
-                         self._variant(bound[i], spatial, "temporal_binder")))
-        return sets
-
-    @torch.no_grad()
-    def frame(self, x: torch.Tensor, frame_size: tuple[int, int],
-              depth: np.ndarray | None = None) -> tuple[SlotSet, SlotSet | None, torch.Tensor]:
-        """(spatial set, OAcE set or None without OAcE, the (K, D) spatial slots) of one
-        (1, 3, R, R) input and its (H, W) depth frame (needed by a depth-conditioned binder)."""
-        out = self.spatial(x, self.segments(None if depth is None else depth[None]))
-        spatial = self._spatial_set(out.slots[0], out.masks[0], frame_size)
-        oace = None if self.oace is None else self._variant(self.oace(out.slots[0]), spatial, "oace")
-        return spatial, oace, out.slots[0]
+        sets, slots = self._sets(x, frame_size, segments if segments is not None else self.segments(depth))
+        bound = self.binder(slots[torch.from_numpy(self._windows(np.arange(len(x)), len(x) - 1))])
+        return [(spatial, oace, self._variant(bound[i], spatial, "temporal_binder"))  # type: ignore[misc]
+                for i, (spatial, oace) in enumerate(sets)]
 
     @torch.no_grad()
     def frames(self, x: torch.Tensor, frame_size: tuple[int, int],
                depth: np.ndarray | None = None) -> list[tuple[SlotSet, SlotSet | None]]:
-        """(spatial set, OAcE set or None) of each of (N, 3, R, R) inputs and (N, H, W) depth
-        frames, in one batch (`frame` of each, up to float rounding)."""
-        out = self.spatial(x, self.segments(depth))
-        oace = None if self.oace is None else self.oace(out.slots)
-        sets = []
-        for i in range(len(x)):
-            spatial = self._spatial_set(out.slots[i], out.masks[i], frame_size)
-            sets.append((spatial, None if oace is None else self._variant(oace[i], spatial, "oace")))
-        return sets
+        """(spatial set, OAcE set or None without OAcE) of each of (N, 3, R, R) inputs and
+        (N, H, W) depth frames (needed by a depth-conditioned binder), in one batch."""
+        return self._sets(x, frame_size, self.segments(depth))[0]
 
+    @torch.no_grad()
     def __call__(self, x: torch.Tensor, time_ns: int, frame_size: tuple[int, int],
                  depth: np.ndarray | None = None) -> tuple[SlotSet, SlotSet, list[tuple[int, SlotSet]]]:
         """(spatial set, OAcE set, temporal sets now due as (time, set)) of one (1, 3, R, R)
         input and its (H, W) depth frame (needed by a depth-conditioned binder)."""
-        spatial, oace, slots = self.frame(x, frame_size, depth)
-        assert oace is not None and self.binder is not None, "the temporal stages need every checkpoint of MODELS"
-        self._buffer.append((int(time_ns), slots, spatial))
-        return spatial, oace, self._due(final=False)
+        assert self.oace is not None and self.binder is not None, "the temporal stages need every checkpoint of MODELS"
+        sets, slots = self._sets(x, frame_size, self.segments(None if depth is None else depth[None]))
+        spatial, oace = sets[0]
+        self._buffer.append((int(time_ns), slots[0], spatial))
+        return spatial, oace, self._due(final=False)  # type: ignore[return-value]
 
     def flush(self) -> list[tuple[int, SlotSet]]:
         """The temporal sets of the episode's last frames; the buffer starts afresh."""
