@@ -163,7 +163,7 @@ def _build_train_slots(ns: argparse.Namespace) -> Any:
         resolution=ns.resolution, num_slots=ns.num_slots, slot_dim=ns.slot_dim,
         decoder_channels=ns.decoder_channels, predict_depth=not ns.no_depth,
         slot_init=ns.slot_init, token_stride=ns.token_stride, masks_from=ns.masks_from,
-        implicit=ns.implicit)  # fmt: skip
+        implicit=ns.implicit, colour_join=ns.colour_join, min_piece=ns.min_piece)  # fmt: skip
     recipe = _cls("pipelines.training.slots:SlotTrainConfig")(
         mask_supervision=ns.mask_supervision, mask_weight=ns.mask_weight,
         mask_source=ns.mask_source, fill_edges=ns.fill_edges)  # fmt: skip
@@ -198,6 +198,12 @@ def _add_train(sub: Any) -> None:
                    help="input pixels per token side (2: a 32 x 32 token grid at 64 px)")
     p.add_argument("--masks-from", choices=("decoder", "attention"), default="decoder",
                    help="slot masks: the decoder's alphas or the slot attention's assignment")
+    p.add_argument("--colour-join", type=float, default=0.0,
+                   help="--slot-init segments: join touching depth pieces whose CIELAB colours lie "
+                        "closer than this (0: off)")  # fmt: skip
+    p.add_argument("--min-piece", type=float, default=0.0,
+                   help="at inference, hand a slot's pieces under this fraction of the image to the "
+                        "next most likely slot (0: off)")  # fmt: skip
     p.add_argument("--no-depth", action="store_true", help="reconstruct RGB only")
     p.add_argument("--init", type=Path, default=None,
                    help="fine-tune: start from this slot checkpoint's weights and model settings "

@@ -20,7 +20,9 @@ A representation is a flat vector per camera frame. Families and the presets bui
   `act` episodes of split "observe", no object interaction), `solv_finetuned` (that binder
   trained further on the action videos), `solv_act` (the shipped binder, action videos
   only), `solv_oace` (the shipped OAcE MLP on the shipped binder's slots) and
-  `solv_oace_finetuned` (an OAcE trained the same way on `solv_finetuned`'s slots).
+  `solv_oace_finetuned` (an OAcE trained the same way on `solv_finetuned`'s slots);
+  `solv_finetuned_occupied` and `solv_oace_finetuned_occupied` are those two with the
+  "occupied" merge (the recorded sets are the same; only the policy's merge differs).
 - conv_vae: the convolutional VAE's posterior mean.
 - random_cnn: the slot model's CNN, randomly initialised (seed 0) and frozen, average-pooled
   to 4 x 4 (a floor: what a policy gets from an untrained encoder of similar size).
@@ -123,6 +125,9 @@ PRESETS: dict[str, RepresentationSpec] = {
         RepresentationSpec("solv_act", "solv", 4, True),
         RepresentationSpec("solv_oace", "solv", 4, True, oace="oace"),
         RepresentationSpec("solv_oace_finetuned", "solv", 4, True, binder="solv_finetuned", oace="oace_finetuned"),
+        RepresentationSpec("solv_finetuned_occupied", "solv", 4, True, binder="solv_finetuned", merge="occupied"),
+        RepresentationSpec("solv_oace_finetuned_occupied", "solv", 4, True, binder="solv_finetuned",
+                           oace="oace_finetuned", merge="occupied"),
         RepresentationSpec("conv_vae", "conv_vae"),
         RepresentationSpec("random_cnn", "random_cnn"),
         RepresentationSpec("backbone", "backbone"),

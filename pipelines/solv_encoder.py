@@ -52,7 +52,7 @@ class SolvEncoder:
             stages other than the shipped ones (e.g. {"solv_spatial": "solv_pretrained"}).
     """
 
-    _last_segments: tuple[tuple[int, tuple[int, ...]], np.ndarray, torch.Tensor] | None = None
+    _last_segments: tuple[tuple[int, float, tuple[int, ...]], np.ndarray, torch.Tensor, np.ndarray | None] | None = None
 
     def __init__(self, camera: str, paths: dict[str, pathlib.Path], *, merge_to: int | None = 4,
                  iterations: int | None = None, names: dict[str, str] | None = None) -> None:
@@ -93,9 +93,10 @@ class SolvEncoder:
         depth frames are then an input)."""
         return self.spatial.config.slot_init == "segments"
 
-    def segments(self, depth: np.ndarray | None) -> torch.Tensor | None:
-        """What the spatial binder starts from, for (N, H, W) depth frames (metres); None when
-        it needs none.
+    def segments(self, depth: np.ndarray | None, x: torch.Tensor | None = None) -> torch.Tensor | None:
+        """What the spatial binder starts from, for (N, H, W) depth frames (metres) and the
+        binder's (N, 3, R, R) inputs `x` (needed when its config joins depth pieces by colour);
+        None when it needs none.
 
         Raises:
             PipelineError: The binder needs depth and `depth` is None.
@@ -105,12 +106,15 @@ class SolvEncoder:
         if depth is None:
             raise PipelineError(f"the SOLV spatial binder starts from depth segments: {self.camera!r} has no depth frames")
         depth = np.asarray(depth, np.float32)
-        key = (self.spatial.config.resolution, depth.shape)
+        joined = self.spatial.config.colour_join > 0
+        key = (self.spatial.config.resolution, self.spatial.config.colour_join, depth.shape)
+        rgb = x.numpy() if joined and x is not None else None
         memo = SolvEncoder._last_segments  # binders of several rows see the same frame in turn
-        if memo is not None and memo[0] == key and np.array_equal(memo[1], depth):
+        if (memo is not None and memo[0] == key and np.array_equal(memo[1], depth)
+                and (not joined or (rgb is not None and memo[3] is not None and np.array_equal(memo[3], rgb)))):
             return memo[2]
-        segments = depth_conditioning(depth, self.spatial.config)
-        SolvEncoder._last_segments = (key, depth.copy(), segments)
+        segments = depth_conditioning(depth, self.spatial.config, x)
+        SolvEncoder._last_segments = (key, depth.copy(), segments, rgb)
         return segments
 
     def source(self, model: str) -> ModelSource:
@@ -167,7 +171,7 @@ class SolvEncoder:
         """(spatial, OAcE, temporal) sets of every frame of a whole episode's (N, 3, R, R)
         inputs and (N, H, W) depth frames (or their `segments`, already computed), batched
         (what `__call__` then `flush` give frame by frame)."""
-        sets, slots = self._sets(x, frame_size, segments if segments is not None else self.segments(depth))
+        sets, slots = self._sets(x, frame_size, segments if segments is not None else self.segments(depth, x))
         bound = self.binder(slots[torch.from_numpy(self._windows(np.arange(len(x)), len(x) - 1))])
         return [(spatial, oace, self._variant(bound[i], spatial, "temporal_binder"))  # type: ignore[misc]
                 for i, (spatial, oace) in enumerate(sets)]
@@ -177,7 +181,7 @@ class SolvEncoder:
                depth: np.ndarray | None = None) -> list[tuple[SlotSet, SlotSet | None]]:
         """(spatial set, OAcE set or None without OAcE) of each of (N, 3, R, R) inputs and
         (N, H, W) depth frames (needed by a depth-conditioned binder), in one batch."""
-        return self._sets(x, frame_size, self.segments(depth))[0]
+        return self._sets(x, frame_size, self.segments(depth, x))[0]
 
     @torch.no_grad()
     def __call__(self, x: torch.Tensor, time_ns: int, frame_size: tuple[int, int],
@@ -185,7 +189,7 @@ class SolvEncoder:
         """(spatial set, OAcE set, temporal sets now due as (time, set)) of one (1, 3, R, R)
         input and its (H, W) depth frame (needed by a depth-conditioned binder)."""
         assert self.oace is not None and self.binder is not None, "the temporal stages need every checkpoint of MODELS"
-        sets, slots = self._sets(x, frame_size, self.segments(None if depth is None else depth[None]))
+        sets, slots = self._sets(x, frame_size, self.segments(None if depth is None else depth[None], x))
         spatial, oace = sets[0]
         self._buffer.append((int(time_ns), slots[0], spatial))
         return spatial, oace, self._due(final=False)  # type: ignore[return-value]

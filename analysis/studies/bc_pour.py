@@ -69,6 +69,13 @@ FINE_TUNING: tuple[tuple[str, str], ...] = (
     ("solv_oace", "solv_oace_finetuned"),
 )
 """(a, b) row pairs of the fine-tuning comparison (difference = b - a), where both ran."""
+MERGE_PAIRS: tuple[tuple[str, str], ...] = (
+    ("slots", "slots_occupied"),
+    ("solv_finetuned", "solv_finetuned_occupied"),
+    ("solv_oace_finetuned", "solv_oace_finetuned_occupied"),
+)
+"""(a, b) row pairs of the merge comparison: the same agents' recorded sets, merged by cosine
+on the slot vectors (a) or by the "occupied" merge (b)."""
 
 
 def comparisons(encoders: list[dict[str, Any]], reference: str = REFERENCE,
@@ -117,7 +124,7 @@ def _rows(root: Path, layout: BCPourLayout, split: str | None) -> list[dict[str,
         table = seed_table([s["summary"] for s in per_seed])
         table["reward_ci95"] = list(t_interval([s["summary"]["mean_reward"] for s in per_seed]))
         table["episodes"] = sum(s["summary"]["episodes"] for s in per_seed)
-        encoders.append({"name": name, "size": entry.size, "ablation": entry.ablation,
+        encoders.append({"name": name, "size": entry.size, "ablation": entry.ablation, "merge": entry.merge,
                          "table": table, "seeds": per_seed})
     return encoders
 
@@ -139,7 +146,7 @@ def compute(root: Path) -> dict[str, Any]:
             "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
             "merge": merge_figures(root / layout.demos), "row_merge": row_merges(root, encoders), "encoders": encoders,
             "comparisons": comparisons(encoders), "fine_tuning": comparisons(encoders, pairs=FINE_TUNING),
-            "splits": splits}
+            "merge_pairs": comparisons(encoders, pairs=MERGE_PAIRS), "splits": splits}
 
 
 def _pm(mean: float, std: float, digits: int) -> str:
@@ -189,6 +196,17 @@ def _fine_tuning_html(rows: list[dict[str, Any]]) -> str:
             "an OAcE trained the same way on <code>solv_finetuned</code>'s). None of them saw a pour frame. "
             "Same tests as above, b − a.</p>")
     return _comparison_html(rows, "h2", title="Fine-tuning comparison (SOLV rows)", note=note)
+
+
+def _merge_pairs_html(rows: list[dict[str, Any]]) -> str:
+    if not rows:
+        return ""
+    note = ("<p class='note'>Each pair: the same encoder's recorded slot sets, merged to 4 for the policy by cosine "
+            "distance on the slot vectors (a: the merge the thesis's slot merger does) or by the \"occupied\" merge "
+            "(b: slots holding under 1% of the mask mass set aside, cosine mixed with mask overlap; "
+            "<code>analysis.slot_merge_options</code>). Each row trains its own agents on the same demos. "
+            "Same tests as above, b − a.</p>")
+    return _comparison_html(rows, "h2", title="Merge comparison", note=note)
 
 
 def _comparison_html(rows: list[dict[str, Any]], heading: str = "h2", *, title: str = "Paired comparisons",
@@ -296,6 +314,7 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
         f"{_comparison_html(doc.get('comparisons') or [])}{_fine_tuning_html(doc.get('fine_tuning') or [])}"
+        f"{_merge_pairs_html(doc.get('merge_pairs') or [])}"
         f"{_splits_html(splits)}{merge_table_html(doc.get('merge'))}{row_merge_table_html(doc.get('row_merge'))}"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}"
         + "".join(_runs_html(root, d["encoders"], viewer, f"{s}-") for s, d in splits.items())
@@ -335,6 +354,7 @@ def print_table(doc: dict[str, Any]) -> None:
                       _pm(t["reward_mean"], t["reward_std"], 2), _ci(t["reward_ci95"]))
     Console().print(table)
     for split, rows in [("train", doc.get("comparisons") or []), ("fine-tuning", doc.get("fine_tuning") or []),
+                        ("merge", doc.get("merge_pairs") or []),
                         *((s, d["comparisons"]) for s, d in (doc.get("splits") or {}).items())]:
         for c in rows:
             if resolved(c):

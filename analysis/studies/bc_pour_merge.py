@@ -122,12 +122,14 @@ def merge_table_html(doc: dict[str, Any] | None) -> str:
 
 def row_merges(root: Path, encoders: list[dict[str, Any]], *, episodes: int = EPISODES) -> dict[str, Any]:
     """Per main-table row whose evaluation episodes record slot sets: `merge_figures` of its
-    first agent's evaluation run, unmerged and merged to 4 (the policy's merge)."""
+    first agent's evaluation run, unmerged and merged to 4 by that row's policy's merge."""
     out = {}
     for e in encoders:
         if e["ablation"] or not e["seeds"]:
             continue
-        doc = merge_figures(root / e["seeds"][0]["run"], counts=(4,), episodes=episodes, variants=())
+        merge = e.get("merge", "vector")
+        counts, variants = ((4,), ()) if merge == "vector" else ((), ((4, merge),))
+        doc = merge_figures(root / e["seeds"][0]["run"], counts=counts, episodes=episodes, variants=variants)
         if doc is not None:
             out[e["name"]] = doc
     return out
@@ -142,12 +144,12 @@ def row_merge_table_html(docs: dict[str, Any] | None) -> str:
     for name, doc in docs.items():
         merged = doc["merged"][0]
         cells = "".join(f"<td>{_fmt(doc['unmerged'][k])}</td><td>{_fmt(merged[k])}</td>" for k, _ in FIGURES)
-        rows.append(f"<tr><td>{esc(name)}</td><td>{doc['frames']}</td>{cells}"
+        rows.append(f"<tr><td>{esc(name)}</td><td>{esc(merged['merge'])}</td><td>{doc['frames']}</td>{cells}"
                     f"<td>{_fmt(merged['merge_changes'])}</td></tr>")
     return (
         "<h2>Merged masks per row</h2><p class='note'>Each row's slot sets as its seed-0 agent's evaluation "
         f"episodes recorded them (the first {EPISODES}; a set every policy query), scored against the true "
         "segmentation recorded at the same steps: all 8 masks, and merged to 4 as the row's policy merges "
         "them. Partition changes: fraction of consecutive queries whose grouping changes.</p>"
-        f"<table><tr><th>row</th><th>frames</th>{head}<th>partition changes</th></tr>{''.join(rows)}</table>"
+        f"<table><tr><th>row</th><th>merge</th><th>frames</th>{head}<th>partition changes</th></tr>{''.join(rows)}</table>"
     )

@@ -36,6 +36,8 @@ ABLATIONS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     ('"where" design', (("slots", "per slot, x100"), ("slots_where_across", "across slots, x10"))),
     ('"where" masks', (("slots", "merged"), ("slots_where_unmerged", "unmerged (8)"))),
     ("merge", (("slots", "cosine"), ("slots_occupied", "occupied + overlap"))),
+    ("merge, SOLV fine-tuned", (("solv_finetuned", "cosine"), ("solv_finetuned_occupied", "occupied"),
+                               ("solv_oace_finetuned", "OAcE, cosine"), ("solv_oace_finetuned_occupied", "OAcE, occupied"))),
     ("chunk execution", (("slots", "open loop"), ("slots+ensemble", "temporal ensemble"))),
 )
 """Ablation panels: (title, ((row, label), ...)); a panel is drawn when two of its rows ran."""

@@ -54,6 +54,8 @@ class BCPourEncoder:
         runs: Agent seed -> its evaluation run folder (the training scene distribution).
         agents: Agent seed -> its policy checkpoint.
         split_runs: Held-out evaluation split (pour-hard) -> agent seed -> its run folder.
+        merge: The merge the row's policy applies to its recorded slot sets
+            (`analysis.slot_merge_options.MERGES`; "vector" for rows without slots).
     """
 
     size: int
@@ -61,6 +63,7 @@ class BCPourEncoder:
     runs: dict[int, str]
     agents: dict[int, str]
     split_runs: dict[str, dict[int, str]] = dataclasses.field(default_factory=dict)
+    merge: str = "vector"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,17 +101,19 @@ class BCPourLayout:
     @classmethod
     def build(cls, encoders: Iterable[str], *, sizes: Mapping[str, int], ablations: Iterable[str],
               agents: int, agent_of: Mapping[str, str] | None = None,
-              splits: Iterable[str] = ()) -> BCPourLayout:
+              splits: Iterable[str] = (), merges: Mapping[str, str] | None = None) -> BCPourLayout:
         """The layout of `agents` seeds per row (in table order); `ablations` are plot-only.
         `agent_of` maps a row that re-evaluates another row's agents (another chunk
         execution) to that row; the others evaluate their own. Every row is also evaluated
-        on each held-out split in `splits`."""
+        on each held-out split in `splits`. `merges`: a row's merge, where not "vector"."""
         names, extra, agent_of, held = tuple(encoders), set(ablations), dict(agent_of or {}), tuple(splits)
+        merges = dict(merges or {})
         return cls(demos="demos", order=names, encoders={
             n: BCPourEncoder(size=int(sizes[agent_of.get(n, n)]), ablation=n in extra,
                              runs={s: cls.eval_run(n, s) for s in range(agents)},
                              agents={s: cls.agent_path(agent_of.get(n, n), s) for s in range(agents)},
-                             split_runs={h: {s: cls.eval_run(n, s, h) for s in range(agents)} for h in held})
+                             split_runs={h: {s: cls.eval_run(n, s, h) for s in range(agents)} for h in held},
+                             merge=merges.get(n, "vector"))
             for n in names})
 
     def to_json(self) -> dict[str, Any]:
@@ -119,6 +124,8 @@ class BCPourLayout:
                            "agents": {str(s): p for s, p in e.agents.items()}}
             if e.split_runs:  # only pour-hard runs with held-out splits have them
                 encoders[n]["split_runs"] = {h: {str(s): p for s, p in r.items()} for h, r in e.split_runs.items()}
+            if e.merge != "vector":
+                encoders[n]["merge"] = e.merge
         return {"demos": self.demos, "order": list(self.order), "encoders": encoders}
 
     @classmethod
@@ -126,7 +133,8 @@ class BCPourLayout:
         """Parses `to_json`'s object (KeyError/TypeError/ValueError if malformed)."""
         encoders = {n: BCPourEncoder(size=int(e["size"]), ablation=bool(e["ablation"]),
                                      runs=_int_keys(e["runs"]), agents=_int_keys(e["agents"]),
-                                     split_runs={h: _int_keys(r) for h, r in (e.get("split_runs") or {}).items()})
+                                     split_runs={h: _int_keys(r) for h, r in (e.get("split_runs") or {}).items()},
+                                     merge=str(e.get("merge", "vector")))
                     for n, e in doc["encoders"].items()}
         return cls(demos=str(doc["demos"]), order=tuple(doc.get("order") or sorted(encoders)),
                    encoders=encoders)

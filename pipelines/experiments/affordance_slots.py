@@ -69,7 +69,7 @@ class RowEncoders:
         if x.shape[-1] != size:
             x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True)
         frame_size = tuple(rgb.shape[1:3])
-        segments = self.solv.segments(depth)  # the depth segmenter runs once per frame, for both binders
+        segments = self.solv.segments(depth, x)  # the depth segmenter runs once per frame, for both binders
         solv = self.solv.episode(x, frame_size, segments=segments)  # type: ignore[arg-type]
         if self.solv_only:
             return [(spatial, {"temporal": temporal, "oace": oace}) for spatial, oace, temporal in solv]
@@ -79,7 +79,7 @@ class RowEncoders:
         weights = weights / weights.sum(dim=(2, 3), keepdim=True).clamp(min=1e-6)
         pooled = torch.einsum("nkhw,nchw->nkc", weights, features).numpy().astype(np.float32)
         if segments is None and depth is not None:
-            segments = depth_conditioning(depth, self.supervised.config)
+            segments = depth_conditioning(depth, self.supervised.config, x)
         sup = self.supervised(x, segments)
         sup_masks = sup.masks
         if sup_masks.shape[-2:] != frame_size:

@@ -91,6 +91,11 @@ class AffordancesConfig:
             pieces of each frame (SAVi++-style conditioning, no label; "gaussian": Gaussian
             draws, session 10's binder), the attention as masks, 32 x 32 tokens at 64 px;
             objects lie anywhere, so slots must bind by content.
+        colour_join, min_piece: Also `SlotConfig`'s: touching depth pieces of about one
+            colour are one segment (a bowl's wall and inside), and a slot's pieces under
+            1.25% of the image go to the slot next most likely there at inference. Both
+            chosen on the validation episodes with session 11's binder: object FG-ARI
+            over all frames 0.827 -> 0.871 there (no label enters either).
     """
 
     episodes: tuple[int, int, int] = (60, 40, 20)
@@ -113,6 +118,8 @@ class AffordancesConfig:
     slot_init: str = "segments"
     masks_from: str = "attention"
     token_stride: int = 2
+    colour_join: float = 8.0
+    min_piece: float = 0.0125
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "episodes", tuple(int(n) for n in self.episodes))
@@ -209,7 +216,7 @@ def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesL
     and OAcE, each skipped when finished (an unfinished one resumes)."""
     video = splits["video"]
     model = SlotConfig(resolution=cfg.resolution, slot_init=cfg.slot_init, masks_from=cfg.masks_from,
-                       token_stride=cfg.token_stride)
+                       token_stride=cfg.token_stride, colour_join=cfg.colour_join, min_piece=cfg.min_piece)
     loop = lambda epochs: LoopConfig(epochs=epochs, batch_size=32, warmup=200, seed=cfg.train_seed)  # noqa: E731
     train = val = None
     for name, recipe, epochs in (("solv_spatial", SlotTrainConfig(mask_supervision=1.0, mask_source="depth", fill_edges=True), cfg.spatial_epochs),

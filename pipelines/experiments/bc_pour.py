@@ -148,7 +148,7 @@ class BCPourConfig:
                               episode_seconds=self.episode_seconds, depth=self.needs_depth, split=split)
 
 
-QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6",),
+QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6", "slots_occupied"),
                          "episode_seconds": 9.0,
                          "encoders": (*BCPourConfig.encoders, "solv_pretrained", "solv_finetuned")}
 """The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
@@ -270,7 +270,8 @@ def run(args: ExperimentOptions) -> int:
     rows = cfg.rows
     ablations = [n for n, (e, kind) in rows.items() if kind != "bc" or (e not in cfg.encoders and e != "backbone")]
     exp.set_layout(BCPourLayout.build(rows, sizes=sizes, ablations=ablations, agents=cfg.agents,
-                                      agent_of={n: e for n, (e, _) in rows.items()}, splits=cfg.splits))
+                                      agent_of={n: e for n, (e, _) in rows.items()}, splits=cfg.splits,
+                                      merges={n: get_spec(e).merge for n, (e, _) in rows.items()}))
     with exp.stage("evaluate"):
         _evaluate(exp, cfg, sizes, args.workers, args.ray)
     with exp.stage("report"):

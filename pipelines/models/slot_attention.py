@@ -29,6 +29,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from pipelines.models.mask_pieces import prune_pieces
+
 SLOT_INITS: tuple[str, ...] = ("learned", "gaussian", "segments")
 MASKS_FROM: tuple[str, ...] = ("decoder", "attention")
 
@@ -66,6 +68,12 @@ class SlotConfig:
             (implicit differentiation of the fixed point, Chang et al. 2022), with the
             initial slots' gradient passed straight through to them (BO-QSA, Jia et al.
             2023): learned initial slots then bind by content, and deterministically.
+        colour_join: With `slot_init="segments"` from the depth segmenter: touching depth
+            pieces whose median CIELAB colours lie closer than this are one segment
+            (`pipelines.training.pseudo_masks.join_by_colour`; 0: off).
+        min_piece: In eval mode, pieces of a slot's argmax region smaller than this fraction
+            of the image go to the slot next most likely there
+            (`pipelines.models.mask_pieces.prune_pieces`; 0: off). Training is unaffected.
     """
 
     resolution: int = 64
@@ -80,6 +88,8 @@ class SlotConfig:
     token_stride: int = 4
     masks_from: str = "decoder"
     implicit: bool = False
+    colour_join: float = 0.0
+    min_piece: float = 0.0
 
     def __post_init__(self) -> None:
         if self.resolution % 16 or self.resolution < 16:
@@ -94,6 +104,8 @@ class SlotConfig:
             raise ValueError(f"token_stride must be 2 or 4, got {self.token_stride}")
         if self.masks_from not in MASKS_FROM:
             raise ValueError(f"masks_from must be one of {MASKS_FROM}, got {self.masks_from!r}")
+        if self.colour_join < 0 or not 0 <= self.min_piece < 1:
+            raise ValueError(f"colour_join must be >= 0 and min_piece in [0, 1), got {self.colour_join}, {self.min_piece}")
 
 
 class SlotOutput(NamedTuple):
@@ -292,6 +304,8 @@ class SlotAutoencoder(nn.Module):
         recon, recon_depth, masks, logits, slot_rgb = self.compose(slots)
         if self.config.masks_from == "attention":
             masks, logits = self.attention_masks(attention)
+        if not self.training and self.config.min_piece > 0:
+            masks = prune_pieces(masks, self.config.min_piece)
         return SlotOutput(recon, recon_depth, masks, logits, slots, attention, slot_rgb)
 
 

@@ -101,11 +101,54 @@ def fill_ignored(labels: np.ndarray) -> np.ndarray:
     return labels[rows, cols]
 
 
-def depth_segments_batch(depth: np.ndarray, *, filled: bool = False) -> np.ndarray:
+def join_by_colour(labels: np.ndarray, rgb: np.ndarray, threshold: float) -> np.ndarray:
+    """`labels` with touching pieces (ids >= 2, 4-neighbours) joined when their median
+    CIELAB colours (L in 0-100) lie closer than `threshold`: depth cuts an object where one
+    of its parts hides another (a bowl's front wall its inside, a mug its handle), and the
+    parts of one object share its colour. (H, W, 3) uint8 `rgb` at the labels' size."""
+    ids = [int(i) for i in np.unique(labels) if i >= 2]
+    if len(ids) < 2 or threshold <= 0:
+        return labels
+    lab = cv2.cvtColor(np.ascontiguousarray(rgb, np.uint8), cv2.COLOR_RGB2LAB).astype(np.float64)
+    lab[..., 0] *= 100.0 / 255.0
+    lab[..., 1:] -= 128.0
+    colour = {i: np.median(lab[labels == i], axis=0) for i in ids}
+    parent = {i: i for i in ids}
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    touching: set[tuple[int, int]] = set()
+    for a, b in ((labels[:, 1:], labels[:, :-1]), (labels[1:, :], labels[:-1, :])):
+        edge = (a != b) & (a >= 2) & (b >= 2)
+        touching |= {(min(x, y), max(x, y)) for x, y in zip(a[edge].tolist(), b[edge].tolist(), strict=True)}
+    for a, b in sorted(touching):
+        if np.linalg.norm(colour[a] - colour[b]) < threshold:
+            parent[root(b)] = root(a)
+    table = np.arange(int(labels.max()) + 1)
+    for i in ids:
+        table[i] = root(i)
+    out = labels.copy()
+    keep = labels >= 0
+    out[keep] = table[labels[keep]]
+    return out
+
+
+def depth_segments_batch(depth: np.ndarray, *, filled: bool = False, rgb: np.ndarray | None = None,
+                         colour_join: float = 0.0) -> np.ndarray:
     """(N, H, W) labels of (N, H, W) depth images; `filled`: every ignored pixel takes its
-    nearest labelled pixel's label (`fill_ignored`), so object rims get a target too."""
+    nearest labelled pixel's label (`fill_ignored`), so object rims get a target too;
+    `colour_join` > 0: pieces joined by colour (`join_by_colour`, (N, H, W, 3) uint8 `rgb`)."""
     labels = [depth_segments(d, seed=i) for i, d in enumerate(depth)]
-    return np.stack([fill_ignored(x) for x in labels] if filled else labels)
+    if filled:
+        labels = [fill_ignored(x) for x in labels]
+    if colour_join > 0:
+        if rgb is None:
+            raise ValueError("joining depth pieces by colour needs the frames' RGB")
+        labels = [join_by_colour(x, c, colour_join) for x, c in zip(labels, rgb, strict=True)]
+    return np.stack(labels)
 
 
-__all__ = ["IGNORE_LABEL", "depth_segments", "depth_segments_batch", "fill_ignored", "fit_plane"]
+__all__ = ["IGNORE_LABEL", "depth_segments", "depth_segments_batch", "fill_ignored", "fit_plane", "join_by_colour"]

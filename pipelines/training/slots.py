@@ -35,6 +35,7 @@ from pipelines.training.pseudo_masks import (
     depth_segments,
     depth_segments_batch,
     fill_ignored,
+    join_by_colour,
 )
 
 IGNORE = -100
@@ -134,16 +135,31 @@ def balanced_cross_entropy(logits: torch.Tensor, target: torch.Tensor, *, segmen
     return (per_pixel * weights).sum() / weights.sum().clamp(min=1e-9)
 
 
-def depth_conditioning(depth: np.ndarray, config: SlotConfig) -> torch.Tensor | None:
+def depth_conditioning(depth: np.ndarray, config: SlotConfig, rgb: torch.Tensor | None = None) -> torch.Tensor | None:
     """The segments a `slot_init="segments"` model starts from: the depth segmenter's pieces
-    of (N, H, W) depth images (metres), at the model's resolution; None for other models."""
+    of (N, H, W) depth images (metres), at the model's resolution, joined by colour when the
+    config says so (`rgb`: the model's (N, 3, R, R) input in [0, 1]); None for other models.
+
+    Raises:
+        ValueError: The config joins by colour and `rgb` is None.
+    """
     if config.slot_init != "segments":
         return None
     if depth.shape[-1] != config.resolution:
         depth = F.interpolate(torch.from_numpy(depth)[:, None].float(), size=(config.resolution,) * 2,
                               mode="nearest")[:, 0].numpy()
     # every frame with the same RANSAC seed: a frame's segments do not depend on its batch
-    return torch.from_numpy(np.stack([fill_ignored(depth_segments(d, seed=0)) for d in depth]))
+    labels = [fill_ignored(depth_segments(d, seed=0)) for d in depth]
+    if config.colour_join > 0:
+        labels = [join_by_colour(x, c, config.colour_join) for x, c in zip(labels, _rgb_uint8(rgb, len(labels)), strict=True)]
+    return torch.from_numpy(np.stack(labels))
+
+
+def _rgb_uint8(rgb: torch.Tensor | None, n: int) -> np.ndarray:
+    """(N, R, R, 3) uint8 of a model input (N, 3, R, R) in [0, 1]."""
+    if rgb is None or len(rgb) != n:
+        raise ValueError("joining depth pieces by colour needs the frames' RGB (one per depth frame)")
+    return (rgb.detach().clamp(0, 1).permute(0, 2, 3, 1).numpy() * 255.0 + 0.5).astype(np.uint8)
 
 
 def pick_eval_draw(model: SlotAutoencoder, rgb: torch.Tensor, seg: torch.Tensor, *, draws: int = 16,
@@ -223,14 +239,15 @@ def train_slots(
     pick = np.random.default_rng(loop.seed).permutation(len(val))[:max_val_frames]
     val = val.subset(np.isin(np.arange(len(val)), pick))
     v_rgb, v_depth, v_seg = to_tensors(val, model_config.resolution, recipe.max_depth)
-    cond, v_cond = depth_conditioning(train.depth, model_config), depth_conditioning(val.depth, model_config)
+    cond, v_cond = depth_conditioning(train.depth, model_config, rgb), depth_conditioning(val.depth, model_config, v_rgb)
     supervised = torch.from_numpy(
         np.random.default_rng(loop.seed + 1).random(len(train)) < recipe.mask_supervision
     )
     if recipe.mask_source == "depth":  # the loss never sees the simulator's labels
         seg = torch.from_numpy(depth_segments_batch(
             F.interpolate(torch.from_numpy(train.depth)[:, None].float(), size=rgb.shape[-2:],
-                          mode="nearest")[:, 0].numpy(), filled=recipe.fill_edges))
+                          mode="nearest")[:, 0].numpy(), filled=recipe.fill_edges,
+            rgb=_rgb_uint8(rgb, len(rgb)) if model_config.colour_join > 0 else None, colour_join=model_config.colour_join))
 
     def step(idx: torch.Tensor) -> dict[str, torch.Tensor]:
         out_ = model(rgb[idx], None if cond is None else cond[idx])

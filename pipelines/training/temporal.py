@@ -72,7 +72,7 @@ def train_temporal_binder(spatial: SlotAutoencoder, train: FrameSet, val: FrameS
         clips = torch.from_numpy(clip_index(frames, config.frames))
         if not len(clips):
             raise ValueError(f"no clip of {config.frames} consecutive frames in {len(frames)} frames")
-        segments = depth_conditioning(frames.depth, spatial.config)
+        segments = depth_conditioning(frames.depth, spatial.config, rgb)
         sets.append((spatial_slots(spatial, rgb, segments=segments), rgb, depth, clips))
     (slots, rgb, depth, clips), (v_slots, v_rgb, v_depth, v_clips) = sets
     centre = config.frames // 2
@@ -98,7 +98,7 @@ def bound_slots(spatial: SlotAutoencoder, binder: TemporalBinder, frames: FrameS
                 *, max_depth: float = 2.0) -> tuple[torch.Tensor, torch.Tensor]:
     """(spatial slots of each clip's central frame (M, K, D), the binder's slots (M, K, D))."""
     rgb, _, _ = to_tensors(frames, spatial.config.resolution, max_depth)
-    slots = spatial_slots(spatial, rgb, segments=depth_conditioning(frames.depth, spatial.config))
+    slots = spatial_slots(spatial, rgb, segments=depth_conditioning(frames.depth, spatial.config, rgb))
     clips = torch.from_numpy(clip_index(frames, binder.config.frames))
     binder.eval()
     return slots[clips[:, binder.centre]], binder(slots[clips])

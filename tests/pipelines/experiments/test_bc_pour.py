@@ -19,6 +19,7 @@ import torch
 from analysis.links import parse_episode_path
 from analysis.metrics.stats import mean_std
 from analysis.replay import open_episode, open_run
+from analysis.studies.bc_pour_merge import merge_figures, row_merges
 from analysis.studies.manifest import read_experiment
 from pipelines.bc_controller import BCController
 from pipelines.encoders import PerceptionOutput
@@ -76,7 +77,10 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
     assert {c["b"] for c in comparisons} == set(names) - {"slots"} and {c["a"] for c in comparisons} == {"slots"}
     # the fine-tuning comparison: the SOLV rows QUICK runs, paired the same way
     assert {(c["a"], c["b"]) for c in results["fine_tuning"]} == {("solv_pretrained", "solv_finetuned")}
-    for c in comparisons + results["fine_tuning"]:
+    # the merge comparison: the same slots, merged by cosine or by the occupied merge
+    assert {(c["a"], c["b"]) for c in results["merge_pairs"]} == {("slots", "slots_occupied")}
+    assert by["slots_occupied"]["merge"] == "occupied" and by["slots"]["merge"] == "vector"
+    for c in comparisons + results["fine_tuning"] + results["merge_pairs"]:
         assert c["n"] == cfg.agents * cfg.eval_episodes
         if c["figure"] == "success_rate":
             assert c["mean_a"] == pytest.approx(by[c["a"]]["table"]["success_mean"])
@@ -89,6 +93,12 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
         assert doc["run"] == str(experiment / by[name]["seeds"][0]["run"]) and doc["frames"] > 0
         assert [m["merge_to"] for m in doc["merged"]] == [4]
         assert -1 <= doc["unmerged"]["object_fg_ari"] <= 1 and 0 <= doc["merged"][0]["merge_changes"] <= 1
+    # a row whose policy merges otherwise is scored with its own merge
+    occupied = dict(by["slots"], merge="occupied", name="slots_occupied_view")
+    doc = row_merges(experiment, [occupied])["slots_occupied_view"]
+    assert [(m["merge_to"], m["merge"]) for m in doc["merged"]] == [(4, "occupied")]
+    assert doc == merge_figures(experiment / by["slots"]["seeds"][0]["run"], counts=(), variants=((4, "occupied"),))
+    assert doc["unmerged"] == row_merge["slots"]["unmerged"]
 
 
 def test_report_cells_link_to_runs_that_exist(experiment: Path) -> None:

@@ -49,6 +49,13 @@ def test_built_layouts_are_the_json_the_experiments_wrote() -> None:
     bc = BCPourLayout.build(["slots", "slots6"], sizes={"slots": 912, "slots6": 1368}, ablations=["slots6"],
                             agents=2)
     assert bc.to_json() == BC_LAYOUT
+    # a row merged otherwise than by cosine keeps its merge; the others read as "vector"
+    merged = BCPourLayout.build(["slots", "slots_occupied"], sizes={"slots": 912, "slots_occupied": 912},
+                                ablations=["slots_occupied"], agents=1, merges={"slots_occupied": "occupied"})
+    assert "merge" not in merged.to_json()["encoders"]["slots"]
+    back = BCPourLayout.from_json(json.loads(json.dumps(merged.to_json())))
+    assert back == merged and back.encoders["slots_occupied"].merge == "occupied"
+    assert BCPourLayout.from_json(BC_LAYOUT).encoders["slots"].merge == "vector"
     vae = VAEObjectsLayout.build([1, 2], camera="top", resolution=16, epochs={"mlp": 2, "conv": 1})
     vae = vae.with_params({(n, k): 1000 * n + e for n in (1, 2) for k, e in (("mlp", 2), ("conv", 1))})
     assert vae.to_json() == VAE_LAYOUT

@@ -221,3 +221,22 @@ def test_segment_conditioned_slots_start_from_their_segments() -> None:
     assert out.masks.shape == (2, SMALL_SLOTS.num_slots, 32, 32)
     torch.testing.assert_close(model(x, segments).slots, out.slots)  # deterministic in eval
     assert flops_per_frame(model) < 1e9
+
+
+def test_small_pieces_of_a_slot_go_to_the_next_likely_slot() -> None:
+    from pipelines.models.mask_pieces import prune_pieces
+
+    masks = torch.full((1, 3, 20, 20), 0.05)
+    masks[0, 0] = 0.9  # slot 0 everywhere ...
+    masks[0, 0, 5:15, 5:15], masks[0, 1, 5:15, 5:15] = 0.05, 0.9  # ... but an object, slot 1's
+    masks[0, 2, 8, 8], masks[0, 1, 8, 8], masks[0, 0, 8, 8] = 0.6, 0.3, 0.1  # a stray pixel of slot 2
+    masks[0, 1, 0, 0], masks[0, 0, 0, 0] = 0.87, 0.08  # a stray pixel of slot 1 in a corner
+    out = prune_pieces(masks, 0.01)  # pieces under 4 pixels
+    assert torch.allclose(out.sum(dim=1), torch.ones(1, 20, 20))
+    hard = out.argmax(dim=1)[0]
+    assert hard[8, 8] == 1 and hard[0, 0] == 0  # each stray pixel taken by its next slot
+    assert (hard[5:15, 5:15] == 1).all() and (hard == 2).sum() == 0
+    keep = torch.ones(20, 20, dtype=torch.bool)
+    keep[8, 8] = keep[0, 0] = False
+    assert torch.equal(out[0][:, keep], masks[0][:, keep])  # the rest untouched
+    assert torch.equal(prune_pieces(masks, 0.0), masks)

@@ -99,3 +99,34 @@ def test_filled_edges_and_the_picked_eval_draw(frames, tmp_path: Path) -> None: 
     again = slots.pick_eval_draw(loaded, rgb[:24], seg[:24], draws=4, seed=5)
     assert again["draw_mask_ce"] <= again["draw_mask_ce_first"]  # the kept draw competes too
     assert again["draw"] > 0 or torch.equal(loaded.slot_attention.eval_noise, kept)
+
+
+def test_touching_pieces_of_one_colour_are_joined() -> None:
+    """Depth cuts a bowl where its front wall hides its inside; colour joins them back, and
+    keeps apart a touching piece of another colour and a same-coloured piece that does not touch."""
+    labels = np.zeros((16, 16), np.int64)
+    labels[2:6, 2:8], labels[6:9, 2:8] = 2, 3  # wall and inside of one red object
+    labels[2:9, 8:12] = 4  # a green object touching it
+    labels[12:15, 12:15] = 5  # a red object elsewhere
+    rgb = np.zeros((16, 16, 3), np.uint8)
+    rgb[labels == 2], rgb[labels == 3] = (200, 30, 30), (185, 28, 28)  # the inside a little darker
+    rgb[labels == 4], rgb[labels == 5] = (30, 200, 30), (200, 30, 30)
+    joined = pseudo_masks.join_by_colour(labels, rgb, 8.0)
+    assert (joined[labels == 3] == 2).all() and (joined[labels == 4] == 4).all() and (joined[labels == 5] == 5).all()
+    assert (joined[labels == 0] == 0).all()
+    assert np.array_equal(pseudo_masks.join_by_colour(labels, rgb, 0.0), labels)
+    ignored = np.where(labels == 3, IGNORE_LABEL, labels)  # ignored pixels stay ignored
+    assert (pseudo_masks.join_by_colour(ignored, rgb, 8.0)[labels == 3] == IGNORE_LABEL).all()
+
+
+def test_colour_joined_conditioning_needs_the_frames_rgb_and_joins_only(frames) -> None:  # type: ignore[no-untyped-def]
+    config = SlotConfig(resolution=64, slot_init="segments", colour_join=8.0)
+    rgb, _, _ = slots.to_tensors(frames, 64, 2.0)
+    with pytest.raises(ValueError, match="RGB"):
+        slots.depth_conditioning(frames.depth[:4], config)
+    joined = slots.depth_conditioning(frames.depth[:8], config, rgb[:8]).numpy()
+    plain = slots.depth_conditioning(frames.depth[:8], dataclasses.replace(config, colour_join=0.0)).numpy()
+    for j, p in zip(joined, plain, strict=True):  # every joined segment is a union of plain ones
+        for piece in np.unique(p):
+            assert len(np.unique(j[p == piece])) == 1
+        assert len(np.unique(j)) <= len(np.unique(p))
