@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import concurrent.futures as futures
 import dataclasses
+import os
 import pathlib
 from typing import Any
 
@@ -148,6 +149,10 @@ class BCPourConfig:
                               episode_seconds=self.episode_seconds, depth=self.needs_depth, split=split)
 
 
+GROWABLE = ("encoders", "ablations", "ensemble")
+"""Config keys a folder's experiment may grow by on resume: rows added train and evaluate
+their own agents beside the finished ones (same demos, seeds and scenes)."""
+
 QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6", "slots_occupied"),
                          "episode_seconds": 9.0,
                          "encoders": (*BCPourConfig.encoders, "solv_pretrained", "solv_finetuned")}
@@ -244,7 +249,7 @@ def run(args: ExperimentOptions) -> int:
     """Runs (or resumes) the experiment; returns the exit code."""
     preset = dict(QUICK) if args.quick else {}
     cfg: BCPourConfig = load_config(BCPourConfig, preset, args.config, {"backbone": args.backbone})
-    exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": args.preset})
+    exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": args.preset}, growable=GROWABLE)
     demos_dir, pairs = exp.path / "demos", exp.path / "demos" / "pairs.npz"
     with exp.stage("demos"):
         options = {"encoders": ["slots", "vae"], "encoder_camera": cfg.camera, "checkpoints": {}}
@@ -252,15 +257,20 @@ def run(args: ExperimentOptions) -> int:
                    ray_address=args.ray, options=options, run_config={"experiment": BC_POUR, "role": "demos"},
                    description="record demos")
     with exp.stage("features"):
-        if not pairs.is_file():
-            specs = [get_spec(n) for n in cfg.all_encoders]
+        have = DemoPairs.load(pairs) if pairs.is_file() else None
+        missing = [n for n in cfg.all_encoders if have is None or n not in have.features]
+        if missing:  # a new folder, or rows added to an old one: encode only what is missing
             with Progress(TextColumn("[bold]encode demos"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                           console=console) as progress:
                 bar = progress.add_task("", total=None)
-                demos = demo_pairs(demos_dir, specs, cfg.camera,
+                fresh = demo_pairs(demos_dir, [get_spec(n) for n in missing], cfg.camera,
                                    backbone=pathlib.Path(cfg.backbone) if cfg.backbone else None,
                                    progress=lambda done, total: progress.update(bar, completed=done, total=total))
-            demos.save(pairs)
+            if have is not None:
+                fresh = have.with_features(fresh)
+            tmp = pairs.with_name(".pairs.tmp.npz")
+            fresh.save(tmp)
+            os.replace(tmp, pairs)
         demos = DemoPairs.load(pairs)
         sizes = {n: int(demos.features[n].shape[1]) for n in cfg.all_encoders}
         console.print(f"{len(demos.joints)} (frame, chunk) pairs from {len(demos.sources)} demos; sizes "

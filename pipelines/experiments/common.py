@@ -73,12 +73,16 @@ class ExperimentDir:
         path: The folder (created if missing).
         experiment: The experiment's name ("bc-pour", "vae-objects").
         config: Its config, JSON-serialisable; must match an existing folder's.
+        growable: Keys of list values that may grow on resume: a config that differs from
+            the folder's only there, each old list kept whole in the new one, resumes with
+            the new config (the stages then add what the new entries need).
 
     Raises:
         ExperimentDirError: The folder holds another experiment or another config.
     """
 
-    def __init__(self, path: pathlib.Path, experiment: str, config: dict[str, Any]) -> None:
+    def __init__(self, path: pathlib.Path, experiment: str, config: dict[str, Any],
+                 growable: tuple[str, ...] = ()) -> None:
         self.path = pathlib.Path(path)
         self.manifest_path = self.path / EXPERIMENT_MANIFEST
         config = json.loads(json.dumps(config))
@@ -88,10 +92,17 @@ class ExperimentDir:
             old = read_experiment(self.path)
             if old.experiment != experiment:
                 raise ExperimentDirError(f"{self.path}: holds experiment {old.experiment!r}, not {experiment!r}")
-            if old.config != config:
-                changed = sorted(k for k in set(config) | set(old.config) if config.get(k) != old.config.get(k))
+            changed = sorted(k for k in set(config) | set(old.config) if config.get(k) != old.config.get(k))
+            grown = [k for k in changed if k in growable and isinstance(old.config.get(k), list)
+                     and isinstance(config.get(k), list) and all(v in config[k] for v in old.config[k])]
+            if len(grown) < len(changed):
+                hint = f" (only {', '.join(growable)} may grow)" if growable else ""
                 raise ExperimentDirError(f"{self.path}: holds this experiment with another config "
-                                         f"(differs in {', '.join(changed)}); choose a new --out")
+                                         f"(differs in {', '.join(changed)}); choose a new --out{hint}")
+            for k in grown:
+                added = [v for v in config[k] if v not in old.config[k]]
+                console.print(f"{k}: adding {', '.join(map(str, added))} to the folder's experiment")
+            old.config = config
             self.manifest = old
         else:
             if self.path.exists() and any(self.path.iterdir()):

@@ -63,6 +63,19 @@ class DemoPairs:
                  gripper=np.float64(self.gripper), sources=np.array(self.sources),
                  hashes=np.array([f"{k}={v}" for k, v in self.encoder_hashes.items()]), **arrays)
 
+    def with_features(self, other: DemoPairs) -> DemoPairs:
+        """These pairs with `other`'s representations added (`other`: the same demos encoded
+        by further representations).
+
+        Raises:
+            ValueError: `other` holds other demos.
+        """
+        if other.sources != self.sources or not np.array_equal(other.step, self.step) \
+                or not np.array_equal(other.episode, self.episode):
+            raise ValueError("the added features come from other demos")
+        return dataclasses.replace(self, features={**self.features, **other.features},
+                                   encoder_hashes={**self.encoder_hashes, **other.encoder_hashes})
+
     @classmethod
     def load(cls, path: pathlib.Path, features: Sequence[str] | None = None) -> DemoPairs:
         """Reads the pairs; only the named representations' features when `features` is given."""
