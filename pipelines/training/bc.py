@@ -70,7 +70,8 @@ class DemoPairs:
         Raises:
             ValueError: `other` holds other demos.
         """
-        if other.sources != self.sources or not np.array_equal(other.step, self.step) \
+        names = [pathlib.Path(p).name for p in self.sources]  # the folder may have moved
+        if [pathlib.Path(p).name for p in other.sources] != names or not np.array_equal(other.step, self.step) \
                 or not np.array_equal(other.episode, self.episode):
             raise ValueError("the added features come from other demos")
         return dataclasses.replace(self, features={**self.features, **other.features},

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import subprocess
 import sys
 import time
@@ -209,31 +208,6 @@ def test_another_config_in_the_same_folder_is_refused(experiment: Path) -> None:
     assert "another config" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_a_config_that_only_adds_rows_resumes_with_them(experiment: Path, tmp_path: Path) -> None:
-    """Rows added by config train and evaluate their own agents on the same demos and scenes;
-    nothing finished is redone, and the report holds every row. Any other change is refused."""
-    grown = tmp_path / "exp"
-    shutil.copytree(experiment, grown)
-    files = sorted(grown.rglob("*.mcap")) + sorted(grown.rglob("*.pt"))
-    before = {p: p.stat().st_mtime_ns for p in files}
-    config = tmp_path / "more.json"
-    config.write_text(json.dumps({"ablations": [*QUICK["ablations"], "slots8"]}))
-    proc = _rolldeck("experiment", "bc-pour", "--quick", "--config", str(config), "--out", str(grown), "--workers", "2")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "ablations: adding slots8" in proc.stdout
-    assert {p: p.stat().st_mtime_ns for p in files} == before
-    results = json.loads((grown / "results.json").read_text())
-    by = {e["name"]: e for e in results["encoders"]}
-    assert by["slots8"]["size"] == 8 * 228 and len(by["slots8"]["seeds"]) == QUICK["agents"]
-    seeds = {e["seed"] for e in by["slots8"]["seeds"][0]["episodes"]}
-    assert seeds == {e["seed"] for e in by["slots"]["seeds"][0]["episodes"]}  # the same scenes
-    old = json.loads((experiment / "results.json").read_text())
-    assert {e["name"]: e["table"] for e in old["encoders"]} == {n: by[n]["table"] for n in (e["name"] for e in old["encoders"])}
-    config.write_text(json.dumps({"ablations": ["slots8"]}))  # dropping rows is another config
-    proc = _rolldeck("experiment", "bc-pour", "--quick", "--config", str(config), "--out", str(grown))
-    assert proc.returncode == 1 and "another config" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
-
-
 def test_rollouts_run_on_ray(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="ray (the [ray] extra) is not installed")
     config = tmp_path / "tiny.json"
@@ -297,3 +271,28 @@ def test_pour_hard_with_a_held_out_split(tmp_path: Path) -> None:
     config.write_text(json.dumps({"splits": ["ood"]}))
     proc = _rolldeck("experiment", "bc-pour", "--config", str(config), "--out", str(tmp_path / "x"))
     assert proc.returncode == 2 and "pour-hard only" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_a_config_that_only_adds_rows_resumes_with_them(experiment: Path, tmp_path: Path) -> None:
+    """Rows added by config train and evaluate their own agents on the same demos and scenes;
+    nothing finished is redone, and the report holds every row. Any other change is refused.
+    Last in the file: it grows the module's folder (an evaluation run names its agent by
+    absolute path, so a copied folder would not resume)."""
+    old = json.loads((experiment / "results.json").read_text())
+    files = sorted(experiment.rglob("*.mcap")) + sorted(experiment.rglob("*.pt"))
+    before = {p: p.stat().st_mtime_ns for p in files}
+    config = tmp_path / "more.json"
+    config.write_text(json.dumps({"ablations": [*QUICK["ablations"], "slots8"]}))
+    proc = _rolldeck("experiment", "bc-pour", "--quick", "--config", str(config), "--out", str(experiment), "--workers", "2")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "ablations: adding slots8" in proc.stderr + proc.stdout
+    assert {p: p.stat().st_mtime_ns for p in files} == before
+    results = json.loads((experiment / "results.json").read_text())
+    by = {e["name"]: e for e in results["encoders"]}
+    assert by["slots8"]["size"] == 8 * 228 and len(by["slots8"]["seeds"]) == QUICK["agents"]
+    seeds = {e["seed"] for e in by["slots8"]["seeds"][0]["episodes"]}
+    assert seeds == {e["seed"] for e in by["slots"]["seeds"][0]["episodes"]}  # the same scenes
+    assert {e["name"]: e["table"] for e in old["encoders"]} == {n: by[n]["table"] for n in (e["name"] for e in old["encoders"])}
+    config.write_text(json.dumps({"ablations": ["slots8"]}))  # dropping rows is another config
+    proc = _rolldeck("experiment", "bc-pour", "--quick", "--config", str(config), "--out", str(experiment))
+    assert proc.returncode == 1 and "another config" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
