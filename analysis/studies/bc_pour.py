@@ -184,29 +184,25 @@ def _table_html(encoders: list[dict[str, Any]], prefix: str = "") -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
-def _fine_tuning_html(rows: list[dict[str, Any]]) -> str:
-    if not rows:
-        return ""
-    note = ("<p class='note'>Study A's headline: its SOLV encoder fine-tuned on action videos (OcE_SOLV_SS, "
-            "0.61 ± 0.04) against the same encoder pretrained on general videos only (OcE_SOLV_YT, 0.46 ± 0.06). "
-            "Here: <code>solv_pretrained</code>, the self-supervised binder trained on <code>act</code> episodes of "
-            "split <code>observe</code> (no object interaction); <code>solv_finetuned</code>, it trained further "
-            "on the action videos; <code>solv_act</code>, the binder trained on the action videos only; "
-            "<code>solv_oace</code>, the OAcE MLP's slots of <code>solv_act</code>'s (<code>solv_oace_finetuned</code>: "
-            "an OAcE trained the same way on <code>solv_finetuned</code>'s). None of them saw a pour frame. "
-            "Same tests as above, b − a.</p>")
-    return _comparison_html(rows, "h2", title="Fine-tuning comparison (SOLV rows)", note=note)
+def _pairs_html(rows: list[dict[str, Any]], title: str, note: str) -> str:
+    """A pair table (`comparisons(..., pairs=...)`) under `title`; '' when no pair ran."""
+    return _comparison_html(rows, "h2", title=title, note=f"<p class='note'>{note} Same tests as above, b − a.</p>") \
+        if rows else ""
 
 
-def _merge_pairs_html(rows: list[dict[str, Any]]) -> str:
-    if not rows:
-        return ""
-    note = ("<p class='note'>Each pair: the same encoder's recorded slot sets, merged to 4 for the policy by cosine "
-            "distance on the slot vectors (a: the merge the thesis's slot merger does) or by the \"occupied\" merge "
-            "(b: slots holding under 1% of the mask mass set aside, cosine mixed with mask overlap; "
-            "<code>analysis.slot_merge_options</code>). Each row trains its own agents on the same demos. "
-            "Same tests as above, b − a.</p>")
-    return _comparison_html(rows, "h2", title="Merge comparison", note=note)
+FINE_TUNING_NOTE = (
+    "Study A's headline: its SOLV encoder fine-tuned on action videos (OcE_SOLV_SS, "
+    "0.61 ± 0.04) against the same encoder pretrained on general videos only (OcE_SOLV_YT, 0.46 ± 0.06). "
+    "Here: <code>solv_pretrained</code>, the self-supervised binder trained on <code>act</code> episodes of "
+    "split <code>observe</code> (no object interaction); <code>solv_finetuned</code>, it trained further "
+    "on the action videos; <code>solv_act</code>, the binder trained on the action videos only; "
+    "<code>solv_oace</code>, the OAcE MLP's slots of <code>solv_act</code>'s (<code>solv_oace_finetuned</code>: "
+    "an OAcE trained the same way on <code>solv_finetuned</code>'s). None of them saw a pour frame.")
+MERGE_NOTE = (
+    "Each pair: the same encoder's recorded slot sets, merged to 4 for the policy by cosine "
+    "distance on the slot vectors (a: the merge the thesis's slot merger does) or by the \"occupied\" merge "
+    "(b: slots holding under 1% of the mask mass set aside, cosine mixed with mask overlap; "
+    "<code>analysis.slot_merge_options</code>). Each row trains its own agents on the same demos.")
 
 
 def _comparison_html(rows: list[dict[str, Any]], heading: str = "h2", *, title: str = "Paired comparisons",
@@ -313,8 +309,8 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
-        f"{_comparison_html(doc.get('comparisons') or [])}{_fine_tuning_html(doc.get('fine_tuning') or [])}"
-        f"{_merge_pairs_html(doc.get('merge_pairs') or [])}"
+        f"{_comparison_html(doc.get('comparisons') or [])}{_pairs_html(doc.get('fine_tuning') or [], 'Fine-tuning comparison (SOLV rows)', FINE_TUNING_NOTE)}"
+        f"{_pairs_html(doc.get('merge_pairs') or [], 'Merge comparison', MERGE_NOTE)}"
         f"{_splits_html(splits)}{merge_table_html(doc.get('merge'))}{row_merge_table_html(doc.get('row_merge'))}"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}"
         + "".join(_runs_html(root, d["encoders"], viewer, f"{s}-") for s, d in splits.items())
