@@ -163,7 +163,8 @@ def _build_train_slots(ns: argparse.Namespace) -> Any:
         resolution=ns.resolution, num_slots=ns.num_slots, slot_dim=ns.slot_dim,
         decoder_channels=ns.decoder_channels, predict_depth=not ns.no_depth,
         slot_init=ns.slot_init, token_stride=ns.token_stride, masks_from=ns.masks_from,
-        implicit=ns.implicit, colour_join=ns.colour_join, min_piece=ns.min_piece)  # fmt: skip
+        implicit=ns.implicit, colour_join=ns.colour_join,
+        hue_join=ns.hue_join, min_piece=ns.min_piece)  # fmt: skip
     recipe = _cls("pipelines.training.slots:SlotTrainConfig")(
         mask_supervision=ns.mask_supervision, mask_weight=ns.mask_weight,
         mask_source=ns.mask_source, fill_edges=ns.fill_edges)  # fmt: skip
@@ -201,6 +202,9 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--colour-join", type=float, default=0.0,
                    help="--slot-init segments: join touching depth pieces whose CIELAB colours lie "
                         "closer than this (0: off)")  # fmt: skip
+    p.add_argument("--hue-join", type=float, default=0.0,
+                   help="--slot-init segments: also join touching chromatic depth pieces whose hue "
+                        "angles differ by less than this many degrees (0: off)")  # fmt: skip
     p.add_argument("--min-piece", type=float, default=0.0,
                    help="at inference, hand a slot's pieces under this fraction of the image to the "
                         "next most likely slot (0: off)")  # fmt: skip

@@ -106,8 +106,9 @@ class SolvEncoder:
         if depth is None:
             raise PipelineError(f"the SOLV spatial binder starts from depth segments: {self.camera!r} has no depth frames")
         depth = np.asarray(depth, np.float32)
-        joined = self.spatial.config.colour_join > 0
-        key = (self.spatial.config.resolution, self.spatial.config.colour_join, depth.shape)
+        config = self.spatial.config
+        joined = config.joins_colour
+        key = (config.resolution, config.colour_join, config.hue_join, depth.shape)
         rgb = x.numpy() if joined and x is not None else None
         memo = SolvEncoder._last_segments  # binders of several rows see the same frame in turn
         if (memo is not None and memo[0] == key and np.array_equal(memo[1], depth)

@@ -96,6 +96,9 @@ class AffordancesConfig:
             1.25% of the image go to the slot next most likely there at inference. Both
             chosen on the validation episodes with session 11's binder: object FG-ARI
             over all frames 0.827 -> 0.871 there (no label enters either).
+        hue_join: Also `SlotConfig`'s: touching chromatic pieces within 8 degrees of hue are
+            one segment too (a bowl's lit wall and shadowed inside, ~40 apart in CIELAB).
+            Added in session 14 after session 13's test bowl; judged on fresh episodes.
     """
 
     episodes: tuple[int, int, int] = (60, 40, 20)
@@ -119,6 +122,7 @@ class AffordancesConfig:
     masks_from: str = "attention"
     token_stride: int = 2
     colour_join: float = 8.0
+    hue_join: float = 8.0
     min_piece: float = 0.0125
 
     def __post_init__(self) -> None:
@@ -216,7 +220,8 @@ def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesL
     and OAcE, each skipped when finished (an unfinished one resumes)."""
     video = splits["video"]
     model = SlotConfig(resolution=cfg.resolution, slot_init=cfg.slot_init, masks_from=cfg.masks_from,
-                       token_stride=cfg.token_stride, colour_join=cfg.colour_join, min_piece=cfg.min_piece)
+                       token_stride=cfg.token_stride, colour_join=cfg.colour_join, hue_join=cfg.hue_join,
+                       min_piece=cfg.min_piece)
     loop = lambda epochs: LoopConfig(epochs=epochs, batch_size=32, warmup=200, seed=cfg.train_seed)  # noqa: E731
     train = val = None
     for name, recipe, epochs in (("solv_spatial", SlotTrainConfig(mask_supervision=1.0, mask_source="depth", fill_edges=True), cfg.spatial_epochs),

@@ -71,6 +71,9 @@ class SlotConfig:
         colour_join: With `slot_init="segments"` from the depth segmenter: touching depth
             pieces whose median CIELAB colours lie closer than this are one segment
             (`pipelines.training.pseudo_masks.join_by_colour`; 0: off).
+        hue_join: Also one segment: touching chromatic pieces whose hue angles differ by less
+            than this many degrees (shading-invariant: a bowl's lit wall and shadowed inside;
+            0: off).
         min_piece: In eval mode, pieces of a slot's argmax region smaller than this fraction
             of the image go to the slot next most likely there
             (`pipelines.models.mask_pieces.prune_pieces`; 0: off). Training is unaffected.
@@ -89,6 +92,7 @@ class SlotConfig:
     masks_from: str = "decoder"
     implicit: bool = False
     colour_join: float = 0.0
+    hue_join: float = 0.0
     min_piece: float = 0.0
 
     def __post_init__(self) -> None:
@@ -104,8 +108,14 @@ class SlotConfig:
             raise ValueError(f"token_stride must be 2 or 4, got {self.token_stride}")
         if self.masks_from not in MASKS_FROM:
             raise ValueError(f"masks_from must be one of {MASKS_FROM}, got {self.masks_from!r}")
-        if self.colour_join < 0 or not 0 <= self.min_piece < 1:
-            raise ValueError(f"colour_join must be >= 0 and min_piece in [0, 1), got {self.colour_join}, {self.min_piece}")
+        if self.colour_join < 0 or not 0 <= self.hue_join < 180 or not 0 <= self.min_piece < 1:
+            raise ValueError("colour_join must be >= 0, hue_join in [0, 180) and min_piece in [0, 1), got "
+                             f"{self.colour_join}, {self.hue_join}, {self.min_piece}")
+
+    @property
+    def joins_colour(self) -> bool:
+        """Whether depth segments (conditioning, loss targets) are joined by colour, so need RGB."""
+        return self.colour_join > 0 or self.hue_join > 0
 
 
 class SlotOutput(NamedTuple):

@@ -101,13 +101,20 @@ def fill_ignored(labels: np.ndarray) -> np.ndarray:
     return labels[rows, cols]
 
 
-def join_by_colour(labels: np.ndarray, rgb: np.ndarray, threshold: float) -> np.ndarray:
+MIN_CHROMA = 20.0
+"""CIELAB chroma both pieces need for a join by hue: below it hue is noise (greys, the table)."""
+
+
+def join_by_colour(labels: np.ndarray, rgb: np.ndarray, threshold: float, hue: float = 0.0) -> np.ndarray:
     """`labels` with touching pieces (ids >= 2, 4-neighbours) joined when their median
-    CIELAB colours (L in 0-100) lie closer than `threshold`: depth cuts an object where one
-    of its parts hides another (a bowl's front wall its inside, a mug its handle), and the
-    parts of one object share its colour. (H, W, 3) uint8 `rgb` at the labels' size."""
+    CIELAB colours (L in 0-100) lie closer than `threshold`, or (`hue` > 0) when both are
+    chromatic (chroma over `MIN_CHROMA`) and their hue angles differ by less than `hue`
+    degrees: depth cuts an object where one of its parts hides another (a bowl's front wall
+    its inside, a mug its handle), and the parts of one object share its colour, though
+    not its shading (a bowl's lit wall and shadowed inside lie ~40 apart in CIELAB, at one
+    hue). (H, W, 3) uint8 `rgb` at the labels' size."""
     ids = [int(i) for i in np.unique(labels) if i >= 2]
-    if len(ids) < 2 or threshold <= 0:
+    if len(ids) < 2 or (threshold <= 0 and hue <= 0):
         return labels
     lab = cv2.cvtColor(np.ascontiguousarray(rgb, np.uint8), cv2.COLOR_RGB2LAB).astype(np.float64)
     lab[..., 0] *= 100.0 / 255.0
@@ -124,8 +131,12 @@ def join_by_colour(labels: np.ndarray, rgb: np.ndarray, threshold: float) -> np.
     for a, b in ((labels[:, 1:], labels[:, :-1]), (labels[1:, :], labels[:-1, :])):
         edge = (a != b) & (a >= 2) & (b >= 2)
         touching |= {(min(x, y), max(x, y)) for x, y in zip(a[edge].tolist(), b[edge].tolist(), strict=True)}
+    chroma = {i: float(np.hypot(*c[1:])) for i, c in colour.items()}
+    angle = {i: float(np.degrees(np.arctan2(c[2], c[1]))) for i, c in colour.items()}
     for a, b in sorted(touching):
-        if np.linalg.norm(colour[a] - colour[b]) < threshold:
+        same_hue = (hue > 0 and min(chroma[a], chroma[b]) > MIN_CHROMA
+                    and abs((angle[a] - angle[b] + 180.0) % 360.0 - 180.0) < hue)
+        if same_hue or np.linalg.norm(colour[a] - colour[b]) < threshold:
             parent[root(b)] = root(a)
     table = np.arange(int(labels.max()) + 1)
     for i in ids:
@@ -137,18 +148,19 @@ def join_by_colour(labels: np.ndarray, rgb: np.ndarray, threshold: float) -> np.
 
 
 def depth_segments_batch(depth: np.ndarray, *, filled: bool = False, rgb: np.ndarray | None = None,
-                         colour_join: float = 0.0) -> np.ndarray:
+                         colour_join: float = 0.0, hue_join: float = 0.0) -> np.ndarray:
     """(N, H, W) labels of (N, H, W) depth images; `filled`: every ignored pixel takes its
     nearest labelled pixel's label (`fill_ignored`), so object rims get a target too;
-    `colour_join` > 0: pieces joined by colour (`join_by_colour`, (N, H, W, 3) uint8 `rgb`)."""
+    `colour_join` or `hue_join` > 0: pieces joined by colour (`join_by_colour`, (N, H, W, 3)
+    uint8 `rgb`)."""
     labels = [depth_segments(d, seed=i) for i, d in enumerate(depth)]
     if filled:
         labels = [fill_ignored(x) for x in labels]
-    if colour_join > 0:
+    if colour_join > 0 or hue_join > 0:
         if rgb is None:
             raise ValueError("joining depth pieces by colour needs the frames' RGB")
-        labels = [join_by_colour(x, c, colour_join) for x, c in zip(labels, rgb, strict=True)]
+        labels = [join_by_colour(x, c, colour_join, hue_join) for x, c in zip(labels, rgb, strict=True)]
     return np.stack(labels)
 
 
-__all__ = ["IGNORE_LABEL", "depth_segments", "depth_segments_batch", "fill_ignored", "fit_plane", "join_by_colour"]
+__all__ = ["IGNORE_LABEL", "depth_segments", "depth_segments_batch", "fill_ignored", "fit_plane", "join_by_colour", "MIN_CHROMA"]

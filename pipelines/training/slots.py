@@ -150,8 +150,9 @@ def depth_conditioning(depth: np.ndarray, config: SlotConfig, rgb: torch.Tensor 
                               mode="nearest")[:, 0].numpy()
     # every frame with the same RANSAC seed: a frame's segments do not depend on its batch
     labels = [fill_ignored(depth_segments(d, seed=0)) for d in depth]
-    if config.colour_join > 0:
-        labels = [join_by_colour(x, c, config.colour_join) for x, c in zip(labels, _rgb_uint8(rgb, len(labels)), strict=True)]
+    if config.joins_colour:
+        labels = [join_by_colour(x, c, config.colour_join, config.hue_join)
+                  for x, c in zip(labels, _rgb_uint8(rgb, len(labels)), strict=True)]
     return torch.from_numpy(np.stack(labels))
 
 
@@ -247,7 +248,8 @@ def train_slots(
         seg = torch.from_numpy(depth_segments_batch(
             F.interpolate(torch.from_numpy(train.depth)[:, None].float(), size=rgb.shape[-2:],
                           mode="nearest")[:, 0].numpy(), filled=recipe.fill_edges,
-            rgb=_rgb_uint8(rgb, len(rgb)) if model_config.colour_join > 0 else None, colour_join=model_config.colour_join))
+            rgb=_rgb_uint8(rgb, len(rgb)) if model_config.joins_colour else None,
+            colour_join=model_config.colour_join, hue_join=model_config.hue_join))
 
     def step(idx: torch.Tensor) -> dict[str, torch.Tensor]:
         out_ = model(rgb[idx], None if cond is None else cond[idx])

@@ -119,6 +119,20 @@ def test_touching_pieces_of_one_colour_are_joined() -> None:
     assert (pseudo_masks.join_by_colour(ignored, rgb, 8.0)[labels == 3] == IGNORE_LABEL).all()
 
 
+def test_pieces_of_one_hue_join_across_shading_and_greys_do_not() -> None:
+    labels = np.zeros((16, 16), np.int64)
+    labels[2:8, 2:8], labels[8:14, 2:8] = 2, 3  # a lit wall over its shadowed inside
+    labels[2:8, 8:14], labels[8:14, 8:14] = 4, 5  # two greys of different lightness
+    rgb = np.zeros((16, 16, 3), np.uint8)
+    rgb[labels == 2], rgb[labels == 3] = (230, 140, 60), (110, 62, 24)  # one orange, ~40 apart in CIELAB
+    rgb[labels == 4], rgb[labels == 5] = (200, 200, 200), (90, 90, 90)
+    assert np.array_equal(pseudo_masks.join_by_colour(labels, rgb, 8.0), labels)  # too far apart for CIELAB
+    joined = pseudo_masks.join_by_colour(labels, rgb, 8.0, hue=8.0)
+    assert (joined[labels == 3] == 2).all()
+    assert (joined[labels == 4] == 4).all() and (joined[labels == 5] == 5).all()  # greys have no hue
+    assert (pseudo_masks.join_by_colour(labels, rgb, 0.0, hue=8.0)[labels == 3] == 2).all()
+
+
 def test_colour_joined_conditioning_needs_the_frames_rgb_and_joins_only(frames) -> None:  # type: ignore[no-untyped-def]
     config = SlotConfig(resolution=64, slot_init="segments", colour_join=8.0)
     rgb, _, _ = slots.to_tensors(frames, 64, 2.0)
