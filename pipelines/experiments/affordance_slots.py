@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 import pathlib
 
 import numpy as np
@@ -101,7 +102,8 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, encoders: RowEncoders,
     """Copies every finished episode of `source` into `out` with every row's slots (skips
     episodes already there; refuses a folder annotated by other checkpoints)."""
     src = open_run(source)
-    writer = RunWriter(out, {"annotated_from": str(source), "experiment": experiment,
+    writer = RunWriter(out, {"annotated_from": os.path.relpath(source, out),  # from the run folder: it may move
+                             "experiment": experiment,
                              "rows": sorted(encoders.hashes), "source_config": (src.manifest or {}).get("config"),
                              "iterations": encoders.solv.iterations},
                        resume=True, checkpoints=encoders.hashes)

@@ -233,11 +233,13 @@ def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], work
         for row, (encoder, kind) in cfg.rows.items():
             for seed in range(cfg.agents):
                 run_dir = _eval_dir(exp.path, row, seed, split)
-                policy = cfg.policy(kind, _agent_path(exp.path, encoder, seed))
+                agent = _agent_path(exp.path, encoder, seed)
+                policy = cfg.policy(kind, agent)
                 key = f"{row}/seed{seed}"
+                # the manifest names the agent from the run's folder: a moved experiment folder resumes
                 writers[key] = RunWriter(run_dir, {
                     "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
-                    "policy": policy, "task_config": task.as_dict(),
+                    "policy": cfg.policy(kind, pathlib.Path(os.path.relpath(agent, run_dir))), "task_config": task.as_dict(),
                     "episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "frame_every": cfg.eval_frame_every},
                     resume=True)
                 jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, policy, key=key)

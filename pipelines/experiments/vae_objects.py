@@ -25,6 +25,7 @@ from __future__ import annotations
 import concurrent.futures as futures
 import dataclasses
 import json
+import os
 import pathlib
 from collections import defaultdict
 from collections.abc import Callable
@@ -288,7 +289,8 @@ def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str,
     (skips episodes already there; refuses a folder annotated by other checkpoints)."""
     hashes = {name: file_hash(path) for name, path in checkpoints.values()}
     src = open_run(source)
-    writer = RunWriter(out, {"annotated_from": str(source), "experiment": VAE_OBJECTS,
+    writer = RunWriter(out, {"annotated_from": os.path.relpath(source, out),  # from the run folder: it may move
+                             "experiment": VAE_OBJECTS,
                              "latents": sorted(hashes), "source_config": (src.manifest or {}).get("config")},
                        resume=True, checkpoints=hashes)
     models = {kind: (name, load_checkpoint(path)[0]) for kind, (name, path) in checkpoints.items()}

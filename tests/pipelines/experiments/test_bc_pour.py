@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -276,8 +277,11 @@ def test_pour_hard_with_a_held_out_split(tmp_path: Path) -> None:
 def test_a_config_that_only_adds_rows_resumes_with_them(experiment: Path, tmp_path: Path) -> None:
     """Rows added by config train and evaluate their own agents on the same demos and scenes;
     nothing finished is redone, and the report holds every row. Any other change is refused.
-    Last in the file: it grows the module's folder (an evaluation run names its agent by
-    absolute path, so a copied folder would not resume)."""
+    The folder is moved first (manifests name agents and sources from their own folder, so a
+    moved experiment resumes). Last in the file: it moves the module's folder."""
+    moved = tmp_path / "moved"
+    shutil.move(experiment, moved)
+    experiment = moved
     old = json.loads((experiment / "results.json").read_text())
     files = sorted(experiment.rglob("*.mcap")) + sorted(experiment.rglob("*.pt"))
     before = {p: p.stat().st_mtime_ns for p in files}
