@@ -1,10 +1,12 @@
 """SOLV spatial binder segmentation on recorded act episodes, with and without the label-free
 segment fixes (colour join of depth pieces, its hue variant, small-piece cleanup), side by side.
 
-    python bench/solv_segmentation_bench.py CKPT RUN_DIR [--episodes FILE...] [--join 8] [--hue 8] [--min-piece 0.0125]
+    python bench/solv_segmentation_bench.py CKPT RUN_DIR [RUN_DIR...] [--episodes FILE...] [--join 8] [--hue 8] [--min-piece 0.0125]
 
 Scores every step's close-camera frame against the recorded true segmentation (object FG-ARI
-over all frames and over 2+ object frames, mIoU, mBO; the robot scored apart). Session 13 used
+over all frames, with a 95% interval from resampling whole episodes, and over 2+ object
+frames, mIoU, mBO; the robot scored apart); several runs are pooled, `--episodes` keeping
+only those of the first run (a split's test part). Session 13 used
 it on the affordances video split's validation / test episodes and on 20 fresh episodes
 (`rolldeck record --task act --episodes 20 --seed 47000 --camera close --resolution 64 --mesh collision`);
 session 14 the hue join on 20 more (seed 48000).
@@ -30,8 +32,8 @@ from pipelines.training.slots import depth_conditioning, to_tensors
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", type=Path)
-    parser.add_argument("run", type=Path)
-    parser.add_argument("--episodes", nargs="*", default=None, help="episode file names (default: all)")
+    parser.add_argument("runs", type=Path, nargs="+")
+    parser.add_argument("--episodes", nargs="*", default=None, help="episode file names of the first run (default: all)")
     parser.add_argument("--join", type=float, default=8.0)
     parser.add_argument("--hue", type=float, default=8.0)
     parser.add_argument("--min-piece", type=float, default=0.0125)
@@ -39,10 +41,11 @@ def main() -> None:
     torch.set_num_threads(2)
     model, _ = load_checkpoint(args.checkpoint, expect="slots")
     model.eval()
-    frames = load_frames([args.run], "close")
+    frames = load_frames(args.runs, "close")
     if args.episodes:
-        names = np.array([Path(frames.sources[e]).name for e in frames.episode])
-        frames = frames.subset(np.isin(names, args.episodes))
+        first = args.runs[0].resolve()
+        keep = [Path(s).parent.resolve() != first or Path(s).name in args.episodes for s in frames.sources]
+        frames = frames.subset(np.asarray(keep)[frames.episode])
     rgb, _, seg = to_tensors(frames, model.config.resolution, 2.0)
     trained = model.config
     settings = {"as the checkpoint says": trained,
@@ -51,8 +54,10 @@ def main() -> None:
                 "join + cleanup": dataclasses.replace(trained, colour_join=args.join, hue_join=0.0, min_piece=args.min_piece),
                 "join + hue join + cleanup": dataclasses.replace(trained, colour_join=args.join, hue_join=args.hue,
                                                                  min_piece=args.min_piece)}
-    table = Table(title=f"{args.checkpoint.name} on {len(rgb)} frames of {args.run}")
-    for col in ("setting", "object FG-ARI", "2+ objects", "mIoU", "mBO"):
+    episode = frames.episode
+    table = Table(title=f"{args.checkpoint.name} on {len(rgb)} frames, {len(np.unique(episode))} episodes of "
+                        f"{', '.join(map(str, args.runs))}")
+    for col in ("setting", "object FG-ARI", "95% (episodes)", "2+ objects", "mIoU", "mBO"):
         table.add_column(col, justify="left" if col == "setting" else "right")
     for name, config in settings.items():
         model.config = config
@@ -62,9 +67,21 @@ def main() -> None:
                                     for i in range(0, len(rgb), 64)])
         scores = [segmentation_scores(s, m) for s, m in zip(seg.numpy(), masks, strict=True)]
         mbo = np.nanmean([mean_best_overlap(s, m) for s, m in zip(seg.numpy(), masks, strict=True)])
-        table.add_row(name, *(f"{np.nanmean([r[k] for r in scores]):.3f}" for k in ("object_fg_ari", "multi_object_fg_ari", "miou")),
-                      f"{mbo:.3f}")
+        low, high = _episode_interval(np.array([r["object_fg_ari"] for r in scores]), episode)
+        table.add_row(name, f"{np.nanmean([r['object_fg_ari'] for r in scores]):.3f}", f"[{low:.3f}, {high:.3f}]",
+                      *(f"{np.nanmean([r[k] for r in scores]):.3f}" for k in ("multi_object_fg_ari", "miou")), f"{mbo:.3f}")
     Console().print(table)
+
+
+def _episode_interval(values: np.ndarray, episode: np.ndarray, draws: int = 2000) -> tuple[float, float]:
+    """95% percentile interval of the frame mean, resampling whole episodes (frames of one
+    episode are not independent)."""
+    ids = np.unique(episode)
+    by = [values[episode == e] for e in ids]
+    rng = np.random.default_rng(0)
+    means = [np.nanmean(np.concatenate([by[i] for i in rng.integers(0, len(ids), len(ids))])) for _ in range(draws)]
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(low), float(high)
 
 
 if __name__ == "__main__":
