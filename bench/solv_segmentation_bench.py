@@ -67,8 +67,9 @@ def main() -> None:
                                     for i in range(0, len(rgb), 64)])
         scores = [segmentation_scores(s, m) for s, m in zip(seg.numpy(), masks, strict=True)]
         mbo = np.nanmean([mean_best_overlap(s, m) for s, m in zip(seg.numpy(), masks, strict=True)])
-        low, high = _episode_interval(np.array([r["object_fg_ari"] for r in scores]), episode)
-        table.add_row(name, f"{np.nanmean([r['object_fg_ari'] for r in scores]):.3f}", f"[{low:.3f}, {high:.3f}]",
+        object_ari = np.array([r["object_fg_ari"] for r in scores])
+        low, high = _episode_interval(object_ari, episode)
+        table.add_row(name, f"{np.nanmean(object_ari):.3f}", f"[{low:.3f}, {high:.3f}]",
                       *(f"{np.nanmean([r[k] for r in scores]):.3f}" for k in ("multi_object_fg_ari", "miou")), f"{mbo:.3f}")
     Console().print(table)
 
