@@ -149,9 +149,11 @@ class BCPourConfig:
                               episode_seconds=self.episode_seconds, depth=self.needs_depth, split=split)
 
 
-GROWABLE = ("encoders", "ablations", "ensemble")
+GROWABLE = ("encoders", "ablations", "ensemble", "agents", "eval_episodes")
 """Config keys a folder's experiment may grow by on resume: rows added train and evaluate
-their own agents beside the finished ones (same demos, seeds and scenes)."""
+their own agents beside the finished ones (same demos, seeds and scenes); more agent seeds
+train and evaluate only the new seeds; more evaluation scenes extend every evaluation run
+(scenes eval_seed + i, so the old ones are the first of the new)."""
 
 QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6", "slots_occupied"),
                          "episode_seconds": 9.0,

@@ -73,9 +73,10 @@ class ExperimentDir:
         path: The folder (created if missing).
         experiment: The experiment's name ("bc-pour", "vae-objects").
         config: Its config, JSON-serialisable; must match an existing folder's.
-        growable: Keys of list values that may grow on resume: a config that differs from
-            the folder's only there, each old list kept whole in the new one, resumes with
-            the new config (the stages then add what the new entries need).
+        growable: Keys that may grow on resume: a list that keeps each old entry, or a count
+            (an int) that does not shrink. A config that differs from the folder's only there
+            resumes with the new config (the stages then add what the new entries need: rows,
+            agent seeds, scenes).
 
     Raises:
         ExperimentDirError: The folder holds another experiment or another config.
@@ -93,15 +94,17 @@ class ExperimentDir:
             if old.experiment != experiment:
                 raise ExperimentDirError(f"{self.path}: holds experiment {old.experiment!r}, not {experiment!r}")
             changed = sorted(k for k in set(config) | set(old.config) if config.get(k) != old.config.get(k))
-            grown = [k for k in changed if k in growable and isinstance(old.config.get(k), list)
-                     and isinstance(config.get(k), list) and all(v in config[k] for v in old.config[k])]
+            grown = [k for k in changed if k in growable and _grows(old.config.get(k), config.get(k))]
             if len(grown) < len(changed):
                 hint = f" (only {', '.join(growable)} may grow)" if growable else ""
                 raise ExperimentDirError(f"{self.path}: holds this experiment with another config "
                                          f"(differs in {', '.join(changed)}); choose a new --out{hint}")
             for k in grown:
-                added = [v for v in config[k] if v not in old.config[k]]
-                console.print(f"{k}: adding {', '.join(map(str, added))} to the folder's experiment")
+                if isinstance(config[k], list):
+                    added = [v for v in config[k] if v not in old.config[k]]
+                    console.print(f"{k}: adding {', '.join(map(str, added))} to the folder's experiment")
+                else:
+                    console.print(f"{k}: growing from {old.config[k]} to {config[k]} in the folder's experiment")
             old.config = config
             self.manifest = old
         else:
@@ -133,6 +136,15 @@ class ExperimentDir:
         tmp = self.manifest_path.with_name(f".{EXPERIMENT_MANIFEST}.{os.getpid()}.tmp")
         tmp.write_text(json.dumps(self.manifest.to_json(), indent=2, sort_keys=True) + "\n")
         os.replace(tmp, self.manifest_path)
+
+
+def _grows(old: Any, new: Any) -> bool:
+    """Whether config value `new` only adds to `old`: a list keeping each old entry, or a
+    count that is not smaller."""
+    if isinstance(old, list) and isinstance(new, list):
+        return all(v in new for v in old)
+    counts = all(isinstance(v, int) and not isinstance(v, bool) for v in (old, new))
+    return counts and new >= old
 
 
 @dataclasses.dataclass(frozen=True)

@@ -275,10 +275,11 @@ def test_pour_hard_with_a_held_out_split(tmp_path: Path) -> None:
 
 
 def test_a_config_that_only_adds_rows_resumes_with_them(experiment: Path, tmp_path: Path) -> None:
-    """Rows added by config train and evaluate their own agents on the same demos and scenes;
-    nothing finished is redone, and the report holds every row. Any other change is refused.
-    The folder is moved first (manifests name agents and sources from their own folder, so a
-    moved experiment resumes). Last in the file: it moves the module's folder."""
+    """Rows added by config train and evaluate their own agents on the same demos and scenes,
+    and more evaluation scenes extend every row's runs; nothing finished is redone, and the
+    report holds every row. Any other change is refused. The folder is moved first (manifests
+    name agents and sources from their own folder, so a moved experiment resumes). Last in the
+    file: it moves the module's folder."""
     moved = tmp_path / "moved"
     shutil.move(experiment, moved)
     experiment = moved
@@ -286,17 +287,22 @@ def test_a_config_that_only_adds_rows_resumes_with_them(experiment: Path, tmp_pa
     files = sorted(experiment.rglob("*.mcap")) + sorted(experiment.rglob("*.pt"))
     before = {p: p.stat().st_mtime_ns for p in files}
     config = tmp_path / "more.json"
-    config.write_text(json.dumps({"ablations": [*QUICK["ablations"], "slots8"]}))
+    scenes = QUICK["eval_episodes"] + 1
+    config.write_text(json.dumps({"ablations": [*QUICK["ablations"], "slots8"], "eval_episodes": scenes}))
     proc = _rolldeck("experiment", "bc-pour", "--quick", "--config", str(config), "--out", str(experiment), "--workers", "2")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "ablations: adding slots8" in proc.stderr + proc.stdout
+    said = proc.stderr + proc.stdout
+    assert "ablations: adding slots8" in said and f"eval_episodes: growing from {scenes - 1} to {scenes}" in said
     assert {p: p.stat().st_mtime_ns for p in files} == before
     results = json.loads((experiment / "results.json").read_text())
     by = {e["name"]: e for e in results["encoders"]}
     assert by["slots8"]["size"] == 8 * 228 and len(by["slots8"]["seeds"]) == QUICK["agents"]
     seeds = {e["seed"] for e in by["slots8"]["seeds"][0]["episodes"]}
     assert seeds == {e["seed"] for e in by["slots"]["seeds"][0]["episodes"]}  # the same scenes
-    assert {e["name"]: e["table"] for e in old["encoders"]} == {n: by[n]["table"] for n in (e["name"] for e in old["encoders"])}
+    assert len(seeds) == scenes
+    for entry in old["encoders"]:  # the old scenes kept, one new scene per agent after them
+        for was, now in zip(entry["seeds"], by[entry["name"]]["seeds"], strict=True):
+            assert now["episodes"][: scenes - 1] == was["episodes"] and len(now["episodes"]) == scenes
     config.write_text(json.dumps({"ablations": ["slots8"]}))  # dropping rows is another config
     proc = _rolldeck("experiment", "bc-pour", "--quick", "--config", str(config), "--out", str(experiment))
     assert proc.returncode == 1 and "another config" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

@@ -99,3 +99,19 @@ def test_experiment_dir_resumes_an_old_folder(tmp_path: Path) -> None:
         ExperimentDir(tmp_path, BC_POUR, {**old["config"], "agents": 3})
     with pytest.raises(ExperimentDirError, match="holds experiment 'bc-pour'"):
         ExperimentDir(tmp_path, VAE_OBJECTS, old["config"])
+
+
+def test_experiment_dir_grows_lists_and_counts_but_never_shrinks(tmp_path: Path) -> None:
+    """Growable keys: a list keeping every old entry, or a count that is not smaller; the
+    grown config is stored. Shrinking, dropping an entry or changing another key is refused."""
+    config = {"encoders": ["slots"], "agents": 3, "eval_episodes": 40, "demos": 60}
+    growable = ("encoders", "agents", "eval_episodes")
+    ExperimentDir(tmp_path, BC_POUR, config, growable=growable)
+    grown = {**config, "encoders": ["slots", "random_cnn"], "agents": 5, "eval_episodes": 100}
+    ExperimentDir(tmp_path, BC_POUR, grown, growable=growable)
+    assert read_experiment(tmp_path).config == grown
+    for other in ({"agents": 4}, {"eval_episodes": 99}, {"encoders": ["random_cnn"]}, {"demos": 100},
+                  {"agents": True}, {"agents": 5.5}):
+        with pytest.raises(ExperimentDirError, match="another config"):
+            ExperimentDir(tmp_path, BC_POUR, {**grown, **other}, growable=growable)
+    assert read_experiment(tmp_path).config == grown
