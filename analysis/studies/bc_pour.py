@@ -144,7 +144,7 @@ def compute(root: Path) -> dict[str, Any]:
     demo_summary = policy_summary([e["success"] for e in demos], [e["reward"] for e in demos]) if demos else None
     return {"experiment": BC_POUR, "config": manifest.config, "stages": manifest.stages_json(),
             "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
-            "merge": merge_figures(root / layout.demos), "row_merge": row_merges(root, encoders), "encoders": encoders,
+            "merge": merge_figures(root / layout.demos, root=root), "row_merge": row_merges(root, encoders), "encoders": encoders,
             "comparisons": comparisons(encoders), "fine_tuning": comparisons(encoders, pairs=FINE_TUNING),
             "merge_pairs": comparisons(encoders, pairs=MERGE_PAIRS), "splits": splits}
 

@@ -10,6 +10,7 @@ its seed-0 agent's evaluation episodes recorded: what that row's "where" grids c
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -33,9 +34,10 @@ FIGURES: tuple[tuple[str, str], ...] = (
 
 
 def merge_figures(run_dir: Path, *, counts: tuple[int, ...] = COUNTS, episodes: int = EPISODES,
-                  variants: tuple[tuple[int, str], ...] = VARIANTS) -> dict[str, Any] | None:
+                  variants: tuple[tuple[int, str], ...] = VARIANTS, root: Path | None = None) -> dict[str, Any] | None:
     """Pooled segmentation of a run's first `episodes` episodes, unmerged, per merge count
-    of the policy's merge and per (count, merge) of `variants`.
+    of the policy's merge and per (count, merge) of `variants`. `root`: the folder `run`
+    is named from (an experiment's, so a moved folder's results still hold).
 
     Returns:
         None when no scored episode has slot masks; else `run`, `episodes` (files scored),
@@ -66,7 +68,7 @@ def merge_figures(run_dir: Path, *, counts: tuple[int, ...] = COUNTS, episodes: 
         return None
     first = per_count[settings[0]]
     return {
-        "run": str(run_dir),
+        "run": os.path.relpath(run_dir, root) if root is not None else str(run_dir),
         "episodes": used,
         "frames": sum(s["frames"] for s in first),
         "unmerged": {k: _pooled(first, k) for k, _ in FIGURES},
@@ -129,7 +131,7 @@ def row_merges(root: Path, encoders: list[dict[str, Any]], *, episodes: int = EP
             continue
         merge = e.get("merge", "vector")
         counts, variants = ((4,), ()) if merge == "vector" else ((), ((4, merge),))
-        doc = merge_figures(root / e["seeds"][0]["run"], counts=counts, episodes=episodes, variants=variants)
+        doc = merge_figures(root / e["seeds"][0]["run"], counts=counts, episodes=episodes, variants=variants, root=root)
         if doc is not None:
             out[e["name"]] = doc
     return out

@@ -69,6 +69,10 @@ class BCPourConfig:
         eval_frame_every: Evaluation episodes keep camera frames (and encoder outputs) on every
             k-th step and the last only; the others are not rendered (10 = replan: exactly the
             frames the policy looks at; 1: every frame, ~5x the evaluation time).
+        eval_segmentation: Which evaluation runs render and keep the true segmentation on
+            their kept frames: "first-agent" (agent seed 0's runs, the ones the merged-mask
+            figures score; the other runs skip the pass), or "all" (every run, as folders made
+            before this key did).
     """
 
     task: str = "pour"
@@ -92,6 +96,7 @@ class BCPourConfig:
     val_fraction: float = 0.2
     replan: int = 10
     eval_frame_every: int = 10
+    eval_segmentation: str = "first-agent"
     ensemble: tuple[str, ...] = ("slots",)
     ensemble_replan: int = 2
 
@@ -119,6 +124,8 @@ class BCPourConfig:
                     "ensemble_replan"):
             if int(getattr(self, key)) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+        if self.eval_segmentation not in EVAL_SEGMENTATION:
+            raise ValueError(f"eval_segmentation must be one of {', '.join(EVAL_SEGMENTATION)}, got {self.eval_segmentation!r}")
         if self.demos < 2:
             raise ValueError("demos must be >= 2 (one episode is held out for validation)")
 
@@ -144,10 +151,22 @@ class BCPourConfig:
         and evaluation episodes then render and record the camera's depth."""
         return any(get_spec(n).family == "solv" for n in self.all_encoders)
 
-    def task_config(self, split: str = "train") -> TaskConfig:
+    def task_config(self, split: str = "train", segmentation: bool = True) -> TaskConfig:
         return default_config(self.task, cameras=(self.camera,), resolution=self.resolution, mesh=self.mesh,
-                              episode_seconds=self.episode_seconds, depth=self.needs_depth, split=split)
+                              episode_seconds=self.episode_seconds, depth=self.needs_depth, split=split,
+                              segmentation=segmentation)
 
+    def eval_segments(self, seed: int) -> bool:
+        """Whether agent `seed`'s evaluation runs render the true segmentation."""
+        return self.eval_segmentation == "all" or seed == 0
+
+
+EVAL_SEGMENTATION = ("first-agent", "all")
+"""The `eval_segmentation` settings."""
+
+LEGACY = {"eval_segmentation": "all"}
+"""Config keys added since the first folders: the value an older folder (which lacks the
+key) ran with."""
 
 GROWABLE = ("encoders", "ablations", "ensemble", "agents", "eval_episodes")
 """Config keys a folder's experiment may grow by on resume: rows added train and evaluate
@@ -229,31 +248,34 @@ def _train_agents(exp: ExperimentDir, cfg: BCPourConfig, pairs: pathlib.Path, de
 def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], workers: int,
               ray: str | None) -> None:
     for split in (None, *cfg.splits):
-        writers: dict[str, RunWriter] = {}
-        jobs: list[EpisodeJob] = []
-        task = cfg.task_config(split or "train")
-        for row, (encoder, kind) in cfg.rows.items():
-            for seed in range(cfg.agents):
-                run_dir = _eval_dir(exp.path, row, seed, split)
-                agent = _agent_path(exp.path, encoder, seed)
-                policy = cfg.policy(kind, agent)
-                key = f"{row}/seed{seed}"
-                # the manifest names the agent from the run's folder: a moved experiment folder resumes
-                writers[key] = RunWriter(run_dir, {
-                    "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
-                    "policy": cfg.policy(kind, pathlib.Path(os.path.relpath(agent, run_dir))), "task_config": task.as_dict(),
-                    "episodes": cfg.eval_episodes, "seed": cfg.eval_seed, "frame_every": cfg.eval_frame_every},
-                    resume=True)
-                jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, policy, key=key)
-        run_jobs(task, writers, jobs, workers=workers, ray_address=ray, options={"frame_every": cfg.eval_frame_every},
-                 description=f"evaluate agents ({split})" if split else "evaluate agents", log_episodes=False)
+        # one batch per task config: the runs that keep the true segmentation, and the rest
+        for segments in dict.fromkeys(cfg.eval_segments(seed) for seed in range(cfg.agents)):
+            writers: dict[str, RunWriter] = {}
+            jobs: list[EpisodeJob] = []
+            task = cfg.task_config(split or "train", segmentation=segments)
+            for row, (encoder, kind) in cfg.rows.items():
+                for seed in (s for s in range(cfg.agents) if cfg.eval_segments(s) == segments):
+                    run_dir = _eval_dir(exp.path, row, seed, split)
+                    agent = _agent_path(exp.path, encoder, seed)
+                    key = f"{row}/seed{seed}"
+                    # the manifest names the agent from the run's folder: a moved experiment folder resumes
+                    writers[key] = RunWriter(run_dir, {
+                        "experiment": BC_POUR, "encoder": encoder, "agent_seed": seed, "rep_dim": sizes[encoder],
+                        "policy": cfg.policy(kind, pathlib.Path(os.path.relpath(agent, run_dir))),
+                        "task_config": task.as_dict(), "episodes": cfg.eval_episodes, "seed": cfg.eval_seed,
+                        "frame_every": cfg.eval_frame_every}, resume=True)
+                    jobs += resume_jobs(writers[key], cfg.eval_episodes, cfg.eval_seed, cfg.policy(kind, agent), key=key)
+            label = "evaluate agents" + (f" ({split})" if split else "") + ("" if segments else ", no segmentation")
+            run_jobs(task, writers, jobs, workers=workers, ray_address=ray,
+                     options={"frame_every": cfg.eval_frame_every}, description=label, log_episodes=False)
 
 
 def run(args: ExperimentOptions) -> int:
     """Runs (or resumes) the experiment; returns the exit code."""
     preset = dict(QUICK) if args.quick else {}
     cfg: BCPourConfig = load_config(BCPourConfig, preset, args.config, {"backbone": args.backbone})
-    exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": args.preset}, growable=GROWABLE)
+    exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": args.preset}, growable=GROWABLE,
+                        legacy=LEGACY)
     demos_dir, pairs = exp.path / "demos", exp.path / "demos" / "pairs.npz"
     with exp.stage("demos"):
         options = {"encoders": ["slots", "vae"], "encoder_camera": cfg.camera, "checkpoints": {}}

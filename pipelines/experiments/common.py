@@ -77,13 +77,15 @@ class ExperimentDir:
             (an int) that does not shrink. A config that differs from the folder's only there
             resumes with the new config (the stages then add what the new entries need: rows,
             agent seeds, scenes).
+        legacy: Keys added to the config since older folders were made, each with the value
+            such a folder (which lacks the key) ran with: the same value resumes it.
 
     Raises:
         ExperimentDirError: The folder holds another experiment or another config.
     """
 
     def __init__(self, path: pathlib.Path, experiment: str, config: dict[str, Any],
-                 growable: tuple[str, ...] = ()) -> None:
+                 growable: tuple[str, ...] = (), legacy: dict[str, Any] | None = None) -> None:
         self.path = pathlib.Path(path)
         self.manifest_path = self.path / EXPERIMENT_MANIFEST
         config = json.loads(json.dumps(config))
@@ -93,10 +95,14 @@ class ExperimentDir:
             old = read_experiment(self.path)
             if old.experiment != experiment:
                 raise ExperimentDirError(f"{self.path}: holds experiment {old.experiment!r}, not {experiment!r}")
+            legacy = {k: v for k, v in (legacy or {}).items() if k not in old.config}
+            old.config = {**json.loads(json.dumps(legacy)), **old.config}
             changed = sorted(k for k in set(config) | set(old.config) if config.get(k) != old.config.get(k))
             grown = [k for k in changed if k in growable and _grows(old.config.get(k), config.get(k))]
             if len(grown) < len(changed):
                 hint = f" (only {', '.join(growable)} may grow)" if growable else ""
+                hint += "".join(f"; the folder predates key {k}: its runs had {k} {v!r}"
+                                for k, v in legacy.items() if k in changed)
                 raise ExperimentDirError(f"{self.path}: holds this experiment with another config "
                                          f"(differs in {', '.join(changed)}); choose a new --out{hint}")
             for k in grown:

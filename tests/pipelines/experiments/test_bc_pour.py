@@ -59,6 +59,9 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
                     suffix = f"@{cfg.ensemble_replan}" if kind == "bc-ensemble" else ""
                     assert ep.info.policy == f"{kind}:{encoder}/seed{seed['seed']}{suffix}"
                     outcomes.append((ep.summary.success, ep.summary.reward, ep.info.seed))
+                    # the true segmentation is kept by agent seed 0's runs only (the merged-mask figures')
+                    segmented = ep.segmentation(cfg.camera, step=0) is not None
+                    assert segmented == (seed["seed"] == 0), (entry["name"], seed["seed"])
             assert sorted(o[2] for o in outcomes) == [cfg.eval_seed + i for i in range(cfg.eval_episodes)]
             rates.append(np.mean([o[0] for o in outcomes]))
             rewards.append(np.mean([o[1] for o in outcomes]))
@@ -91,14 +94,16 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
     row_merge = results["row_merge"]
     assert set(row_merge) == {"slots", "slots_what", "solv_pretrained", "solv_finetuned"}
     for name, doc in row_merge.items():
-        assert doc["run"] == str(experiment / by[name]["seeds"][0]["run"]) and doc["frames"] > 0
+        assert doc["run"] == by[name]["seeds"][0]["run"] and doc["frames"] > 0  # named from the folder
         assert [m["merge_to"] for m in doc["merged"]] == [4]
         assert -1 <= doc["unmerged"]["object_fg_ari"] <= 1 and 0 <= doc["merged"][0]["merge_changes"] <= 1
     # a row whose policy merges otherwise is scored with its own merge
     occupied = dict(by["slots"], merge="occupied", name="slots_occupied_view")
     doc = row_merges(experiment, [occupied])["slots_occupied_view"]
     assert [(m["merge_to"], m["merge"]) for m in doc["merged"]] == [(4, "occupied")]
-    assert doc == merge_figures(experiment / by["slots"]["seeds"][0]["run"], counts=(), variants=((4, "occupied"),))
+    assert doc == merge_figures(experiment / by["slots"]["seeds"][0]["run"], counts=(), variants=((4, "occupied"),),
+                                root=experiment)
+    assert doc["run"] == by["slots"]["seeds"][0]["run"]  # named from the experiment folder
     assert doc["unmerged"] == row_merge["slots"]["unmerged"]
 
 

@@ -115,3 +115,14 @@ def test_experiment_dir_grows_lists_and_counts_but_never_shrinks(tmp_path: Path)
         with pytest.raises(ExperimentDirError, match="another config"):
             ExperimentDir(tmp_path, BC_POUR, {**grown, **other}, growable=growable)
     assert read_experiment(tmp_path).config == grown
+
+
+def test_a_folder_older_than_a_config_key_resumes_with_the_value_it_ran_with(tmp_path: Path) -> None:
+    old = _old_manifest(BC_POUR, BC_LAYOUT)
+    (tmp_path / EXPERIMENT_MANIFEST).write_text(json.dumps(old))
+    legacy = {"eval_segmentation": "all"}
+    with pytest.raises(ExperimentDirError, match="the folder predates key eval_segmentation: its runs had "
+                                                 "eval_segmentation 'all'"):
+        ExperimentDir(tmp_path, BC_POUR, {**old["config"], "eval_segmentation": "first-agent"}, legacy=legacy)
+    ExperimentDir(tmp_path, BC_POUR, {**old["config"], "eval_segmentation": "all"}, legacy=legacy)
+    assert read_experiment(tmp_path).config["eval_segmentation"] == "all"
