@@ -212,7 +212,7 @@ def _comparison_html(rows: list[dict[str, Any]], heading: str = "h2", *, title: 
     if note is None:
         note = (f"<p class='note'>Every row against <code>{esc(rows[0]['a'])}</code> on the "
                 "same scenes: pairs are (agent seed, scene seed); exact McNemar on success, paired t on reward, Holm "
-                "within each row. Resolved: the 95% interval of the difference excludes 0.</p>")
+                "within each row. Resolved: the 95% interval of the difference excludes 0 and the test is significant after Holm.</p>")
     head = ("<tr><th>row − reference</th><th>figure</th><th>pairs</th><th>reference</th><th>row</th>"
             "<th>difference</th><th>95% interval</th><th>p (Holm)</th><th>test</th><th>verdict</th></tr>")
     body = "".join(

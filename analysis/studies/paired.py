@@ -52,6 +52,12 @@ def compare_rows(a: Row, b: Row, *, value: str, better: int) -> list[dict[str, A
             for c in judge([s, v])]
 
 
+RESOLVED_VERDICTS = ("IMPROVED", "REGRESSED", "CHANGED")
+"""Verdicts of a test significant after Holm (`analysis.compare_stats.judge`)."""
+
+
 def resolved(row: Mapping[str, Any]) -> bool:
-    """Whether a comparison row's 95% interval of the difference excludes 0."""
-    return bool(row["low"] > 0 or row["high"] < 0)
+    """Whether a comparison row's difference is resolved: its 95% interval excludes 0 and its
+    test is significant after Holm. At the margin the two can disagree (an interval just
+    clear of 0 beside an exact McNemar p of 0.055); such a row is not called resolved."""
+    return bool((row["low"] > 0 or row["high"] < 0) and row["verdict"] in RESOLVED_VERDICTS)

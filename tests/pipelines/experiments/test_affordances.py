@@ -127,7 +127,7 @@ def test_viewer_run_scores_every_variant_with_its_rows_head(experiment: Path) ->
             slots, aff = ep.slots(step=4, variant=variant), ep.affordances(step=4, variant=variant)
             assert aff is not None and aff.source.model == f"acm_{row}"
             with torch.no_grad():
-                want = head(torch.from_numpy(slots.slots)).probabilities.numpy()
+                want = head(torch.from_numpy(np.array(slots.slots))).probabilities.numpy()
             np.testing.assert_allclose(aff.probabilities, want, atol=1e-6)
 
 
