@@ -41,7 +41,8 @@ def test_slot_autoencoder_shapes_and_masks() -> None:
     assert out.masks.shape == (2, 4, 32, 32) and out.slots.shape == (2, 4, 32)
     assert out.attention.shape == (2, 4, 64)
     torch.testing.assert_close(out.masks.sum(dim=1), torch.ones(2, 32, 32))
-    assert 0.0 <= float(out.recon.min()) and float(out.recon.max()) <= 1.0
+    recon = out.recon.detach()
+    assert 0.0 <= float(recon.min()) and float(recon.max()) <= 1.0
 
 
 def test_default_slot_model_is_under_a_gigaflop() -> None:
