@@ -57,9 +57,10 @@ def main() -> int:
     args = parser.parse_args()
     if args.exp is not None:
         exp = args.exp
+        from analysis.studies.manifest import read_experiment
+
         known = {f.name for f in dataclasses.fields(BCPourConfig)}
-        saved = json.loads((exp / "experiment.json").read_text())["config"]
-        cfg = BCPourConfig(**{k: v for k, v in saved.items() if k in known})
+        cfg = BCPourConfig(**{k: v for k, v in read_experiment(exp).config.items() if k in known})
     else:
         exp, cfg = _agents(), BCPourConfig(**QUICK)
     times: dict[tuple[str, str], list[float]] = {}

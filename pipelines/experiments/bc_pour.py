@@ -249,12 +249,15 @@ def _evaluate(exp: ExperimentDir, cfg: BCPourConfig, sizes: dict[str, int], work
               ray: str | None) -> None:
     for split in (None, *cfg.splits):
         # one batch per task config: the runs that keep the true segmentation, and the rest
-        for segments in dict.fromkeys(cfg.eval_segments(seed) for seed in range(cfg.agents)):
+        batches: dict[bool, list[int]] = {}
+        for seed in range(cfg.agents):
+            batches.setdefault(cfg.eval_segments(seed), []).append(seed)
+        for segments, seeds in batches.items():
             writers: dict[str, RunWriter] = {}
             jobs: list[EpisodeJob] = []
             task = cfg.task_config(split or "train", segmentation=segments)
             for row, (encoder, kind) in cfg.rows.items():
-                for seed in (s for s in range(cfg.agents) if cfg.eval_segments(s) == segments):
+                for seed in seeds:
                     run_dir = _eval_dir(exp.path, row, seed, split)
                     agent = _agent_path(exp.path, encoder, seed)
                     key = f"{row}/seed{seed}"
