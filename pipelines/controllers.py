@@ -7,7 +7,7 @@ those outputs are what the episode records). Policy names: "expert", or
 "bc:<checkpoint.pt>" for a behaviour-cloning policy (`pipelines.models.bc`; "bc-ensemble:
 <checkpoint.pt>[@k]" executes its chunks with temporal ensembling), and study B's
 macro-push controllers "random-push[@seed]", "plan:<transition.pt>[@seed]" and
-"rl:<agent.zip>" (`pipelines.latent_controllers`).
+"rl:<agent.pt>" (`pipelines.latent_controllers`).
 """
 
 from __future__ import annotations
@@ -85,4 +85,4 @@ def make_controller(policy: str) -> Controller:
         return macro
     raise UsageError(f"unknown policy {policy!r} (known: expert, bc:<checkpoint.pt>, bc-ensemble:<checkpoint.pt>[@k], "
                      "random-push[@seed], "
-                     "plan:<transition.pt>[@seed], plan-oracle[@seed], rl:<agent.zip>)")
+                     "plan:<transition.pt>[@seed], plan-oracle[@seed], rl:<agent.pt>)")

@@ -15,13 +15,13 @@ step it decides:
 Policies: `random-push[@seed]` (uniform over the pushes), `plan:<transition.pt>[@seed]`
 (CEM over the latent transition model; its checkpoint names its VAE), `plan-oracle[@seed]`
 (the same CEM on true goal positions, privileged) and
-`rl:<agent.zip>` (a stable-baselines3 agent trained by `pipelines.training.rl`; its
-`<agent>.json` names its VAE).
+`rl:<agent.pt>` (a stable-baselines3 PPO agent trained by `pipelines.training.rl`, read by
+`pipelines.models.ppo_agent.load_agent`: its tensors and `<agent>.json`, which names its
+architecture and its VAE; stable-baselines3 `.zip` agents are refused, they unpickle code).
 """
 
 from __future__ import annotations
 
-import json
 import pathlib
 from typing import TYPE_CHECKING, Any
 
@@ -209,24 +209,38 @@ class OraclePlannerController(MacroController):
 
 
 class RLController(MacroController):
-    """A stable-baselines3 agent on [z, z_goal, centroids] (deterministic actions)."""
+    """A PPO agent on [z, z_goal, centroids] (deterministic actions), loaded without unpickling.
+
+    Raises:
+        AgentFileError: A file `load_agent` refuses, or an agent that does not fit its VAE.
+    """
 
     def __init__(self, path: pathlib.Path) -> None:
-        from stable_baselines3 import PPO
+        from pipelines.models.ppo_agent import AgentFileError, load_agent
 
-        meta_path = pathlib.Path(path).with_suffix(".json")
-        if not pathlib.Path(path).is_file() or not meta_path.is_file():
-            raise UsageError(f"{path}: no agent (needs the .zip and its .json)")
-        meta = json.loads(meta_path.read_text())
-        super().__init__(LatentCodec(pathlib.Path(path).parent / meta["vae"]), int(meta.get("seed", 0)))
-        self.agent = PPO.load(str(path), device="cpu")
-        self.offset = 0 if meta.get("stop", True) else 1  # an agent without the stop action
-        self.name = f"rl:{pathlib.Path(path).stem}"
+        self.agent = load_agent(path)
+        meta, spec = self.agent.meta, self.agent.spec
+        codec = LatentCodec(self.agent.weights.parent / meta.vae)
+        if codec.sha256 != meta.vae_sha256:
+            raise AgentFileError(f"{path}: refused: its VAE {codec.path} is not the one it was trained on (sha256)")
+        size = 2 * codec.latent_dim + 2 * meta.n_objects
+        actions = n_actions(meta.n_objects) - (0 if meta.stop else 1)
+        if (spec.obs_dim, spec.n_actions) != (size, actions):
+            raise AgentFileError(f"{path}: refused: a policy of {spec.obs_dim} inputs and {spec.n_actions} actions, "
+                                 f"but {meta.n_objects} object(s) and its VAE need {size} and {actions}")
+        super().__init__(codec, meta.seed)
+        self.offset = 0 if meta.stop else 1  # an agent without the stop action
+        self.name = f"rl:{self.agent.weights.stem}"
+
+    def reset(self, env: PandaTaskEnv) -> None:
+        if int(env.config.n_objects) != self.agent.meta.n_objects:
+            raise UsageError(f"rl:{self.agent.weights}: an agent for {self.agent.meta.n_objects} object(s), "
+                             f"the task has {env.config.n_objects} (--objects)")
+        super().reset(env)
 
     def choose(self, mask: np.ndarray, z: np.ndarray | None, radii: np.ndarray) -> tuple[int, list[Latent]]:
         assert z is not None and self.z_goal is not None and self.centroids is not None
-        action, _ = self.agent.predict(observation_vector(z, self.z_goal, self.centroids), deterministic=True)
-        return int(action) + self.offset, []
+        return self.agent.act(observation_vector(z, self.z_goal, self.centroids)) + self.offset, []
 
 
 def make_macro_controller(policy: str) -> MacroController | None:

@@ -265,7 +265,7 @@ class LatentControlCount:
         frames: The VAE's frames file (train and validation frames by episode file and step).
         vae: Study B's MLP VAE checkpoint (its `.train.mcap` beside it).
         transition: The latent transition model checkpoint.
-        agents: Row ("rl-latent", "rl-oracle") -> seed -> its agent (`.zip`, `.json`, `.train.mcap`).
+        agents: Row ("rl-latent", "rl-oracle") -> seed -> its agent (`.pt` tensors, `.json` config, `.train.mcap`).
         runs: Row (`LatentControlLayout.ROWS`) -> seed -> its evaluation run folder.
     """
 
@@ -305,7 +305,7 @@ class LatentControlLayout:
             counts[n] = LatentControlCount(
                 collect=f"runs/collect_{tag}", scenes=f"runs/scenes_{tag}", frames=f"datasets/frames_{tag}.json", vae=f"models/mlp_vae_{tag}.pt",
                 transition=f"models/transition_{tag}.pt",
-                agents={row: {s: f"agents/{row}_{tag}/seed{s}.zip" for s in range(seeds)} for row in cls.AGENTS},
+                agents={row: {s: f"agents/{row}_{tag}/seed{s}.pt" for s in range(seeds)} for row in cls.AGENTS},
                 runs={row: {s: f"eval/{row}_{tag}/seed{s}" for s in range(1 if row == "expert" else seeds)}
                       for row in cls.ROWS})
         return cls(counts=counts)

@@ -13,7 +13,10 @@ for every object count n:
 5. transition: the latent transition model on the recorded (pre-image, push, post-image)
    transitions: `models/transition_<n>obj.pt`, its errors in `models/transition_<n>obj.json`.
 6. rl: PPO agents (stable-baselines3) with the latent and the oracle reward, one per seed:
-   `agents/rl-{latent,oracle}_<n>obj/seed<k>.zip` with their learning curves.
+   `agents/rl-{latent,oracle}_<n>obj/seed<k>.pt` + `.json` (`pipelines.models.ppo_agent`:
+   tensors and a config, nothing unpickled) with their learning curves. A folder whose
+   agents are stable-baselines3 `.zip` files (which unpickle code) is refused in one line:
+   its agents must be retrained.
 7. evaluate: every row (planner, both RL agents, the expert, random pushes) on the same
    `eval_episodes` scene seeds, `seeds` seeds each: `eval/<row>_<n>obj/seed<k>/`.
 8. report: `analysis.studies.latent_control` replays the runs: `report.html`, `results.json`.
@@ -34,7 +37,13 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from analysis.replay import open_run
 from analysis.studies.manifest import LATENT_CONTROL, LatentControlLayout
 from pipelines.errors import UsageError
-from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
+from pipelines.experiments.common import (
+    ExperimentDir,
+    ExperimentDirError,
+    ExperimentOptions,
+    console,
+    load_config,
+)
 from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.push_macro import CAMERA, macro_config
@@ -234,6 +243,31 @@ def train_transition_count(root: pathlib.Path, cfg: LatentControlConfig, lay: La
                   f"(no change {errors['val']['no_change_mse']:.3g})")
 
 
+def agent_of(root: pathlib.Path, agent: str) -> pathlib.Path:
+    """The weights file of a layout's agent entry (whatever suffix the layout gives it)."""
+    from pipelines.models.ppo_agent import agent_files
+
+    return agent_files(root / agent)[0]
+
+
+def refuse_zip_agents(root: pathlib.Path, lay: LatentControlLayout) -> None:
+    """Refuses, in one line, a folder made when agents were stable-baselines3 `.zip` files:
+    those unpickle code when loaded, so rolldeck no longer loads them.
+
+    Raises:
+        ExperimentDirError: The folder holds such an agent and not its retrained files.
+    """
+    for entry in lay.counts.values():
+        for seeds in entry.agents.values():
+            for agent in seeds.values():
+                old = (root / agent).with_suffix(".zip")
+                if old.is_file() and not agent_of(root, agent).is_file():
+                    raise ExperimentDirError(
+                        f"{root}: its RL agents are stable-baselines3 .zip files ({old.relative_to(root)}), which "
+                        f"rolldeck no longer loads (they unpickle code) and must be retrained: move {root / 'agents'} "
+                        f"and the rl-* runs of {root / 'eval'} aside and run again, or choose a new --out")
+
+
 def _train_agent(task: tuple[str, str, int, str, int, dict[str, Any]]) -> str:
     import torch
 
@@ -246,15 +280,20 @@ def _train_agent(task: tuple[str, str, int, str, int, dict[str, Any]]) -> str:
 
 
 def train_agents(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentControlLayout, workers: int) -> None:
-    """Every missing agent, on `workers` processes of one thread."""
+    """Every missing agent, on `workers` processes of one thread; the trained ones are
+    checked with the loader `record --policy rl:` uses (a bad file is refused now)."""
+    from pipelines.models.ppo_agent import agent_files, load_agent
+
     tasks = []
     for n in sorted(cfg.object_counts, reverse=True):  # the slowest first
         entry = lay.counts[n]
         for row, reward in LatentControlLayout.AGENTS.items():
             for seed, agent in entry.agents[row].items():
-                if not (root / agent).with_suffix(".json").is_file():
-                    tasks.append((str(root / entry.vae), str(root / agent), n, reward, seed,
-                                  dataclasses.asdict(cfg.rl())))
+                weights, config = agent_files(root / agent)
+                if config.is_file():  # written last: the agent is complete
+                    load_agent(weights)
+                    continue
+                tasks.append((str(root / entry.vae), str(weights), n, reward, seed, dataclasses.asdict(cfg.rl())))
     if not tasks:
         console.print("every agent is trained already")
         return
@@ -276,7 +315,7 @@ def policy_of(root: pathlib.Path, lay: LatentControlLayout, n: int, row: str, se
     if row == "planner":
         return f"plan:{root / entry.transition}@{seed}"
     if row in LatentControlLayout.AGENTS:
-        return f"rl:{root / entry.agents[row][seed]}"
+        return f"rl:{agent_of(root, entry.agents[row][seed])}"
     if row == "random":
         return f"random-push@{seed}"
     if row == "planner-oracle":
@@ -310,6 +349,7 @@ def run(args: ExperimentOptions) -> int:
         raise UsageError("--backbone is a bc-pour option")
     preset = dict(QUICK) if args.quick else {}
     cfg: LatentControlConfig = load_config(LatentControlConfig, preset, args.config, {})
+    refuse_zip_agents(args.out, cfg.layout())  # before the folder's manifest is touched
     exp = ExperimentDir(args.out, LATENT_CONTROL, {**dataclasses.asdict(cfg), "preset": args.preset})
     root, lay = exp.path, cfg.layout()
     with exp.stage("collect"):

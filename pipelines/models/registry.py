@@ -21,7 +21,7 @@ from pipelines.models.bc import BCConfig, BCPolicy
 from pipelines.models.slot_attention import SlotAutoencoder, SlotConfig
 from pipelines.models.temporal import OAcE, OAcEConfig, TemporalBinder, TemporalBinderConfig
 from pipelines.models.torch_files import CheckpointError as CheckpointError
-from pipelines.models.torch_files import load_tensors
+from pipelines.models.torch_files import load_tensors, save_tensors
 from pipelines.models.transition import LatentTransition, TransitionConfig
 from pipelines.models.vae import MLPVAE, ConvVAE, ConvVAEConfig, MLPVAEConfig
 
@@ -76,7 +76,7 @@ def save_checkpoint(
     history: list[dict[str, float]] | None = None,
     extra: dict[str, Any] | None = None,
 ) -> pathlib.Path:
-    """Writes a checkpoint atomically (temp file + rename) and returns its path."""
+    """Writes a checkpoint atomically (`save_tensors`: temp file + rename) and returns its path."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -91,10 +91,7 @@ def save_checkpoint(
         "history": history or [],
         "extra": extra or {},
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-    return path
+    return save_tensors(path, payload)
 
 
 def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -153,11 +150,7 @@ def strip_checkpoint(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -
     """Copies a checkpoint without its optimizer state (for shipping; it can't resume)."""
     payload = read_checkpoint(src)
     payload["optimizer"] = None
-    dst = pathlib.Path(dst)
-    tmp = dst.with_name(dst.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, dst)
-    return dst
+    return save_tensors(dst, payload)
 
 
 if __name__ == "__main__":  # python -m pipelines.models.registry strip SRC DST

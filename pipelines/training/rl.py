@@ -4,15 +4,16 @@ The agent sees [z, z_goal, object centroids] (`pipelines.latent_env.LatentPushEn
 rewarded by the decrease of the latent distance to the goal ("latent") or of the true
 object-to-goal distance ("oracle"). The learning curve is recorded as a training run
 (`<agent>.train.mcap`, one entry per PPO rollout: episode return, success, final true and
-latent distances, pushes); the agent is `<agent>.zip` with `<agent>.json` naming its VAE.
-PPO rather than DQN: it needs no replay buffer tuning. The agent has no stop action: it makes
-every push of the episode (`LatentPushEnv`'s `stop`).
+latent distances, pushes); the agent is `<agent>.pt` (the policy's tensors) and
+`<agent>.json` (its architecture and its VAE), `pipelines.models.ppo_agent`'s format: nothing
+in it is unpickled when it is loaded, unlike stable-baselines3's own `.zip`. PPO rather than
+DQN: it needs no replay buffer tuning. The agent has no stop action: it makes every push of
+the episode (`LatentPushEnv`'s `stop`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import pathlib
 from typing import Any
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from pipelines.latent_env import LatentCodec, LatentPushEnv
+from pipelines.models.ppo_agent import AgentMeta, agent_files, save_agent
 from pipelines.sim.push_macro import PushMacroEnv
 from recorder.training_run import TrainingRunWriter
 
@@ -80,25 +82,33 @@ def _callback(log: TrainingRunWriter) -> Any:
     return Curve()
 
 
-def train_agent(vae: pathlib.Path, n_objects: int, *, reward: str, seed: int, out: pathlib.Path,
-                cfg: RLConfig = RLConfig(), quiet: bool = True) -> pathlib.Path:
-    """Trains one PPO agent and writes `out` (.zip), its .json and .train.mcap."""
+def train_ppo(env: Any, *, seed: int, cfg: RLConfig = RLConfig(), callback: Any = None) -> Any:
+    """A stable-baselines3 PPO (MlpPolicy, two hidden layers of `cfg.hidden`) trained on `env`."""
     from stable_baselines3 import PPO
 
     torch.manual_seed(seed)
-    codec = LatentCodec(vae)
-    env = LatentPushEnv(PushMacroEnv(n_objects, resolution=codec.resolution), codec, reward, stop=False)
     agent = PPO("MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.epochs,
                 learning_rate=cfg.lr, gamma=cfg.gamma, seed=seed, device="cpu", verbose=0,
                 policy_kwargs={"net_arch": [cfg.hidden, cfg.hidden]})
-    out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"vae": os.path.relpath(vae, out.parent), "vae_sha256": codec.sha256, "reward": reward, "seed": seed,
-            "stop": False,
-            "n_objects": n_objects, "config": dataclasses.asdict(cfg)}
-    with TrainingRunWriter(out.with_suffix(".train.mcap"), {"model": "ppo", **meta}) as log:
-        agent.learn(total_timesteps=cfg.timesteps, callback=_callback(log), progress_bar=False)
-        log.finish()
-    agent.save(str(out.with_suffix("")))
-    out.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
-    env.close()
-    return out
+    agent.learn(total_timesteps=cfg.timesteps, callback=callback, progress_bar=False)
+    return agent
+
+
+def train_agent(vae: pathlib.Path, n_objects: int, *, reward: str, seed: int, out: pathlib.Path,
+                cfg: RLConfig = RLConfig(), quiet: bool = True) -> pathlib.Path:
+    """Trains one PPO agent and writes `<out>.pt`, `<out>.json` (last) and `<out>.train.mcap`
+    (`out`'s suffix replaced); returns the weights' path."""
+    codec = LatentCodec(vae)
+    env = LatentPushEnv(PushMacroEnv(n_objects, resolution=codec.resolution), codec, reward, stop=False)
+    weights, _ = agent_files(out)
+    weights.parent.mkdir(parents=True, exist_ok=True)
+    meta = AgentMeta(vae=os.path.relpath(vae, weights.parent), vae_sha256=codec.sha256, reward=reward, seed=seed,
+                     stop=False, n_objects=n_objects, config=dataclasses.asdict(cfg))
+    try:
+        curve = weights.with_suffix(".train.mcap")
+        with TrainingRunWriter(curve, {"model": "ppo", **dataclasses.asdict(meta)}) as log:
+            agent = train_ppo(env, seed=seed, cfg=cfg, callback=_callback(log))
+            log.finish()
+        return save_agent(weights, agent.policy, meta)
+    finally:
+        env.close()

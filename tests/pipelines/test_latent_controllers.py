@@ -78,3 +78,33 @@ def test_expert_parks_out_of_view_at_the_end() -> None:
         assert not (last == 2).any()
         assert {3, 4, 5} <= set(np.unique(last).tolist())
         assert any(e.startswith("push:") for s in ep.steps() for e in s.events)
+
+
+def test_a_trained_agent_records_through_rl_and_is_tied_to_its_vae(tmp_path: Path) -> None:
+    """`train_agent` writes the tensors-only agent (no `.zip`), `record --policy rl:` runs it,
+    and a VAE that is not the one it was trained on is refused in one line."""
+    from pipelines.models.registry import make_model, save_checkpoint
+    from pipelines.training.rl import RLConfig, train_agent
+
+    vae = save_checkpoint(tmp_path / "models" / "mlp_vae_1obj.pt",
+                          make_model("mlp_vae", {"resolution": 32, "n_objects": 1, "hidden": 16}), data_hash="test")
+    weights = train_agent(vae, 1, reward="latent", seed=0, out=tmp_path / "agents" / "seed0.zip",
+                          cfg=RLConfig(timesteps=8, n_steps=8, batch_size=8, epochs=1, hidden=16))
+    assert weights == tmp_path / "agents" / "seed0.pt"
+    assert sorted(p.name for p in weights.parent.iterdir()) == ["seed0.json", "seed0.pt", "seed0.train.mcap"]
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "pipelines.cli", "record", "--task", "push", "--objects", "1",
+                           "--policy", f"rl:{weights}", "--camera", "top", "--resolution", "32", "--mesh",
+                           "collision", "--seconds", "6", "--frame-every", "1000", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    (path,) = open_run(out).episode_paths
+    with open_episode(path) as ep:
+        pushes = [parse_push(e) for s in ep.steps() for e in s.events if parse_push(e)]
+        assert pushes and not pushes[0]["stop"]  # no stop action: its first decision is a push
+    save_checkpoint(vae, make_model("mlp_vae", {"resolution": 32, "n_objects": 1, "hidden": 16}), data_hash="other")
+    proc = subprocess.run([sys.executable, "-m", "pipelines.cli", "record", "--task", "push", "--objects", "1",
+                           "--policy", f"rl:{weights}", "--out", str(tmp_path / "x")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert "not the one it was trained on" in proc.stderr

@@ -96,7 +96,10 @@ def test_recorded_frames_are_the_decisions(experiment: Path) -> None:
 
 
 def test_rerun_resumes_without_redoing_anything(experiment: Path) -> None:
-    files = sorted(experiment.rglob("*.mcap")) + sorted(experiment.rglob("*.pt")) + sorted(experiment.rglob("*.zip"))
+    assert not list(experiment.rglob("*.zip"))  # agents are tensors + JSON, nothing to unpickle
+    agents = sorted(experiment.glob("agents/*/seed*.pt"))
+    assert agents and all(p.with_suffix(".json").is_file() for p in agents)
+    files = sorted(experiment.rglob("*.mcap")) + sorted(experiment.rglob("*.pt")) + [p.with_suffix(".json") for p in agents]
     before = {p: p.stat().st_mtime_ns for p in files}
     (experiment.parent / "one.json").write_text(json.dumps({"object_counts": [1]}))
     proc = _rolldeck("experiment", "latent-control", "--quick", "--out", str(experiment),
@@ -111,3 +114,19 @@ def test_bad_config_is_one_line(tmp_path: Path) -> None:
                      "--config", str(tmp_path / "bad.json"))
     assert proc.returncode != 0 and "object_counts" in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_a_folder_of_zip_agents_must_retrain_them(tmp_path: Path) -> None:
+    """A folder made when agents were stable-baselines3 zips (which unpickle code) is refused
+    in one line that says its agents must be retrained, before anything is written."""
+    (tmp_path / "one.json").write_text(json.dumps({"object_counts": [1]}))
+    old = tmp_path / "exp" / "agents" / "rl-latent_1obj"
+    old.mkdir(parents=True)
+    (old / "seed0.zip").write_bytes(b"PK\x05\x06" + bytes(18))
+    (old / "seed0.json").write_text(json.dumps({"vae": "../../models/mlp_vae_1obj.pt", "seed": 0, "stop": False}))
+    proc = _rolldeck("experiment", "latent-control", "--quick", "--out", str(tmp_path / "exp"),
+                     "--config", str(tmp_path / "one.json"))
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "must be retrained" in proc.stderr and "seed0.zip" in proc.stderr
+    assert sorted(p.name for p in (tmp_path / "exp").iterdir()) == ["agents"]  # nothing written
