@@ -76,6 +76,7 @@ bench: $(STAMP)
 	$(PY) bench/eval_render_bench.py
 	$(PY) bench/merge_bench.py
 	$(PY) bench/push_macro_bench.py
+	$(PY) bench/stats_bench.py
 
 clean-venv:
 	rm -rf $(VENV)

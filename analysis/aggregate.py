@@ -1,6 +1,8 @@
 """Per-run and per-group figures from evaluated episodes: the content of `metrics.json`.
 
-Every figure names the recordings it came from (run folder and episode files).
+Every figure names the recordings it came from (run folder and episode files). Runs are
+grouped as seeds of one agent only when their configs differ in seeds alone
+(`analysis.stats.identity`); every other group says how it differs from the first.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from analysis.episode_eval import MERGE_KEYS, SEG_KEYS, affordance_scores
 from analysis.metrics.affordance import tune_thresholds
 from analysis.metrics.latent import latent_statistics
 from analysis.metrics.stats import mean_std, policy_summary, seed_table
+from analysis.stats.identity import config_difference, config_identity
+from recorder.errors import RecorderError
 from recorder.records import AFFORDANCES
 
 METRICS_FORMAT = "rolldeck.metrics"
@@ -140,8 +144,26 @@ def episode_entry(result: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def episode_facts(result: dict[str, Any]) -> dict[str, Any]:
+    """The identity facts of an evaluated episode: task, policy, encoder and its task config.
+
+    The config is read from the episode file's metadata (a damaged file: none).
+    """
+    from analysis.errors import AnalysisError
+    from analysis.replay import open_episode
+
+    ep = result["episode"]
+    facts = {k: ep.get(k) for k in ("task", "policy", "encoder")}
+    try:
+        with open_episode(result["path"], verify="chunks") as opened:
+            facts["config"] = dict(opened.info.config)
+    except (RecorderError, AnalysisError, OSError):
+        pass
+    return facts
+
+
 def run_metrics(run: RunResults, *, val_fraction: float | None = None) -> dict[str, Any]:
-    """Aggregated figures of one run (one agent / seed)."""
+    """Aggregated figures of one run (one agent / seed), with its identity (`config_identity`)."""
     eps = run.episodes
     manifest = run.manifest or {}
     first = eps[0]["episode"] if eps else {}
@@ -155,6 +177,7 @@ def run_metrics(run: RunResults, *, val_fraction: float | None = None) -> dict[s
         "policy": first.get("policy"),
         "encoder": first.get("encoder"),
         "code_version": manifest.get("code_version"),
+        "identity": config_identity(manifest.get("config"), episode_facts(eps[0]) if eps else None),
         "episode_paths": [e["path"] for e in eps],
         "damaged": [{"path": p, "error": err} for p, err in run.damaged],
         "incomplete": list(run.incomplete),
@@ -169,8 +192,41 @@ def run_metrics(run: RunResults, *, val_fraction: float | None = None) -> dict[s
 
 
 def group_key(run: dict[str, Any]) -> str:
-    """Runs of the same task, policy and encoder are seeds of one agent type."""
+    """A group's label: task, policy and encoder (groups of one label may differ in config)."""
     return f"{run['task']}|{run['policy']}|{run['encoder'] or '-'}"
+
+
+def run_groups(per_run: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Runs whose identities are equal (configs equal but for seeds), one group each.
+
+    Returns:
+        In order of first run: `group` (1, 2, ...), `key` (`group_key`), `identity`, `runs`
+        (paths), `differs_in` (`config_difference` from group 1; empty for group 1 itself)
+        and `seed_table`'s figures over the runs (one run = one seed).
+    """
+    groups: list[tuple[dict[str, Any], list[dict[str, Any]]]] = []
+    for r in per_run:
+        if r["task"] is None:
+            continue
+        identity = r.get("identity") or {}
+        for gid, rs in groups:
+            if gid == identity:
+                rs.append(r)
+                break
+        else:
+            groups.append((identity, [r]))
+    first = groups[0][0] if groups else {}
+    return [
+        {
+            "group": i,
+            "key": group_key(rs[0]),
+            "identity": identity,
+            "runs": [r["path"] for r in rs],
+            "differs_in": config_difference(first, identity) if i > 1 else [],
+            **seed_table([r["policy_summary"] for r in rs]),
+        }
+        for i, (identity, rs) in enumerate(groups, start=1)
+    ]
 
 
 def build_metrics(
@@ -181,23 +237,12 @@ def build_metrics(
 ) -> dict[str, Any]:
     """The whole `metrics.json` document for a set of runs."""
     per_run = [run_metrics(r, val_fraction=val_fraction) for r in runs]
-    groups: dict[str, list[dict[str, Any]]] = {}
-    for r in per_run:
-        if r["task"] is not None:
-            groups.setdefault(group_key(r), []).append(r)
     return {
         "format": METRICS_FORMAT,
         "version": METRICS_VERSION,
         "options": options or {},
         "runs": per_run,
-        "groups": [
-            {
-                "key": k,
-                "runs": [r["path"] for r in rs],
-                **seed_table([r["policy_summary"] for r in rs]),
-            }
-            for k, rs in groups.items()
-        ],
+        "groups": run_groups(per_run),
         "episodes": [dict(episode_entry(e), run=str(r.path)) for r in runs for e in r.episodes],
     }
 

@@ -8,6 +8,9 @@ episodes (only for per-episode figures; others have no spread and are not judged
 Below that table, every per-episode figure is tested with episodes paired by scene seed
 (`analysis.compare_paired`): exact McNemar on success, paired t on numbers, Holm-adjusted,
 with a verdict each; `--fail-on regressed` makes a regression exit 1 (for CI).
+
+Above everything it shows how the two sides' configs differ (`analysis.stats.identity`), and
+it refuses sides of different tasks (exit 2) unless `--allow-different-task`.
 """
 
 from __future__ import annotations
@@ -15,18 +18,22 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from analysis.aggregate import group_key
 from analysis.errors import AnalysisError, PathNotFoundError
 from analysis.formatting import esc, json_safe
 from analysis.report import BatchOptions, compute
+from analysis.stats.identity import config_difference, printable, summarise_difference
+from recorder.errors import RecorderError
 
 Figure = tuple[float, float | None, str]
 """(value, spread, how the spread was obtained: "seeds", "episodes" or "none")."""
+USAGE_EXIT = 2
+"""The CLI's exit code for options that cannot work (`pipelines.cli.USAGE_EXIT`)."""
 
 
 class BadMetricsFileError(AnalysisError):
@@ -44,6 +51,7 @@ class CompareOptions:
         batch: How recorded sides are evaluated.
         fail_on: Exit 1 when a per-episode test's verdict is "regressed" (REGRESSED) or
             "suspect" (SUSPECT or REGRESSED); None: always exit 0.
+        allow_different_task: Compare sides of different tasks (refused otherwise, exit 2).
     """
 
     a: Path
@@ -51,18 +59,25 @@ class CompareOptions:
     json: bool = False
     batch: BatchOptions = BatchOptions()
     fail_on: str | None = None
+    allow_different_task: bool = False
 
     def __post_init__(self) -> None:
         if self.fail_on not in (None, "regressed", "suspect"):
             raise ValueError(f"--fail-on must be regressed or suspect, got {self.fail_on!r}")
 
 
-def load_side(path: Path, batch: BatchOptions) -> dict[str, Any]:
-    """The metrics document of one side (loaded, or computed from recordings)."""
+def _metrics_file(path: Path) -> Path | None:
+    """The metrics.json a side names, or None for recordings."""
     if not path.exists():
         raise PathNotFoundError(f"{path}: no such file or folder")
     file = path / "metrics.json" if path.is_dir() and (path / "metrics.json").exists() else path
-    if file.is_file():
+    return file if file.is_file() else None
+
+
+def load_side(path: Path, batch: BatchOptions) -> dict[str, Any]:
+    """The metrics document of one side (loaded, or computed from recordings)."""
+    file = _metrics_file(path)
+    if file is not None:
         try:
             doc = json.loads(file.read_text())
         except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
@@ -71,6 +86,38 @@ def load_side(path: Path, batch: BatchOptions) -> dict[str, Any]:
             raise BadMetricsFileError(f"{file}: not a rolldeck metrics.json")
         return doc
     return compute(batch, [path])[1]
+
+
+def side_tasks(path: Path) -> set[str]:
+    """The tasks of one side, cheaply: from its metrics.json, or each run's first episode."""
+    from analysis.batch import find_runs
+    from analysis.replay import open_episode, open_run
+
+    if _metrics_file(path) is not None:
+        return {r["task"] for r in load_side(path, BatchOptions())["runs"] if r.get("task")}
+    tasks: set[str] = set()
+    for run_dir in find_runs([path]):
+        for episode in open_run(run_dir, warn=False).episode_paths:
+            try:
+                with open_episode(episode, verify="chunks") as ep:
+                    tasks.add(ep.info.task)
+                    break
+            except (RecorderError, AnalysisError, OSError):
+                continue  # damaged (or a training run): the evaluation reports it
+    return tasks
+
+
+def side_identity(doc: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """A side's config (its first run's identity) and, if its runs differ, how (else []).
+
+    A metrics.json written before identities were recorded gives task, policy and encoder.
+    """
+    ids = [r.get("identity") or {k: r.get(k) or None for k in ("task", "policy", "encoder")}
+           for r in doc["runs"] if r.get("task") is not None]  # fmt: skip
+    if not ids:
+        return {}, []
+    mixed = next((config_difference(ids[0], other) for other in ids[1:] if other != ids[0]), [])
+    return ids[0], mixed
 
 
 def _num(x: Any) -> float:
@@ -147,32 +194,52 @@ def compare_docs(a: dict[str, Any], b: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
+def _refuse_different_tasks(args: CompareOptions) -> str | None:
+    """The one-line refusal of sides of different tasks (None: same tasks, or allowed)."""
+    if args.allow_different_task:
+        return None
+    ta, tb = side_tasks(args.a), side_tasks(args.b)
+    if not ta or not tb or ta == tb:
+        return None
+    return (f"A ({args.a}) is {printable('+'.join(sorted(ta)))} and B ({args.b}) is {printable('+'.join(sorted(tb)))}: "
+            "different tasks are not compared; pass --allow-different-task to compare them anyway")  # fmt: skip
+
+
 def run_compare(args: CompareOptions) -> int:
-    """`rolldeck compare`; returns 0, or 1 when `fail_on` names a verdict some test reached."""
+    """`rolldeck compare`; returns 0, 1 when `fail_on` names a verdict some test reached, or 2
+    (one line on stderr) for sides of different tasks without `allow_different_task`."""
     from analysis.compare_paired import episode_tests, verdict_table
 
+    refusal = _refuse_different_tasks(args)
+    if refusal is not None:
+        sys.stderr.write(f"rolldeck compare: error: {refusal}\n")
+        return USAGE_EXIT
     a, b = load_side(args.a, args.batch), load_side(args.b, args.batch)
+    (id_a, mixed_a), (id_b, mixed_b) = side_identity(a), side_identity(b)
+    differs = config_difference(id_a, id_b)
     rows = compare_docs(a, b)
     tests, how = episode_tests(a, b)
     failing = {"regressed": {"REGRESSED"}, "suspect": {"REGRESSED", "SUSPECT"}}.get(args.fail_on or "", set())
     code = 1 if any(t.verdict in failing for t in tests) else 0
     if args.json:
-        doc = {"a": str(args.a), "b": str(args.b), "rows": rows, "episode_tests": {
-            "matching": how, "tests": [dataclasses.asdict(t) for t in tests]}}  # fmt: skip
+        doc = {"a": str(args.a), "b": str(args.b), "config_difference": differs,
+               "configs": {"a": id_a, "b": id_b}, "mixed": {"a": mixed_a, "b": mixed_b}, "rows": rows,
+               "episode_tests": {"matching": how, "tests": [dataclasses.asdict(t) for t in tests]}}  # fmt: skip
         print(json.dumps(json_safe(doc), indent=1))
         return code
-    width = max(len(r["figure"]) for r in rows)
+    width = max(len(printable(r["figure"])) for r in rows)
     print(f"A = {args.a}\nB = {args.b}")
-    for side, doc in (("A", a), ("B", b)):
-        kinds = {group_key(r) for r in doc["runs"] if r["task"] is not None}
-        if len(kinds) > 1:
-            print(f"warning: {side} mixes {len(kinds)} kinds of run ({', '.join(sorted(kinds))}); "
+    print(f"config (A vs B) differs in: {'; '.join(differs)}" if differs else
+          "config: A and B are the same config but for seeds")  # fmt: skip
+    for side, mixed in (("A", mixed_a), ("B", mixed_b)):
+        if mixed:
+            print(f"warning: {side} mixes runs of different configs (differs in: {summarise_difference(mixed)}); "
                   "its spread is across them, not across seeds of one agent")  # fmt: skip
     print(f"{'figure':<{width}}  {'A':>10}  {'B':>10}  {'B - A':>10}  {'spread':>10}  exceeds")
     for r in rows:
         mark = {True: "YES", False: "no", None: "?"}[r["exceeds"]]
         print(
-            f"{r['figure']:<{width}}  {esc(r['a']):>10}  {esc(r['b']):>10}  {esc(r['diff']):>10}  "
+            f"{printable(r['figure']):<{width}}  {esc(r['a']):>10}  {esc(r['b']):>10}  {esc(r['diff']):>10}  "
             f"{esc(r['threshold']):>10}  {mark}  {r['spread'] if r['exceeds'] is not None else ''}"
         )
     print()

@@ -3,12 +3,14 @@
 Each side's metrics document lists its episodes with their outcome and per-episode
 figures; where both sides hold each (task, seed) once, the episodes they share are paired
 and compared with `compare_stats`' paired tests; otherwise every episode is used unpaired
-(and the table says so).
+and the table says why: a side has no episodes, a side holds a (task, scene seed) twice, or
+the sides share none (another task, or other scene seeds).
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -21,6 +23,7 @@ from analysis.compare_stats import (
     unpaired_success,
     unpaired_values,
 )
+from analysis.stats.identity import printable
 
 BETTER: dict[str, int] = {
     "reward": 1,
@@ -55,6 +58,12 @@ def _numbers(e: dict[str, Any]) -> dict[str, float] | None:
     return values
 
 
+def _keys(doc: dict[str, Any]) -> list[tuple[str, int]]:
+    """(task, scene seed) of every evaluated episode of a side, in order (repeats kept)."""
+    return [(str(e["episode"].get("task")), int(e["episode"].get("seed", -1)))
+            for e in doc.get("episodes", []) if _numbers(e) is not None]  # fmt: skip
+
+
 def _episodes(doc: dict[str, Any]) -> dict[tuple[str, int], dict[str, float]] | None:
     """(task, seed) -> that episode's numbers; None if a (task, seed) occurs twice."""
     out: dict[tuple[str, int], dict[str, float]] = {}
@@ -71,6 +80,37 @@ def _episodes(doc: dict[str, Any]) -> dict[tuple[str, int], dict[str, float]] | 
 
 def _flat(doc: dict[str, Any]) -> list[dict[str, float]]:
     return [v for v in map(_numbers, doc.get("episodes", [])) if v is not None]
+
+
+def seed_ranges(seeds: list[int]) -> str:
+    """Scene seeds as ranges: [0, 1, 2, 5] -> "0-2, 5" (the first 4 ranges, then "...")."""
+    runs: list[list[int]] = []
+    for s in sorted(set(seeds)):
+        if runs and runs[-1][1] == s - 1:
+            runs[-1][1] = s
+        else:
+            runs.append([s, s])
+    parts = [str(lo) if lo == hi else f"{lo}-{hi}" for lo, hi in runs]
+    return ", ".join(parts[:4]) + (", ..." if len(parts) > 4 else "")
+
+
+def unpaired_reason(a: dict[str, Any], b: dict[str, Any]) -> tuple[str, str]:
+    """Why the episodes of A and B cannot be paired by (task, scene seed): (reason, detail)."""
+    ka, kb = _keys(a), _keys(b)
+    if not ka or not kb:
+        return "a side has no episodes", ""
+    for side, keys in (("A", ka), ("B", kb)):
+        counts = Counter(keys)
+        twice = sorted(k for k, n in counts.items() if n > 1)
+        if twice:
+            (task, seed), more = twice[0], f" (and {len(twice) - 1} more seeds)" if len(twice) > 1 else ""
+            return "a side holds a scene seed twice", f"{side} has {printable(task)} seed {seed} {counts[twice[0]]} times{more}"
+    ta, tb = {t for t, _ in ka}, {t for t, _ in kb}
+    if not ta & tb:
+        return "the sides share no task", f"A is {printable('+'.join(sorted(ta)))}, B is {printable('+'.join(sorted(tb)))}"
+    sa = seed_ranges([s for t, s in ka if t in tb])
+    sb = seed_ranges([s for t, s in kb if t in ta])
+    return "the sides share no scene seed", f"A has seeds {sa}, B has seeds {sb}"
 
 
 def episode_tests(a: dict[str, Any], b: dict[str, Any]) -> tuple[list[Comparison], dict[str, Any]]:
@@ -91,8 +131,8 @@ def episode_tests(a: dict[str, Any], b: dict[str, Any]) -> tuple[list[Comparison
             rows.append(test(xa[ok], xb[ok], name))
     else:
         fa, fb = _flat(a), _flat(b)
-        how = {"paired": False, "a": len(fa), "b": len(fb),
-               "why": "a side holds a scene seed twice" if fa and fb else "a side has no episodes"}  # fmt: skip
+        why, detail = unpaired_reason(a, b)
+        how = {"paired": False, "a": len(fa), "b": len(fb), "why": why, "detail": detail}
         if fa and fb:
             for name in sorted(set.intersection(*(set(r) for r in fa + fb))):
                 xa = np.array([r[name] for r in fa])
@@ -114,14 +154,15 @@ def verdict_table(rows: list[Comparison], how: dict[str, Any]) -> list[str]:
                    else ""))  # fmt: skip
     else:
         head = f"per episode, UNPAIRED ({how['why']}): {how.get('a', 0)} vs {how.get('b', 0)} episode(s)"
+        head += f"; {how['detail']}" if how.get("detail") else ""
     if not rows:
         return [head, "  (no per-episode figure on both sides)"]
-    width = max(len(r.figure) for r in rows)
+    width = max(len(printable(r.figure)) for r in rows)
     lines = [head, f"  {'figure':<{width}}  {'A':>9}  {'B':>9}  {'B - A':>9}  {'95% interval':>21}  "
                    f"{'p (Holm)':>9}  {'MDD':>8}  verdict      test"]  # fmt: skip
     for r in rows:
         interval = f"[{_g(r.low)}, {_g(r.high)}]"
-        lines.append(f"  {r.figure:<{width}}  {_g(r.a):>9}  {_g(r.b):>9}  {_g(r.diff):>9}  {interval:>21}  "
+        lines.append(f"  {printable(r.figure):<{width}}  {_g(r.a):>9}  {_g(r.b):>9}  {_g(r.diff):>9}  {interval:>21}  "
                      f"{_g(r.p_holm):>9}  {_g(r.mdd):>8}  {r.verdict:<12} {r.test}")  # fmt: skip
     return lines
 

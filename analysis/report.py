@@ -1,7 +1,9 @@
 """`rolldeck report RUN_DIR... -o OUT_DIR`: metrics.json and a self-contained report.html.
 
 Every figure is computed from the recordings given (through replay); the HTML inlines its
-images (base64) and needs no network.
+images (base64) and needs no network. Runs are pooled as seeds only when their configs differ
+in seeds alone; the summary says how the other groups differ, and a report made from
+uncommitted code (or code of unknown version) says so in the terminal and in a banner.
 """
 
 from __future__ import annotations
@@ -14,12 +16,15 @@ from typing import Any
 
 from analysis.aggregate import build_metrics
 from analysis.batch import RunResults, evaluate_runs, find_runs
+from analysis.code_versions import code_warnings, report_code
 from analysis.episode_eval import EvalOptions
 from analysis.errors import AnalysisError
 from analysis.formatting import json_safe
 from analysis.metrics.grouping import GROUPED_KINDS
 from analysis.output_files import replace_folder
+from analysis.stats.identity import printable, summarise_difference
 from recorder import schema
+from recorder.provenance import code_version
 
 
 class MissingPerceptionError(AnalysisError):
@@ -124,6 +129,7 @@ def compute(batch: BatchOptions, paths: list[Path]) -> tuple[list[RunResults], d
             "grouped_kinds": list(options.group_kinds),
         },
     )
+    doc["code"] = report_code(code_version(), doc["runs"])
     return results, doc
 
 
@@ -191,6 +197,24 @@ def training_logs(paths: list[str]) -> dict[str, list[dict[str, Any]]]:
     return logs
 
 
+def group_lines(doc: dict[str, Any]) -> list[str]:
+    """The terminal's account of how runs were grouped (nothing for a single run)."""
+    groups = doc["groups"]
+    if sum(len(g["runs"]) for g in groups) < 2:
+        return []
+    if len(groups) == 1:
+        return [f"{len(groups[0]['runs'])} runs pooled as seeds of one config ({printable(groups[0]['key'])}): "
+                "their configs differ in seeds alone"]  # fmt: skip
+    lines = [f"{len(groups)} groups of runs (pooled as seeds only where configs differ in seeds alone):"]
+    for g in groups:
+        runs = ", ".join(g["runs"][:3]) + (f", and {len(g['runs']) - 3} more" if len(g["runs"]) > 3 else "")
+        line = f"  {g['group']}: {printable(g['key'])}, {len(g['runs'])} run(s): {printable(runs)}"
+        if g["group"] > 1:
+            line += f"; against 1, differs in: {summarise_difference(g['differs_in']) or '(nothing recorded)'}"
+        lines.append(line)
+    return lines
+
+
 def run_report(options: ReportOptions) -> int:
     """`rolldeck report`: writes metrics.json and report.html; returns the exit code.
 
@@ -210,6 +234,8 @@ def run_report(options: ReportOptions) -> int:
         f"report of {n} episode(s) in {len(results)} run(s)"
         + (f", {skipped} skipped" if skipped else "")
     )
+    for line in [*group_lines(doc), *code_warnings(doc.get("code"))]:
+        print(line)
     print(f"metrics: {out / 'metrics.json'}")
     print(f"report:  {out / 'report.html'}")
     return 0

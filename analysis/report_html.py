@@ -10,6 +10,7 @@ import numpy as np
 
 from analysis import plots
 from analysis.batch import RunResults
+from analysis.code_versions import code_warnings
 from analysis.formatting import esc
 from analysis.report_clips import clips_html
 from analysis.thumbnails import thumbnail, worst_frames
@@ -24,6 +25,7 @@ th{background:#f0f0f0} td:first-child,th:first-child{text-align:left}
 figure{display:inline-block;margin:6px;vertical-align:top;width:220px;font-size:12px}
 img.plot{max-width:100%;display:block;margin:8px 0}
 .note{color:#555;font-size:13px}
+.banner{background:#fde2e2;border:2px solid #c33;color:#800;padding:8px 12px;font-size:14px;font-weight:600}
 """
 
 
@@ -69,15 +71,44 @@ def _runs_section(doc: dict[str, Any]) -> str:
             )
         for p in r["incomplete"]:
             out += f'<p class="warn">skipped incomplete episode {esc(p)} (never finished)</p>'
+    out += _groups_section(doc["groups"])
     groups = [g for g in doc["groups"] if g["seeds"] > 1]
     if groups:
         out += "<h3>Across seeds (one run = one agent seed)</h3>" + _table(
-            ["task | policy | encoder", "seeds", "success mean", "success std (ddof 1)",
+            ["group", "task | policy | encoder", "seeds", "success mean", "success std (ddof 1)",
              "reward mean", "reward std", "pooled success Wilson 95%"],
-            [[g["key"], g["seeds"], g["success_mean"], g["success_std"], g["reward_mean"],
-              g["reward_std"], _ci(g["success_ci95"])] for g in groups],
+            [[g.get("group", "-"), g["key"], g["seeds"], g["success_mean"], g["success_std"],
+              g["reward_mean"], g["reward_std"], _ci(g["success_ci95"])] for g in groups],
         )  # fmt: skip
     return out
+
+
+def _groups_section(groups: list[dict[str, Any]]) -> str:
+    """Which runs were pooled as seeds and how the other groups' configs differ (2+ groups)."""
+    if len(groups) < 2:
+        return ""
+    rows = [[g.get("group", "-"), g["key"], ", ".join(g["runs"]), len(g["runs"]),
+             "; ".join(g.get("differs_in") or []) or ("(the reference)" if g.get("group") == 1 else "-")]
+            for g in groups]  # fmt: skip
+    return (
+        "<h3>Groups of runs</h3>"
+        '<p class="note">Runs are pooled as seeds of one agent only when their recorded configs '
+        "differ in seeds alone; runs that differ otherwise are each their own group, never "
+        "pooled. Each group's difference is against group 1.</p>"
+        + _table(["group", "task | policy | encoder", "runs", "seeds", "differs in (group 1 vs this)"], rows)
+    )
+
+
+def _code_banner(doc: dict[str, Any]) -> str:
+    """A banner for a report made from uncommitted code or code of unknown version."""
+    lines = code_warnings(doc.get("code"))
+    if not lines:
+        return ""
+    return (
+        f'<p class="banner">{"<br>".join(esc(line) for line in lines)}<br>'
+        '<span style="font-weight:400">Nobody can check this code out again: regenerate the '
+        "report from committed code before relying on it.</span></p>"
+    )
 
 
 def _episodes_section(doc: dict[str, Any]) -> str:
@@ -231,6 +262,7 @@ def render_html(
     """The whole report page (self-contained: every image and clip is a data: URI)."""
     body = [
         "<h1>rolldeck report</h1>",
+        _code_banner(doc),
         f'<p class="note">generated {datetime.datetime.now().isoformat(timespec="seconds")} '
         f"from {len(doc['episodes'])} episode(s); every figure comes from these recordings "
         "(see metrics.json for per-episode values and paths).</p>",

@@ -8,6 +8,10 @@ and quotes the config in its regenerate command.
 
 The report's episode links open a local viewer serving the run's folders (`rolldeck view
 EXP_DIR/eval`); they work only where the run itself exists.
+
+Only reports from committed code are shipped: one whose code version (`experiment.json`, and
+a `rolldeck report`'s metrics.json: the report's and its runs') is uncommitted (`-dirty`)
+or unknown is refused with one line and exit 1, and nothing is written.
 """
 
 from __future__ import annotations
@@ -16,12 +20,56 @@ import html
 import json
 import sys
 from pathlib import Path
+from typing import Any
+
+from analysis.code_versions import code_warnings, version_state
+from analysis.stats.identity import printable
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        raise SystemExit(f"ship.py: {path}: unreadable ({err})") from None
+    if not isinstance(doc, dict):
+        raise SystemExit(f"ship.py: {path}: not a JSON object")
+    return doc
+
+
+def code_problems(exp: Path) -> list[str]:
+    """Why the report in `exp` is not from committed code (empty: it is).
+
+    Reads the experiment's `experiment.json` code version and, for a `rolldeck report`
+    folder, metrics.json's `code` section; a folder with neither is of unknown code.
+    """
+    problems: list[str] = []
+    sources = 0
+    if (exp / "experiment.json").is_file():
+        sources += 1
+        version = _read_json(exp / "experiment.json").get("code_version")
+        state = version_state(version)
+        if state != "committed":
+            problems.append(f"experiment.json: made from {state} code ({printable(str(version))})")
+    if (exp / "metrics.json").is_file():
+        sources += 1
+        problems += [f"metrics.json: {line}" for line in code_warnings(_read_json(exp / "metrics.json").get("code"))]
+    if not sources:
+        problems.append("no experiment.json or metrics.json names its code version (unknown)")
+    return problems
 
 
 def main(exp_dir: str, out: str, config: str | None = None) -> int:
     exp = Path(exp_dir)
+    problems = code_problems(exp)
+    if problems:
+        raise SystemExit(f"ship.py: refusing to ship {exp / 'report.html'}, not from committed code: "
+                         f"{'; '.join(problems)}; commit, then regenerate the report")  # fmt: skip
+    if not (exp / "experiment.json").is_file():
+        raise SystemExit(f"ship.py: {exp}: no experiment.json (ship.py ships an experiment's report)")
+    if not (exp / "report.html").is_file():
+        raise SystemExit(f"ship.py: {exp}: no report.html to ship")
     text = (exp / "report.html").read_text(encoding="utf-8")
-    manifest = json.loads((exp / "experiment.json").read_text(encoding="utf-8"))
+    manifest = _read_json(exp / "experiment.json")
     minutes = sum(s["seconds"] for s in manifest.get("stages", {}).values()) / 60
     size = sum(p.stat().st_size for p in exp.rglob("*.mcap")) / 1e9
     what, regenerate = "a full", ""
