@@ -123,7 +123,7 @@ def bench_first_frame(run: Path, repeats: int) -> None:
         port = _free_port()
         t0 = time.perf_counter()
         proc = subprocess.Popen(
-            [sys.executable, "-m", "pipelines.cli", "view", str(run), "--port", str(port)],
+            [sys.executable, "-m", "pipelines.cli", "view", str(run), "--port", str(port), "--no-token"],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,

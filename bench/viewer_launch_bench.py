@@ -89,7 +89,7 @@ def main() -> int:
         rows["one-box, no env. map"].append(_launch([sys.executable, "-c", ONE_BOX, str(port), "noenv"], port))
         port = _free_port()
         rows["rolldeck view"].append(_launch([sys.executable, "-m", "pipelines.cli", "view", str(args.run),
-                                              "--port", str(port)], port))
+                                              "--port", str(port), "--no-token"], port))
     print(f"launch -> first frame, medians of {args.repeats} (interleaved), {args.run.name}")
     med = {k: [statistics.median(x[i] for x in v) for i in range(3)] for k, v in rows.items()}
     for name, (serving, connected, drawn) in med.items():

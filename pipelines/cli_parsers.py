@@ -102,7 +102,7 @@ def _add_record(sub: Any) -> None:
     p.add_argument("--policy", default="expert",
                    help="expert (default); bc:<checkpoint.pt>, a trained behaviour-cloning policy (bc-ensemble:"
                         "<checkpoint.pt>[@k]: temporally ensembled chunks, a query every k steps); push macro "
-                        "policies random-push[@seed], plan:<transition.pt>[@seed], rl:<agent.zip>")  # fmt: skip
+                        "policies random-push[@seed], plan:<transition.pt>[@seed], rl:<agent.pt>")  # fmt: skip
     p.add_argument("--out", required=True, type=Path, help="run folder to create")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0; episode i uses seed+i")
     p.add_argument("--workers", type=_positive, default=1, help="parallel worker processes")
@@ -301,6 +301,8 @@ def _add_analysis(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--fail-on", choices=("regressed", "suspect"), default=None,
                    help="exit 1 if a per-episode test is REGRESSED (or, with suspect, SUSPECT too)")  # fmt: skip
+    p.add_argument("--allow-different-task", action="store_true",
+                   help="compare sides of different tasks (refused by default, exit 2)")  # fmt: skip
     _batch_flags(p)
     p.set_defaults(command=Command(lambda ns: _fields(_cls("analysis.compare:CompareOptions"), ns, batch=_batch(ns)),
                                    "analysis.compare:run_compare"))  # fmt: skip
@@ -339,6 +341,8 @@ def _add_viewer(sub: Any) -> None:
     p.add_argument("--step", type=int, help="jump to a step (instead of --time)")
     p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--no-token", dest="token", action="store_false",
+                   help="don't require the printed URL's token (tests, scripts; Host and Origin are still checked)")  # fmt: skip
     p.set_defaults(command=Command(lambda ns: _fields(_cls("viewer.commands:ViewOptions"), ns), "viewer.commands:run_view"))
     p = sub.add_parser("export-rrd", help="replay a recording into a Rerun .rrd file")
     p.add_argument("path", type=Path, metavar="RUN_DIR_OR_EPISODE")

@@ -1,19 +1,20 @@
 """The viewer application: a viser server with the episode browser, timeline, panels and plots.
 
 `ViewerApp` is a context manager; `close()` is safe to call twice. It binds 127.0.0.1
-unless told otherwise and only ever opens the episode files of the runs it was given.
+unless told otherwise, answers only requests that name it and carry its token
+(`viewer.access`; `url` has the token) and only ever opens the episode files of the runs it
+was given. Recorded strings reach the page escaped (`viewer.markup`).
 The parts: episode panes (`viewer.pane`: A, and up to three compared with it on one
 timeline, `viewer.compared`), the GUI controls and
 their wiring (`viewer.controls`), the charts (`viewer.plots.PlotPanel`), the connected
-browsers (`viewer.clients`) and report links (`viewer.links`). Episode state is shared
-by every connected browser (one researcher, one screen).
+browsers (`viewer.clients`), report links (`viewer.links`) and the episode table
+(`viewer.table`, SQL filters off viser's threads). Episode state is shared by every
+connected browser (one researcher, one screen).
 """
 
 from __future__ import annotations
 
-import errno
 import os
-import socket
 import threading
 import time
 from collections.abc import Sequence
@@ -22,16 +23,19 @@ import numpy as np
 import viser
 
 from recorder.closing import Closing
-from viewer.catalog import Catalog, markdown_table
+from viewer.catalog import Catalog
 from viewer.clients import Clients
 from viewer.compared import STEP_ALIGN, ComparedPanes
 from viewer.controls import NONE, SPEEDS, ViewerControls
 from viewer.episode_view import GHOST_NAMES, IMAGE_MODES, EpisodeView
-from viewer.errors import EpisodeSelectionError, PortInUseError
+from viewer.errors import EpisodeSelectionError
 from viewer.links import link_target
 from viewer.pane import EpisodePane
 from viewer.plots import PlotPanel
 from viewer.series import EpisodeSeries
+from viewer.serving import check_port_free, start_server, viewer_url
+from viewer.status import status_markdown
+from viewer.table import EpisodeTable
 from viewer.throttle import Trailing
 
 __all__ = ["SPEEDS", "ViewerApp", "check_port_free"]
@@ -39,23 +43,6 @@ __all__ = ["SPEEDS", "ViewerApp", "check_port_free"]
 SLOW_INTERVAL_S = 0.4
 """Chart cursors and frustum textures follow the timeline at most this often (plus once
 after it stops): each chart resends all its data to move its marker."""
-
-
-def check_port_free(host: str, port: int) -> None:
-    """Raises PortInUseError if `host:port` cannot be bound (viser would silently move on)."""
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as sock:
-        # as the server itself binds: a stopped viewer's TIME_WAIT connections don't count
-        # (without this a restart was refused for ~60 s); a listening server still does
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            sock.bind((host, port))
-        except OSError as err:
-            if err.errno in (errno.EADDRINUSE, errno.EACCES):
-                raise PortInUseError(
-                    f"port {port} on {host} is already in use; stop the other server or pass --port"
-                ) from err
-            raise
 
 
 class ViewerApp(Closing):
@@ -68,9 +55,12 @@ class ViewerApp(Closing):
         episode: Episode to open first (index, file name/stem or "run/stem").
         time_s: Simulation time to jump to, seconds.
         step: Step to jump to (exclusive with `time_s`).
+        token: Require the token `url` carries (False: `--no-token`, for scripts; Host and
+            Origin are checked either way).
 
     Raises:
         PortInUseError: The port is taken.
+        ViserInternalsChanged: viser changed so that requests cannot be checked.
         EpisodeSelectionError: `episode`/`time_s` name nothing.
         PathNotFoundError, NotARunError: A run folder is not usable.
     """
@@ -84,25 +74,22 @@ class ViewerApp(Closing):
         episode: str | None = None,
         time_s: float | None = None,
         step: int | None = None,
+        token: bool = True,
     ) -> None:
         self.catalog = Catalog(runs)
         first = self.catalog.select(episode)
-        if port != 0:
-            check_port_free(host, port)
         self._lock = threading.RLock()
         self._closed = False
         self._playing = False
         self._pane_a: EpisodePane | None = None
         self.compared = ComparedPanes(self._open)
-        self.server = viser.ViserServer(host=host, port=port, label="rolldeck", verbose=False)
-        if port != 0 and self.server.get_port() != port:
-            self.server.stop()
-            raise PortInUseError(f"port {port} on {host} is already in use; pass --port")
+        self.server, self.access = start_server(host, port, token=token)
         self.port = self.server.get_port()
         self.host = host
         self.clients = Clients(self.server)
         self._slow = Trailing(SLOW_INTERVAL_S, self._send_slow)
         self.controls = ViewerControls(self.server.gui)
+        self.table = EpisodeTable(self.catalog, self.controls, lambda: self.a_key)
         self.plots = PlotPanel(self.server.gui, self.controls.plots_folder, lambda: self.current_step)
         self.refresh_table()
         self.controls.connect(self)
@@ -174,20 +161,13 @@ class ViewerApp(Closing):
     def _keys(self) -> list[str]:
         return [e.key for e in self.catalog.entries if e.loadable]
 
-    def refresh_table(self) -> None:
-        """Redraws the episode table and the pickers after a filter or sort change."""
-        c = self.controls
-        rows = self.catalog.view(
-            filter_text=c.filter_text.value, sort_key=c.sort.value, descending=c.descending.value
-        )
-        error = self.catalog.filter_error
-        c.table.content = f"**filter:** {error}" if error else markdown_table(rows)
-        keys = [e.key for e in rows if e.loadable]
-        if self.a_key is not None and self.a_key not in keys:
-            keys = [self.a_key, *keys]
-        c.episode_pick.options = tuple(keys) or ("-",)
-        for pick in c.compare_picks:
-            pick.options = (NONE, *self._keys())
+    def refresh_table(self, client: viser.ClientHandle | None = None) -> None:
+        """Redraws the episode table and the pickers after a filter or sort change.
+
+        A SQL filter runs off the caller's thread (`viewer.table`); why one is refused
+        goes to `client`, the browser that typed it, only.
+        """
+        self.table.refresh(client)
 
     def pick(self, key: str) -> None:
         """The episode dropdown chose `key`: opens it as A unless it is already shown."""
@@ -296,33 +276,9 @@ class ViewerApp(Closing):
         return tuple(m for m in IMAGE_MODES if m != "slots" or has_slots)
 
     def _refresh_status(self) -> None:
-        a = self.a
-        assert a is not None
+        assert self._pane_a is not None
         self.controls.mode.options = self._modes()
-        ep = a.ep
-        s = ep.summary
-        outcome = (
-            "never finished"
-            if s is None
-            else (f"{'success' if s.success else 'failure'}, reward {s.reward:g}")
-        )
-        perception = []
-        if a.has_slots:
-            perception.append("slots")
-        if a.has_affordances:
-            perception.append("affordances")
-        perception += [f"latent {n}" for n in a.latent_names]
-        lines = [
-            f"**{self.a_key}** — {ep.info.task}, seed {ep.info.seed}, {ep.info.policy}: {outcome}",
-            f"perception: {', '.join(perception) if perception else 'none recorded'}",
-        ]
-        for slot, pane in self.compared.shown():
-            where = (f"ghost {list(GHOST_NAMES.values())[slot]}" if self.compared.layout == "ghost"
-                     else "beside, +y")  # fmt: skip
-            shift = self.compared.offset(self._pane_a, pane) if self._pane_a is not None else 0
-            aligned = "" if self.compared.align == STEP_ALIGN else f", aligned on {self.compared.align} ({shift:+d} steps)"
-            lines.append(f"compared with **{pane.key}** ({where}{aligned})")
-        self.controls.status.content = "  \n".join(lines)
+        self.controls.status.content = status_markdown(self._pane_a, self.compared)
 
     def _rebuild_plots(self) -> None:
         a = self._pane_a
@@ -422,15 +378,15 @@ class ViewerApp(Closing):
 
     @property
     def url(self) -> str:
-        """Where a browser finds the viewer."""
-        host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
-        return f"http://{host}:{self.port}/"
+        """Where a browser opens the viewer, with the token unless it was started without."""
+        return viewer_url(self.host, self.access)
 
     def close(self) -> None:
         """Stops the server and closes every episode (safe to call twice)."""
         if self._closed:
             return
         self._closed = True
+        self.table.close()
         self._slow.cancel()
         self.compared.close()
         if self._pane_a is not None:

@@ -20,6 +20,7 @@ from analysis.replay import Episode, open_episode, open_run
 from analysis.where import FilterSyntaxError, select
 from recorder.errors import RecorderError
 from viewer.errors import EpisodeSelectionError
+from viewer.markup import markdown_text
 
 SORT_KEYS: tuple[str, ...] = ("episode", "task", "seed", "policy", "success", "reward", "length")
 """Columns the browser can sort by."""
@@ -199,27 +200,43 @@ class Catalog:
     def view(
         self, *, filter_text: str = "", sort_key: str = "episode", descending: bool = False
     ) -> list[EpisodeEntry]:
-        """Entries matching `filter_text`, sorted by one of `SORT_KEYS`.
+        """`filtered`'s entries; `filter_error` says why a SQL filter selected nothing."""
+        rows, self.filter_error = self.filtered(filter_text=filter_text, sort_key=sort_key,
+                                                descending=descending)  # fmt: skip
+        return rows
+
+    def filtered(
+        self, *, filter_text: str = "", sort_key: str = "episode", descending: bool = False
+    ) -> tuple[list[EpisodeEntry], str]:
+        """Entries matching `filter_text`, sorted by one of `SORT_KEYS`, and the filter's error.
 
         The filter is a SQL condition when it holds a comparison or a SQL keyword (`reward <
-        50 and success`, `task = 'push'`, `policy like 'bc:%'`), run by `analysis.where` (the
-        same DuckDB `WHERE` as `ls --where`, with file and network access disabled: the text
-        comes from a browser); otherwise every word must occur in the row's text. A condition
-        that does not parse selects nothing, and `filter_error` says why.
+        50 and success`, `task = 'push'`, `policy like 'bc:%'`; `is_sql_filter`), run by
+        `analysis.where` (the same confined DuckDB `WHERE` as `ls --where`, stopped after its
+        time limit: the text comes from a browser); otherwise every word must occur in the
+        row's text. A condition that does not parse selects nothing.
+
+        Returns:
+            The entries, and why the SQL filter selected nothing ("" if it ran). The error
+            quotes the filter and DuckDB's message: show it only to whoever typed it.
+
+        Raises:
+            ValueError: `sort_key` is not one of `SORT_KEYS`.
         """
-        self.filter_error = ""
-        if _is_sql(filter_text):
-            table = [{**{f: getattr(e, f) for f in _SQL_COLUMNS}, "run": e.key.split("/")[0], "file": e.path.name,
-                      "__entry": i} for i, e in enumerate(self.entries)]  # fmt: skip
-            try:
-                rows = [self.entries[r["__entry"]] for r in select(table, filter_text)]
-            except FilterSyntaxError as err:
-                self.filter_error, rows = str(err), []
-        else:
-            words = filter_text.lower().split()
-            rows = [e for e in self.entries if all(w in e.row() for w in words)]
         if sort_key not in SORT_KEYS:
             raise ValueError(f"sort key must be one of {SORT_KEYS}, got {sort_key!r}")
+        error = ""
+        entries = self.entries
+        if is_sql_filter(filter_text):
+            table = [{**{f: getattr(e, f) for f in _SQL_COLUMNS}, "run": e.key.split("/")[0], "file": e.path.name,
+                      "__entry": i} for i, e in enumerate(entries)]  # fmt: skip
+            try:
+                rows = [entries[r["__entry"]] for r in select(table, filter_text)]
+            except FilterSyntaxError as err:
+                error, rows = str(err), []
+        else:
+            words = filter_text.lower().split()
+            rows = [e for e in entries if all(w in e.row() for w in words)]
 
         def key(e: EpisodeEntry) -> tuple[int, object]:
             value = {
@@ -233,8 +250,7 @@ class Catalog:
             }[sort_key]
             return (value is None, value if value is not None else 0)
 
-        ordered = sorted(rows, key=key, reverse=descending)
-        return ordered
+        return sorted(rows, key=key, reverse=descending), error
 
 
 _SQL_COLUMNS = ("key", "status", "task", "seed", "policy", "encoder", "success", "reward", "length",
@@ -244,7 +260,7 @@ _SQL_COLUMNS = ("key", "status", "task", "seed", "policy", "encoder", "success",
 _SQL_HINT = re.compile(r"[=<>]|\b(and|or|not|like|ilike|is|between|in)\b", re.IGNORECASE)
 
 
-def _is_sql(text: str) -> bool:
+def is_sql_filter(text: str) -> bool:
     """True when a filter reads as a SQL condition rather than words to look for."""
     return bool(_SQL_HINT.search(text))
 
@@ -256,11 +272,15 @@ def _fmt(value: object) -> str:
         return "yes" if value else "no"
     if isinstance(value, float):
         return f"{value:.3g}"
-    return str(value)
+    return markdown_text(value)
 
 
 def markdown_table(entries: Sequence[EpisodeEntry]) -> str:
-    """Renders entries as a markdown table (the browser's list); damaged rows say why."""
+    """Renders entries as a markdown table (the browser's list); damaged rows say why.
+
+    Every recorded string in it (key, task, policy, encoder, error) is escaped
+    (`viewer.markup.markdown_text`): it shows as text, never as markup.
+    """
     with_ari = any(e.object_fg_ari is not None for e in entries)
     head = ["episode", "task", "seed", "policy / encoder", "success", "reward", "len"]
     if with_ari:
@@ -268,21 +288,21 @@ def markdown_table(entries: Sequence[EpisodeEntry]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for e in entries:
         if not e.loadable:
-            cells = [e.key, f"**damaged**: {e.error[:80]}", "", "", "", "", ""]
+            cells = [markdown_text(e.key), f"**damaged**: {markdown_text(e.error, limit=80)}", "", "", "", "", ""]
         else:
             mark = "" if e.status == "complete" else " (incomplete)"
             cells = [
-                e.key + mark,
-                e.task,
+                markdown_text(e.key) + mark,
+                markdown_text(e.task),
                 _fmt(e.seed),
-                e.policy + (f" / {e.encoder}" if e.encoder else ""),
+                markdown_text(e.policy) + (f" / {markdown_text(e.encoder)}" if e.encoder else ""),
                 _fmt(e.success),
                 _fmt(e.reward),
                 _fmt(e.length),
             ]
         if with_ari:
             cells.append(_fmt(e.object_fg_ari))
-        lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
+        lines.append("| " + " | ".join(cells) + " |")
     if not entries:
         lines.append("| (no episode matches) |" + " |" * (len(head) - 1))
     return "\n".join(lines)

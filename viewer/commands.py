@@ -6,6 +6,7 @@ viser and rerun are imported inside the entry points, so other subcommands don't
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,6 +27,8 @@ class ViewOptions:
         step: Jump to this step (instead of `time_s`).
         port: TCP port, 0..65535.
         host: Interface to bind (127.0.0.1: this machine only).
+        token: Require the random token the printed URL carries (`--no-token`: don't, for
+            tests and scripts; requests must name this server either way).
     """
 
     runs: tuple[Path, ...]
@@ -34,6 +37,7 @@ class ViewOptions:
     step: int | None = None
     port: int = 8080
     host: str = "127.0.0.1"
+    token: bool = True
 
     def __post_init__(self) -> None:
         if self.time_s is not None and self.step is not None:
@@ -53,7 +57,7 @@ class ExportOptions:
 
 
 def run_view(args: ViewOptions) -> int:
-    """Serves the runs until Ctrl-C."""
+    """Serves the runs until Ctrl-C (which stops it at once, even with a filter query running)."""
     from viewer.app import ViewerApp
 
     with ViewerApp(
@@ -63,6 +67,7 @@ def run_view(args: ViewOptions) -> int:
         episode=args.episode,
         time_s=args.time_s,
         step=args.step,
+        token=args.token,
     ) as app:
         n = len(app.catalog.entries)
         damaged = sum(not e.loadable for e in app.catalog.entries)
@@ -76,6 +81,13 @@ def run_view(args: ViewOptions) -> int:
                 time.sleep(3600)
         except KeyboardInterrupt:
             sys.stderr.write("rolldeck view: stopped\n")
+    if app.table.busy:
+        # The server and the episode files are closed. A filter's DuckDB query still running
+        # on its daemon thread would be unwound through C++ when the interpreter finalizes
+        # (and abort the process) if it returned meanwhile: end here, without finalizing.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
 
 

@@ -19,6 +19,7 @@ from recorder.records import AffordancePrediction, CameraFrame, Latent, SlotSet
 from recorder.scene_meshes import SceneMeshes
 from viewer import overlay
 from viewer.image_panel import ImagePanel
+from viewer.markup import plain_text
 from viewer.meshes import extract_meshes
 
 ImageMode = Literal["rgb", "segmentation", "depth", "slots"]
@@ -159,7 +160,7 @@ class EpisodeView:
         self._panel_modes: dict[str, str] = {}  # per camera, overriding `mode`
         self._recon: dict[str, viser.GuiImageHandle] = {}
         self._framed: np.ndarray | None = None
-        label = f"Cameras {ep.path.parent.name}/{ep.path.name}"
+        label = f"Cameras {plain_text(ep.path.parent.name)}/{plain_text(ep.path.name)}"
         if self.ghost is not None:
             label += f" (ghost {GHOST_NAMES.get(self.ghost, 'colour')})"
         with gui.add_folder(label, expand_by_default=True) as folder:
@@ -170,11 +171,11 @@ class EpisodeView:
             for cam in ep.info.cameras:
                 self._panels[cam.name] = ImagePanel(server.gui, cam.name, (cam.height, cam.width))
                 modes = (FOLLOW, *(m for m in IMAGE_MODES if m != "slots" or cam.name == slot_camera))
-                pick = server.gui.add_dropdown(f"{cam.name} shows", modes, initial_value=FOLLOW)
+                pick = server.gui.add_dropdown(f"{plain_text(cam.name)} shows", modes, initial_value=FOLLOW)
                 pick.on_update(lambda _, cam=cam.name, pick=pick: self.set_panel_mode(cam, pick.value))
                 self._panel_picks[cam.name] = pick
                 if cam.name == slot_camera and self.slot_variants:
-                    variant = server.gui.add_dropdown(f"{cam.name} slots of", (SPATIAL, *self.slot_variants),
+                    variant = server.gui.add_dropdown(f"{plain_text(cam.name)} slots of", (SPATIAL, *self.slot_variants),
                                                       initial_value=SPATIAL)
                     variant.on_update(lambda _, v=variant: self.set_slot_variant(v.value))
                     self._variant_pick = variant
@@ -183,7 +184,7 @@ class EpisodeView:
             for name in self.latent_names:
                 self._recon[name] = server.gui.add_image(
                     np.zeros((8, 17, 3), np.uint8),
-                    label=f"VAE {name}: {recon_label(name)}",
+                    label=f"VAE {plain_text(name)}: {recon_label(name)}",
                     format="png",
                     visible=False,
                 )

@@ -12,11 +12,12 @@ overlays) are encoded as PNG at their own size.
 from __future__ import annotations
 
 import base64
-import html
 
 import cv2
 import numpy as np
 import viser
+
+from viewer.markup import html_text
 
 MEDIA = {"jpeg": "image/jpeg", "png": "image/png"}
 
@@ -43,9 +44,10 @@ class ImagePanel:
 
     def _html(self, fmt: str, data: bytes) -> str:
         src = f"data:{MEDIA[fmt]};base64,{base64.b64encode(data).decode('ascii')}"
+        label = html_text(self.label)  # a recorded camera name
         return (
-            f'<div class="rolldeck-image"><div style="font-size: 0.85em">{html.escape(self.label)}</div>'
-            f'<div><img alt="{html.escape(self.label)}" src="{src}" style="width: 100%; '
+            f'<div class="rolldeck-image"><div style="font-size: 0.85em">{label}</div>'
+            f'<div><img alt="{label}" src="{src}" style="width: 100%; '
             'image-rendering: pixelated; display: block"></div></div>'
         )
 

@@ -13,6 +13,7 @@ import viser
 import viser.uplot
 
 from recorder.records import AFFORDANCES
+from viewer.markup import plain_text
 from viewer.overlay import SLOT_PALETTE
 from viewer.series import HEADLINE_LABEL, EpisodeSeries
 
@@ -45,7 +46,7 @@ class CursorPlot:
         self._step = 0
         cfg: list[viser.uplot.Series] = [viser.uplot.Series(label="step")]
         for k, label in enumerate(self._labels):
-            cfg.append(viser.uplot.Series(label=label, stroke=_HEX[k % len(_HEX)], width=2))
+            cfg.append(viser.uplot.Series(label=plain_text(label), stroke=_HEX[k % len(_HEX)], width=2))
         cfg.append(
             viser.uplot.Series(
                 label="now",
@@ -57,7 +58,7 @@ class CursorPlot:
         self.handle = gui.add_uplot(
             self._data(0),
             tuple(cfg),
-            title=title,
+            title=plain_text(title),
             height=height,
             scales={"x": viser.uplot.Scale(time=False, auto=True)},
         )
@@ -94,7 +95,7 @@ class CursorPlot:
             raise ValueError(f"series labels must be {self._labels}, got {list(series)}")
         self._values = [np.asarray(v, np.float64) for v in series.values()]
         if title is not None:
-            self.handle.title = title
+            self.handle.title = plain_text(title)
         self.handle.data = self._data(self._step)
 
     def remove(self) -> None:

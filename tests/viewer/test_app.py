@@ -192,7 +192,8 @@ def test_nothing_outside_the_client_is_served(app: ViewerApp) -> None:
         "/recordings/pour/run.json",
     ):
         try:
-            with urllib.request.urlopen(app.url.rstrip("/") + path, timeout=10) as resp:
+            url = f"http://127.0.0.1:{app.port}{path}?token={app.access.token}"  # past the token check
+            with urllib.request.urlopen(url, timeout=10) as resp:
                 body = resp.read()
         except urllib.error.HTTPError as err:
             assert err.code in (403, 404)

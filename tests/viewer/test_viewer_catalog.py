@@ -21,7 +21,7 @@ def test_damaged_episode_is_listed_as_damaged(damaged_run: Path) -> None:
     bad = cat.get("push_damaged/episode_0001")
     assert bad.error and "\n" not in bad.error
     table = markdown_table(cat.entries)
-    assert "**damaged**" in table and "push_damaged/episode_0000" in table
+    assert "**damaged**" in table and "push\\_damaged/episode\\_0000" in table  # escaped (`viewer.markup`)
     assert cat.select(None).key == "push_damaged/episode_0000"
     with pytest.raises(EpisodeSelectionError, match="damaged"):
         cat.select("episode_0001")

@@ -83,3 +83,44 @@ def test_a_moved_internal_is_named() -> None:
         assert "_websock_server" in str(err) and viser.__version__ in str(err)
     else:
         raise AssertionError("a server without `_websock_server` passed the check")
+
+
+def test_the_guard_refuses_what_access_refuses_and_closes_earlier_connections() -> None:
+    """`guard_requests` sits in front of viser's own HTTP and websocket handling; a browser
+    that connected in the moment before it was installed is disconnected (and reconnects
+    through it)."""
+    import http.client
+
+    import websockets.exceptions
+
+    from viewer.access import Access
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    port = server.get_port()
+    subprotocols = [websockets.Subprotocol(f"viser-v{viser.__version__}")]
+    try:
+        early = websockets.sync.client.connect(f"ws://127.0.0.1:{port}/", subprotocols=subprotocols)
+        early.send(msgspec.msgpack.encode(_CAMERA))
+        access = Access.for_server("127.0.0.1", port)
+        viser_adapter.guard_requests(server, access)
+        try:
+            while True:
+                early.recv(timeout=10)
+        except websockets.exceptions.ConnectionClosed:
+            pass  # closed by the guard
+        finally:
+            early.close()
+        try:
+            websockets.sync.client.connect(f"ws://127.0.0.1:{port}/", subprotocols=subprotocols).close()
+        except websockets.exceptions.InvalidStatus as err:
+            assert err.response.status_code == 403
+        else:
+            raise AssertionError("a websocket without the token got past the guard")
+        with websockets.sync.client.connect(f"ws://127.0.0.1:{port}/?token={access.token}", subprotocols=subprotocols):
+            pass
+        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+        conn.request("GET", "/")
+        assert conn.getresponse().status == 403
+        conn.close()
+    finally:
+        server.stop()

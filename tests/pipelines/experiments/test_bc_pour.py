@@ -239,6 +239,7 @@ def test_report_cell_click_reaches_the_episode_in_the_viewer(experiment: Path) -
     with ViewerApp([experiment / "eval"], port=0) as app:
         write_report(experiment, viewer=f"127.0.0.1:{app.port}")
         with browser.chromium_page() as page:
+            page.goto(app.url)  # the printed URL, opened once: its token cookie lets report links in
             page.goto((experiment / "report.html").as_uri())
             page.locator("table").first.locator("a").nth(13).click()  # row 2 (slots_what), success column
             assert page.evaluate("location.hash") == "#runs-slots_what"
