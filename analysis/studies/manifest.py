@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 from analysis.errors import AnalysisError
+from analysis.studies.registration import Registration
 
 EXPERIMENT_MANIFEST = "experiment.json"
 """File name of the manifest inside an experiment folder."""
@@ -438,6 +439,9 @@ class ExperimentManifest:
         code_version: Code version of the last run on the folder.
         provenance: Versions of the last run's dependencies.
         layout: The folder's layout, once the models are trained (None before).
+        registration: Its pre-registered hypotheses (with when each was fixed), when its
+            evaluation began, and every set used to choose anything
+            (`analysis.studies.registration`).
     """
 
     experiment: str
@@ -447,6 +451,7 @@ class ExperimentManifest:
     code_version: str | None = None
     provenance: dict[str, Any] | None = None
     layout: Layout | None = None
+    registration: Registration = dataclasses.field(default_factory=Registration)
 
     def __post_init__(self) -> None:
         if self.experiment not in LAYOUTS:
@@ -462,7 +467,8 @@ class ExperimentManifest:
         """The JSON object written to `experiment.json` (`layout` only once there is one)."""
         doc: dict[str, Any] = {"experiment": self.experiment, "config": self.config,
                                "created_unix": self.created_unix, "stages": self.stages_json(),
-                               "code_version": self.code_version, "provenance": self.provenance}
+                               "code_version": self.code_version, "provenance": self.provenance,
+                               "registration": self.registration.to_json()}
         if self.layout is not None:
             doc["layout"] = self.layout.to_json()
         return doc
@@ -482,7 +488,8 @@ class ExperimentManifest:
                        stages={k: StageTime(float(v["seconds"]), int(v["runs"]))
                                for k, v in (doc.get("stages") or {}).items()},
                        code_version=doc.get("code_version"), provenance=doc.get("provenance"),
-                       layout=None if raw is None or layout_type is None else layout_type.from_json(raw))
+                       layout=None if raw is None or layout_type is None else layout_type.from_json(raw),
+                       registration=Registration.from_json(doc.get("registration")))
         except KeyError as err:
             raise ValueError(f"no field {err}") from None
         except (TypeError, AttributeError) as err:
