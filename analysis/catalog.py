@@ -9,7 +9,7 @@ never writes into data folders): `$ROLLDECK_CACHE/catalogs/<hash of the run's pa
 rebuilt only for files whose size or modification time changed (the others are never
 reopened), on worker processes when there are many (`read_rows`). The catalog stays an Arrow
 table from the Parquet file to DuckDB: `ls --where` (`analysis.where.filter_table`) and
-`rolldeck sql` (`analysis.where.query`, one `SELECT` over the table `episodes`).
+`rolldeck sql` (`analysis.where.query_rows`, one `SELECT` over the table `episodes`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ import pyarrow.parquet as pq
 from analysis.batch import find_runs, worker_context
 from analysis.errors import AnalysisError
 from analysis.replay import open_episode, open_run, run_manifest
-from analysis.where import filter_table, query
+from analysis.terminal_text import terminal_text
+from analysis.where import filter_table, query_rows
 from recorder import schema
 from recorder.errors import RecorderError
 from recorder.run import MANIFEST_NAME
@@ -238,7 +239,7 @@ def _fmt(v: Any) -> str:
         return "-"
     if isinstance(v, float):
         return f"{v:.4g}"
-    return str(v)
+    return terminal_text(v)  # recorded text: no terminal escapes
 
 
 class UnknownColumnError(AnalysisError):
@@ -285,12 +286,12 @@ def run_ls(args: LsOptions) -> int:
     known = set(table.column_names) | set(DEFAULT_COLUMNS)  # a damaged row lacks most
     unknown = [c for c in cols if c not in known]
     if unknown:
-        raise UnknownColumnError(f"--columns: unknown column(s) {unknown}; columns are {sorted(known)}")
+        raise UnknownColumnError(terminal_text(f"--columns: unknown column(s) {unknown}; columns are {sorted(known)}"))
     values = [_column(chosen, c) for c in cols]
     if args.json:
         print(json.dumps([dict(zip(cols, r, strict=True)) for r in zip(*values, strict=True)], indent=1))
         return 0
-    lines = [cols] + [[_fmt(v) for v in r] for r in zip(*values, strict=True)]
+    lines = [[terminal_text(c) for c in cols]] + [[_fmt(v) for v in r] for r in zip(*values, strict=True)]
     widths = [max(len(row[i]) for row in lines) for i in range(len(cols))]
     print("\n".join("  ".join(v.ljust(w) for v, w in zip(row, widths, strict=True)).rstrip() for row in lines))
     bad = table.num_rows - _column(table, "status").count("complete")
@@ -308,7 +309,9 @@ class SqlOptions:
     Attributes:
         query: One `SELECT` (or `WITH ... SELECT`) over the table `episodes`.
         runs: Run folders (or folders holding runs) whose catalogs make up `episodes`.
-        format: "table" (a rich table), "json" (a list of row objects) or "csv".
+        format: "table" (a rich table), "json" (a list of row objects) or "csv". Text in
+            "table" and "csv" has control characters escaped (`analysis.terminal_text`: a
+            CSV file is read in a terminal too); JSON escapes them itself.
         cache: Read and write the cached catalogs (`cache_path`).
     """
 
@@ -328,30 +331,35 @@ SQL_FORMATS: tuple[str, ...] = ("table", "json", "csv")
 def _sql_cell(v: Any) -> str:
     if v is None:
         return "NULL"
-    return f"{v:.6g}" if isinstance(v, float) else str(v)
+    return f"{v:.6g}" if isinstance(v, float) else terminal_text(v)
 
 
 def run_sql(args: SqlOptions) -> int:
-    """`rolldeck sql`: runs the query over the runs' catalogs and prints the result."""
-    result = query(catalog_of(args.runs, cache=args.cache), args.query)
-    cols = result.column_names
-    rows = [list(r.values()) for r in result.to_pylist()]
+    """`rolldeck sql`: runs the query over the runs' catalogs and prints the result.
+
+    The result is at most `analysis.where.MAX_ROWS` rows (a larger one is refused).
+    """
+    cols, rows = query_rows(catalog_of(args.runs, cache=args.cache), args.query)
     if args.format == "json":
         print(json.dumps([dict(zip(cols, r, strict=True)) for r in rows], indent=1, default=str))
         return 0
     if args.format == "csv":
         out = csv.writer(sys.stdout, lineterminator="\n")
-        out.writerow(cols)
-        out.writerows(["" if v is None else v for v in r] for r in rows)
+        out.writerow([terminal_text(c) for c in cols])
+        out.writerows(["" if v is None else terminal_text(v) for v in r] for r in rows)
         return 0
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
     cells = [[_sql_cell(v) for v in r] for r in rows]
-    view = Table(*cols, show_edge=False, header_style="bold")
+    heads = [terminal_text(c) for c in cols]
+    view = Table(show_edge=False, header_style="bold")
+    for head in heads:
+        view.add_column(Text(head))  # Text, not str: recorded "[link=...]" is not rich markup
     for r in cells:
-        view.add_row(*r)
-    width = sum(max([len(c), *(len(r[i]) for r in cells)]) + 3 for i, c in enumerate(cols))
+        view.add_row(*(Text(c) for c in r))
+    width = sum(max([len(c), *(len(r[i]) for r in cells)]) + 3 for i, c in enumerate(heads))
     Console(width=max(width, 80), soft_wrap=True).print(view)
     print(f"{len(rows)} row(s)")
     return 0

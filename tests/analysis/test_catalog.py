@@ -7,10 +7,12 @@ import os
 import shutil
 from pathlib import Path
 
+import pyarrow as pa
 import pytest
 from perception_helpers import RECORDINGS, copy_plain_run
 
 from analysis import catalog as catalog_mod
+from analysis import where as where_mod
 from analysis.batch import find_runs
 from analysis.catalog import build_catalog, cache_path
 from analysis.where import FilterSyntaxError, QueryError, query, select
@@ -53,11 +55,59 @@ def test_where_selects(expr: str, files: list[str]) -> None:
         "(success",
         "1; 2",
         "",
+        # Injected around the built `SELECT ... WHERE <expr>`: not one condition over a row.
+        "true) UNION ALL SELECT 0 FROM range(3) --",
+        "true) UNION ALL SELECT 5 --",
+        "true UNION ALL SELECT 0 FROM range(3)",
+        "true UNION ALL SELECT 5",
+        "false UNION SELECT 2",
+        "true LIMIT 1",
+        "true ORDER BY 1 DESC",
+        "true GROUP BY ALL",
+        "true QUALIFY true",
+        "true; SELECT 5",
+        # Comments do not hide what follows them.
+        "true) LIMIT 1 --",
+        "true) ORDER BY 1 DESC --",
+        "true --\nUNION ALL SELECT 5",
+        "true /* */ UNION /* */ ALL SELECT 5",
+        "true) /*",
+        "true /*",
+        # A filter looks at one row: no subqueries.
+        "reward > (SELECT 1)",
+        "reward > (SELECT count(*) FROM range(10000000000000))",
+        "exists (SELECT 1)",
+        "task IN (SELECT 'pour')",
+        "reward = ANY (SELECT 40.0)",
+        "[x FOR x IN (SELECT 1)] IS NOT NULL",
     ],
 )
 def test_where_rejects_bad_or_unsafe_input(expr: str) -> None:
-    with pytest.raises(FilterSyntaxError):
+    with pytest.raises(FilterSyntaxError) as err:
         select(ROWS, expr)
+    assert len(str(err.value).splitlines()) <= 1
+
+
+def test_where_comment_at_the_end_is_harmless() -> None:
+    assert [r["file"] for r in select(ROWS, "success -- ) OR true")] == ["a", "b"]
+    assert [r["file"] for r in select(ROWS, "/* reward < 50 */ not success")] == ["c"]
+
+
+def test_where_row_indices_are_checked_before_take() -> None:
+    chosen = pa.chunked_array([pa.array([2, 0], pa.int64())])
+    assert where_mod._row_indices(chosen, 3, "x").to_pylist() == [0, 2]
+    for bad in ([5], [-1], [1, 1], [None]):
+        with pytest.raises(FilterSyntaxError, match="rows not in the catalog"):
+            where_mod._row_indices(pa.chunked_array([pa.array(bad, pa.int64())]), 3, "x")
+
+
+@pytest.mark.parametrize(
+    "expr", ["true) UNION ALL SELECT 0 FROM range(3) --", "true) UNION ALL SELECT 5 --", "true UNION ALL SELECT 5"]
+)
+def test_ls_where_injection_is_one_line_error(expr: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["ls", str(RECORDINGS / "pour"), "--no-cache", "--where", expr]) == 1
+    out, err = capsys.readouterr()
+    assert out == "" and len(err.splitlines()) == 1 and err.startswith("rolldeck ls: error: --where"), err
 
 
 def test_catalog_reads_summaries_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
