@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from analysis.errors import NotARunError, PathNotFoundError
+from analysis.terminal_text import terminal_text
 
 if TYPE_CHECKING:
     from analysis.replay import Episode
@@ -84,24 +85,29 @@ def _outcome(facts: dict[str, Any]) -> str:
     )
 
 
+def _say(line: str) -> None:
+    """Prints one line that may hold recorded strings, escaped for the terminal."""
+    print(terminal_text(line))
+
+
 def _print_episode(facts: dict[str, Any]) -> None:
-    print(f"{facts['path']}  [{facts['status']}]")
-    print(
+    _say(f"{facts['path']}  [{facts['status']}]")
+    _say(
         f"  task {facts['task']}  seed {facts['seed']}  policy {facts['policy']}  "
         f"episode {facts['episode_index']}  encoder {facts['encoder'] or '-'}"
     )
-    print(
+    _say(
         f"  {facts['steps']} steps, {facts['duration_s']:.3f} s simulated, "
         f"{facts['size_bytes'] / 1e6:.2f} MB"
     )
-    print(f"  outcome: {_outcome(facts)}")
+    _say(f"  outcome: {_outcome(facts)}")
     prov = facts["provenance"]
     made = "versions not recorded (written before schema 2)" if prov is None else "recorded with " + ", ".join(
         f"{k} {prov[k]}" for k in ("rolldeck", "python", "mujoco", "numpy", "torch") if k in prov)
-    print(f"  schema {facts['schema_version']}, {made}")
+    _say(f"  schema {facts['schema_version']}, {made}")
     width = max((len(t) for t in facts["topics"]), default=0)
     for topic, t in facts["topics"].items():
-        print(f"    {topic:<{width}}  {t['count']:>7}  {t['schema']}")
+        _say(f"    {topic:<{width}}  {t['count']:>7}  {t['schema']}")
 
 
 def run_info(args: InfoOptions) -> int:
@@ -135,13 +141,13 @@ def run_info(args: InfoOptions) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
-    print(
+    _say(
         f"{path}  run: {len(done)} complete episode(s), {successes} successful, "
         f"{report['incomplete']} incomplete; code {report['code_version'] or '-'}; "
         f"{report['size_bytes'] / 1e6:.2f} MB"
     )
     for e in episodes:
-        print(
+        _say(
             f"  {Path(e['path']).name:<28} {e['steps']:>6} steps  {e['duration_s']:8.2f} s  "
             f"{e['size_bytes'] / 1e6:7.2f} MB  {_outcome(e)}"
         )
@@ -163,7 +169,7 @@ def run_check(args: CheckOptions) -> int:
         checked = 1
     for p, problems in results.items():
         for problem in problems:
-            sys.stderr.write(f"{p}: {problem}\n")
+            sys.stderr.write(terminal_text(f"{p}: {problem}") + "\n")
     if results:
         print(f"check: {len(results)} of {checked} item(s) damaged, incomplete or inconsistent")
         return 1
