@@ -1,5 +1,9 @@
 """How values are written out: HTML-escaped text and strict JSON.
 
+`esc` is for recorded strings too: besides HTML's special characters it writes control
+and bidi characters as visible escapes (`analysis.terminal_text`; tab and newline stay), so a recorded name can
+neither add markup to a page nor reorder the text around it.
+
 Shared by the run report (`report`, `report_html`), `compare`, `regress` and the study
 reports, so none of them imports another's page code (and `report` and `report_html`
 do not import each other).
@@ -10,6 +14,8 @@ from __future__ import annotations
 import html
 import math
 from typing import Any
+
+from analysis.terminal_text import visible_controls
 
 
 def json_safe(obj: Any) -> Any:
@@ -29,4 +35,4 @@ def esc(x: Any) -> str:
         return "-"
     if isinstance(x, float):
         return html.escape(f"{x:.4g}")
-    return html.escape(str(x))
+    return html.escape(visible_controls(str(x)))

@@ -37,3 +37,13 @@ def terminal_text(value: Any) -> str:
         Text holding no character that a terminal interprets.
     """
     return _UNSAFE.sub(_escape, value if isinstance(value, str) else str(value))
+
+
+_UNSAFE_IN_TEXT = re.compile("[\x00-\x08\x0b-\x0c\x0e-\x1f\x7f-\x9f\u061c\u200e\u200f\u202a-\u202e\u2066-\u2069]")
+"""`_UNSAFE` less tab, newline and carriage return: what a page or a document must not carry."""
+
+
+def visible_controls(text: str) -> str:
+    """`text` with control and bidi characters escaped as `terminal_text` does, but tab,
+    newline and carriage return kept (layout in HTML and Markdown, harmless there)."""
+    return _UNSAFE_IN_TEXT.sub(_escape, text)

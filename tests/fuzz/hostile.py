@@ -90,7 +90,7 @@ def _hostile_info(seed: int, index: int, policy: str, encoder: str) -> EpisodeIn
 def write_hostile_run(run_dir: Path, *, episodes: int = 2, num_steps: int = 6) -> Path:
     """A run folder whose episodes and manifest carry every hostile string; returns it.
 
-    Each episode's policy and encoder are two of the strings (in turn), every config key and
+    Episode i's policy is markup `HTML[i]` and its encoder control sequences `CONTROL[i]`, every config key and
     value holds all of them, object names and kinds hold some, and the summary's `extra`
     keys hold more, with extreme values.
     """
@@ -102,7 +102,7 @@ def write_hostile_run(run_dir: Path, *, episodes: int = 2, num_steps: int = 6) -
     config = {"task": "pour", "episodes": episodes, "seed": 0, **{s: s for s in EVERYTHING}}
     run = RunWriter(run_dir, config)
     for i in range(episodes):
-        info = _hostile_info(i, i, EVERYTHING[(2 * i) % len(EVERYTHING)], EVERYTHING[(2 * i + 1) % len(EVERYTHING)])
+        info = _hostile_info(i, i, HTML[i % len(HTML)], CONTROL[i % len(CONTROL)])
         extra = {s: float(k) for k, s in enumerate(EVERYTHING)} | {"huge": 1e308, "neg": -1e308}
         summary = EpisodeSummary(success=bool(i % 2), reward=50.0, length=num_steps, terminated=True, extra=extra)
         with EpisodeWriter(run.episode_path(i), info, scene) as writer:
