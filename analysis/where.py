@@ -12,45 +12,48 @@ and a subquery anywhere in it is refused (a filter looks at one row, not at tabl
 a result of more than `MAX_ROWS` rows is refused (not truncated), so that what is printed
 is always the whole answer.
 
-Either runs on an in-memory database holding only the catalog (an Arrow table, not
-copied), with external access (files, network, extensions) disabled, the local file
-system switched off (so not even DuckDB's temporary directory can be read, and nothing
-spills to disk), `MEMORY_LIMIT` of DuckDB's managed memory (sorts, joins, aggregates,
-results), `THREADS` threads, the configuration locked and one statement allowed, so a
-query can read nothing but the catalog and write nothing at all. Each call is stopped
-after `timeout_s` seconds (`DEFAULT_TIMEOUT_S`) by interrupting DuckDB from a timer
-thread; DuckDB notices an interrupt between chunks of rows, so one costly expression
-(`repeat('x', 2000000000)`) finishes its chunk first, and its temporary values are not
-counted in `MEMORY_LIMIT`. Error messages are one line, with control characters escaped
-(`analysis.terminal_text`).
+Either runs in a separate process (`analysis.sql_process`, `analysis.sql_worker`), one
+kept warm and reused, on an in-memory database holding only the catalog (sent as Arrow),
+with external access (files, network, extensions) disabled, the local file system switched
+off (so not even DuckDB's temporary directory can be read, and nothing spills to disk),
+`MEMORY_LIMIT` of DuckDB's managed memory (sorts, joins, aggregates, results), `THREADS`
+threads, the configuration locked and one statement allowed, so a query can read nothing
+but the catalog and write nothing at all. The process itself may grow by at most
+`sql_worker.QUERY_MEMORY` (1 GiB, `RLIMIT_AS`: this also bounds the temporaries inside one
+expression, which `MEMORY_LIMIT` does not count, so `list_sum(range(100000000))` is refused
+at once) and is killed if it has not answered `sql_process.GRACE_S` after `timeout_s`
+(`DEFAULT_TIMEOUT_S`) seconds: DuckDB, interrupted at `timeout_s`, notices only between
+chunks of rows, so one costly expression would otherwise finish its chunk first. Results
+are at most `sql_worker.MAX_RESULT_BYTES` as Arrow. Starting the process costs some 0.3 s
+(the first query of a process, and the next after one was killed or ran out of memory);
+a warm one adds about 2 ms to a query. Error messages are one line, with
+control characters escaped (`analysis.terminal_text`).
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
-import threading
-from collections.abc import Callable, Iterator, Sequence
-from typing import Any, NamedTuple, TypeVar
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import duckdb
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from analysis import sql_process, sql_worker
 from analysis.errors import AnalysisError
+from analysis.sql_worker import MAX_RESULT_BYTES, QUERY_MEMORY_TEXT, ROW
+from analysis.sql_worker import MEMORY_LIMIT as MEMORY_LIMIT
+from analysis.sql_worker import TABLE as TABLE
+from analysis.sql_worker import THREADS as THREADS
 from analysis.terminal_text import terminal_text
 
-TABLE = "episodes"
 DEFAULT_TIMEOUT_S = 5.0
-"""Seconds a filter or query may run before it is interrupted."""
+"""Seconds a filter or query may run before it is stopped."""
 MAX_ROWS = 100_000
 """`query`/`query_rows` refuse results with more rows than this."""
-MEMORY_LIMIT = "256MB"
-"""DuckDB's memory limit per query (nothing spills to disk, so a query needing more fails)."""
-THREADS = 2
-"""DuckDB worker threads per query."""
-_ROW = "__rolldeck_row"
-_T = TypeVar("_T")
+_ROW = ROW
+_connect = sql_worker.connect
+"""The confined connection a query runs on (in the worker)."""
 
 
 class FilterSyntaxError(AnalysisError):
@@ -74,114 +77,30 @@ class QueryResult(NamedTuple):
     rows: list[tuple[Any, ...]]
 
 
-def _connect(table: pa.Table) -> duckdb.DuckDBPyConnection:
-    config: dict[str, Any] = {
-        "enable_external_access": False,
-        "autoload_known_extensions": False,
-        "autoinstall_known_extensions": False,
-        "allow_community_extensions": False,
-        "allow_persistent_secrets": False,
-        "temp_directory": "",  # the default, ".tmp", is readable even without external access
-        "max_temp_directory_size": "0B",
-        "memory_limit": MEMORY_LIMIT,
-        "threads": THREADS,
-    }
-    con = duckdb.connect(":memory:", config=config)
-    # Also shuts files that external access still allows (the temporary directory, the
-    # `:memory:` database's own WAL paths): the catalog is an Arrow table, needing none.
-    con.execute("SET disabled_filesystems = 'LocalFileSystem'")
-    con.execute("SET enable_progress_bar = false")
-    con.register(TABLE, table)
-    con.execute("SET lock_configuration = true")
-    return con
-
-
-def _first_line(err: duckdb.Error) -> str:
-    lines = str(err).strip().splitlines()
-    return lines[0] if lines else type(err).__name__
-
-
-def _run(
-    con: duckdb.DuckDBPyConnection,
-    work: Callable[[], _T],
-    timeout_s: float,
-    error: type[AnalysisError],
-    prefix: str,
-) -> _T:
-    """`work()` with DuckDB interrupted after `timeout_s`; a DuckDB error becomes `error`."""
-    stopped = threading.Event()
-
-    def stop() -> None:
-        stopped.set()
-        con.interrupt()
-
-    timer = threading.Timer(timeout_s, stop)
-    timer.daemon = True
-    timer.start()
-    try:
-        return work()
-    except duckdb.Error as err:
-        if stopped.is_set():
-            raise error(f"{prefix}query stopped after {timeout_s:g} s") from None
-        raise error(terminal_text(prefix + _first_line(err))) from None
-    finally:
-        timer.cancel()
-
-
-@contextlib.contextmanager
-def _connection(table: pa.Table) -> Iterator[duckdb.DuckDBPyConnection]:
-    con = _connect(table)
-    try:
-        yield con
-    finally:
-        con.close()
-
-
-def _parse(con: duckdb.DuckDBPyConnection, sql: str) -> dict[str, Any]:
-    """DuckDB's parse of `sql` as JSON (`json_serialize_sql`), query locations removed."""
-    (text,) = con.execute("SELECT json_serialize_sql(?::VARCHAR)", [sql]).fetchall()[0]
-    return _without_locations(json.loads(text))
-
-
-def _without_locations(node: Any) -> Any:
-    if isinstance(node, dict):
-        return {k: _without_locations(v) for k, v in node.items() if not k.startswith("query_location")}
-    if isinstance(node, list):
-        return [_without_locations(v) for v in node]
-    return node
-
-
-def _has_subquery(node: Any) -> bool:
-    if isinstance(node, dict):
-        if node.get("class") == "SUBQUERY" or {"subquery", "select_list", "from_table"} & node.keys():
-            return True
-        return any(_has_subquery(v) for v in node.values())
-    if isinstance(node, list):
-        return any(_has_subquery(v) for v in node)
-    return False
-
-
-def _check_filter(con: duckdb.DuckDBPyConnection, sql: str, where: str) -> None:
-    """Refuses `sql` unless it parses as `SELECT _ROW FROM TABLE WHERE <one row condition>`."""
-    parsed = _parse(con, sql)
-    if parsed.get("error"):
-        kind = str(parsed.get("error_type", "parser")).capitalize()
-        raise FilterSyntaxError(terminal_text(f"--where {where!r}: {kind} Error: {parsed.get('error_message')}"))
-    statements = parsed["statements"]
-    if len(statements) != 1:
-        raise FilterSyntaxError(terminal_text(f"--where: one condition, not several statements: {where!r}"))
-    (got,) = statements
-    condition = got["node"].pop("where_clause", None)
-    (want,) = _parse(con, f"SELECT {_ROW} FROM {TABLE} WHERE true")["statements"]
-    want["node"].pop("where_clause")
-    if condition is None or got != want:
-        raise FilterSyntaxError(terminal_text(f"--where: not one condition over a row: {where!r}"))
-    if _has_subquery(condition):
-        raise FilterSyntaxError(terminal_text(f"--where: a subquery is not allowed (a filter sees one row): {where!r}"))
+def _result(reply: sql_process.Reply, error: type[AnalysisError], prefix: str, *, timeout_s: float,
+            max_rows: int = MAX_ROWS) -> pa.Table:  # fmt: skip
+    """The reply's table, or `error` saying (in one escaped line) why there is none."""
+    if reply.kind == "ok" and reply.table is not None:
+        return reply.table
+    if reply.kind == "error":
+        message = reply.message
+    elif reply.kind == "stopped":
+        message = f"{prefix}query stopped after {timeout_s:g} s"
+    elif reply.kind == "memory":
+        message = f"{prefix}query refused: it needed more than {QUERY_MEMORY_TEXT} of memory"
+    elif reply.kind == "rows":
+        message = _too_many_rows(max_rows)
+    elif reply.kind == "too big":
+        message = f"{prefix}result refused: more than {MAX_RESULT_BYTES >> 20} MiB"
+    else:
+        message = f"{prefix}query failed: {reply.message or reply.kind}"
+    raise error(terminal_text(message)) from None
 
 
 def _row_indices(chosen: pa.ChunkedArray, num_rows: int, where: str) -> pa.Array:
     """The selected row numbers, sorted; refused unless unique and within the table."""
+    if not pa.types.is_integer(chosen.type):
+        raise FilterSyntaxError(terminal_text(f"--where: refused, it selects rows not in the catalog: {where!r}"))
     rows = chosen.combine_chunks().cast(pa.int64())
     valid = not rows.null_count and (
         not len(rows)
@@ -209,14 +128,9 @@ def filter_table(table: pa.Table, where: str, *, timeout_s: float = DEFAULT_TIME
         raise FilterSyntaxError("--where: empty filter")
     base = table.drop_columns([_ROW]) if _ROW in table.column_names else table
     indexed = base.append_column(_ROW, pa.array(range(table.num_rows), pa.int64()))
-    sql = f"SELECT {_ROW} FROM {TABLE} WHERE {where}"  # checked by the parser before it runs
-
-    def work() -> pa.ChunkedArray:
-        _check_filter(con, sql, where)
-        return con.sql(sql).to_arrow_table().column(0)
-
-    with _connection(indexed) as con:
-        chosen = _run(con, work, timeout_s, FilterSyntaxError, f"--where {where!r}: ")
+    reply = sql_process.ask({"op": "filter", "where": where}, indexed, timeout_s=timeout_s)
+    result = _result(reply, FilterSyntaxError, f"--where {where!r}: ", timeout_s=timeout_s)
+    chosen = result.column(0) if result.num_columns == 1 else pa.chunked_array([], pa.string())
     return table.take(_row_indices(chosen, table.num_rows, where))
 
 
@@ -231,19 +145,23 @@ def select(
     return [rows[i] for i in kept]
 
 
-def _select_relation(con: duckdb.DuckDBPyConnection, sql: str) -> duckdb.DuckDBPyRelation:
-    statements = con.extract_statements(sql)
-    if len(statements) != 1:
-        raise QueryError(terminal_text(f"one statement, got {len(statements)}: {sql!r}"))
-    if statements[0].type != duckdb.StatementType.SELECT:
-        kind = statements[0].type.name
-        raise QueryError(terminal_text(f"only SELECT (or WITH ... SELECT) queries, not {kind}: {sql!r}"))
-    return con.sql(sql)
+def _too_many_rows(max_rows: int) -> str:
+    return f"result refused: more than {max_rows} rows (add a LIMIT, a WHERE or a GROUP BY)"
 
 
-def _bounded(count: int, max_rows: int) -> None:
-    if count > max_rows:
-        raise QueryError(f"result refused: more than {max_rows} rows (add a LIMIT, a WHERE or a GROUP BY)")
+def _run_query(
+    op: str, table: pa.Table, sql: str, timeout_s: float, max_rows: int
+) -> tuple[tuple[str, ...], pa.Table]:
+    """The result's column names (`"rows"` only) and table, from the worker."""
+    if not sql.strip():
+        raise QueryError("empty query")
+    reply = sql_process.ask({"op": op, "sql": sql, "max_rows": max_rows}, table, timeout_s=timeout_s)
+    result = _result(reply, QueryError, "", timeout_s=timeout_s, max_rows=max_rows)
+    if result.num_rows > max_rows:
+        raise QueryError(_too_many_rows(max_rows))
+    if op == "rows" and len(reply.columns) != result.num_columns:
+        raise QueryError("query failed: the SQL worker's reply is malformed")
+    return reply.columns, result
 
 
 def query(
@@ -262,16 +180,7 @@ def query(
             binder error (unknown column, function), an attempt to reach files or the
             network, too much memory or time, or more than `max_rows` rows.
     """
-    if not sql.strip():
-        raise QueryError("empty query")
-
-    def work() -> pa.Table:
-        return _select_relation(con, sql).limit(max_rows + 1).to_arrow_table()
-
-    with _connection(table) as con:
-        result = _run(con, work, timeout_s, QueryError, "")
-    _bounded(result.num_rows, max_rows)
-    return result
+    return _run_query("query", table, sql, timeout_s, max_rows)[1]
 
 
 def query_rows(
@@ -282,14 +191,11 @@ def query_rows(
     Raises:
         QueryError: As `query`.
     """
-    if not sql.strip():
-        raise QueryError("empty query")
-
-    def work() -> QueryResult:
-        relation = _select_relation(con, sql)
-        return QueryResult(tuple(relation.columns), relation.limit(max_rows + 1).fetchall())
-
-    with _connection(table) as con:
-        result = _run(con, work, timeout_s, QueryError, "")
-    _bounded(len(result.rows), max_rows)
-    return result
+    columns, result = _run_query("rows", table, sql, timeout_s, max_rows)
+    # DuckDB turns the (lossless) Arrow result into Python values, as its `fetchall` does.
+    con = duckdb.connect(":memory:", config={"enable_external_access": False, "threads": 1})
+    try:
+        rows = con.from_arrow(result).fetchall()
+    finally:
+        con.close()
+    return QueryResult(columns, rows)

@@ -180,3 +180,13 @@ def test_no_file_is_left_in_the_working_directory(tmp_path: Path, monkeypatch: p
     query(TABLE, "SELECT task, count(*) FROM episodes GROUP BY ALL")
     filter_table(TABLE, "reward > 1")
     assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("condition", ["list_sum(range(100000000)) > 0", "length(repeat('x', 2000000000)) > 0"])
+def test_ls_refuses_an_expression_too_big_for_memory_in_one_line(condition: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """Temporaries inside one expression, which DuckDB's `memory_limit` does not count."""
+    start = time.monotonic()
+    assert main(["ls", str(RUN), "--no-cache", "--where", condition]) == 1
+    assert time.monotonic() - start < where.DEFAULT_TIMEOUT_S
+    out, err = capsys.readouterr()
+    assert out == "" and err.splitlines() == [f"rolldeck ls: error: --where {condition!r}: query refused: it needed more than 1 GiB of memory"], err
