@@ -283,17 +283,27 @@ def _finish(
     method, confidence = fields["method"], fields["confidence"]
     if few:
         return Difference(**fields, low=math.nan, high=math.nan, p=math.nan, note=few)
+    p_t = iv.t_p(est, se, df)
     if se == 0:
         note = "no spread between clusters"
-        return Difference(**fields, low=est, high=est, p=iv.t_p(est, se, df), note=note)
+        return Difference(**fields, low=est, high=est, p=_agreed(p_t, fields), p_t=p_t, note=note)
     if method == "cluster_t":
         low, high = iv.t_interval(est, se, df, confidence)
-        return Difference(**fields, low=low, high=high, p=iv.t_p(est, se, df))
+        return Difference(**fields, low=low, high=high, p=_agreed(p_t, fields), p_t=p_t)
     draws = draw()
     bca = iv.bca_params(draws, est, jackknife()) if method == "bca" else None
     low, high = iv.bootstrap_interval(draws, confidence, bca)
     p = fields["p_permutation"]
-    return Difference(**fields, low=low, high=high, p=p, draws=draws, bca=bca)
+    return Difference(**fields, low=low, high=high, p=p, p_t=p_t, draws=draws, bca=bca)
+
+
+def _agreed(p_t: float, fields: dict[str, Any]) -> float:
+    """The verdicts' p (see `Difference.p`): with at most `EXACT_FLIPS` clusters, the larger
+    of the t p and the cluster permutation p; with more, the t p (the t reference holds
+    there, and a Monte Carlo p would only add its own floor)."""
+    perm = fields["p_permutation"]
+    few = fields["n_clusters"] <= EXACT_FLIPS
+    return max(p_t, perm) if few and math.isfinite(perm) and math.isfinite(p_t) else p_t
 
 
 def _welch_df(v1: float, v2: float, g1: int, g2: int) -> float:

@@ -158,13 +158,18 @@ class Verdict:
 
 
 def _directional_p(test: Difference, sign: int) -> float:
-    """One-sided t p of sign * difference > 0 (NaN without a usable SE)."""
+    """One-sided p of sign * difference > 0: the larger of the t p and the one-sided cluster
+    permutation p (half the two-sided one on the stated side), as `Difference.p` agrees the
+    two; NaN without a usable SE."""
     est, se, df = test.estimate, test.se, test.df
     if not (math.isfinite(se) and math.isfinite(df)):
         return math.nan
-    if se == 0:
-        return 0.0 if sign * est > 0 else 1.0
-    return float(stats.t.sf(sign * est / se, df))
+    p_t = (0.0 if sign * est > 0 else 1.0) if se == 0 else float(stats.t.sf(sign * est / se, df))
+    perm = test.p_permutation
+    if not math.isfinite(perm) or test.n_clusters > 16:  # as `Difference.p` (EXACT_FLIPS)
+        return p_t
+    p_perm = perm / 2 if sign * est > 0 else 1 - perm / 2
+    return max(p_t, p_perm)
 
 
 def _tost_p(test: Difference, margin: float) -> float:
@@ -172,8 +177,8 @@ def _tost_p(test: Difference, margin: float) -> float:
     est, se, df = test.estimate, test.se, test.df
     if not (math.isfinite(se) and math.isfinite(df)):
         return math.nan
-    if se == 0:
-        return 0.0 if abs(est) < margin else 1.0
+    if se == 0:  # no spread to bound the difference with: equivalence is not shown
+        return math.nan
     return float(max(stats.t.sf((est + margin) / se, df), stats.t.cdf((est - margin) / se, df)))
 
 
@@ -244,7 +249,7 @@ def _confirm(
     p_raw = [
         math.nan
         if t is None
-        else iv.t_p(t.estimate, t.se, t.df)
+        else t.p
         if s == 0
         else _directional_p(t, s)
         for t, s in zip(found, signs, strict=True)

@@ -90,8 +90,13 @@ class Difference:
         estimate: Mean of the first arm minus mean of the second.
         low: Lower end of the interval (NaN with fewer than 2 clusters).
         high: Upper end of the interval.
-        p: Two-sided p of "no difference", from the test matching `method` (cluster t for
-            "cluster_t"; the cluster sign-flip or permutation test for bootstrap methods).
+        p: Two-sided p of "no difference" that verdicts use: with at most 16 clusters
+            (`differences.EXACT_FLIPS`) the larger of the method's p (`p_t` for
+            "cluster_t") and the cluster-level `p_permutation`; with more, the method's p.
+            A verdict thus needs the parametric and the randomisation test to agree: with
+            G clusters the sign flip cannot go below 2 / 2^G (no "resolved" on 2 or 3
+            clusters, none from a zero spread alone), and on a binary outcome with few
+            discordant pairs it is as strict as the exact McNemar test.
         se: Cluster-robust standard error of the difference.
         df: Degrees of freedom (n_clusters - 1 paired; Welch–Satterthwaite unpaired).
         n_clusters: Top clusters used (paired: clusters holding a matched pair; unpaired:
@@ -106,6 +111,7 @@ class Difference:
         mean_second: The second arm's mean.
         p_permutation: Two-sided p of the cluster-level sign-flip (paired) or
             label-permutation (unpaired) test.
+        p_t: The cluster t test's own two-sided p (t on `se` with `df`).
         unmatched: Paired: pairing keys seen in only one arm (dropped).
         note: Why the interval is degenerate, if it is.
         draws: (B,) bootstrap draws of the difference (bootstrap methods; not in JSON).
@@ -130,6 +136,7 @@ class Difference:
     mean_first: float
     mean_second: float
     p_permutation: float = math.nan
+    p_t: float = math.nan
     unmatched: int = 0
     note: str = ""
     draws: np.ndarray | None = dataclasses.field(

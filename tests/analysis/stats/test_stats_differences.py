@@ -40,7 +40,8 @@ def test_paired_cluster_t_is_the_t_test_of_cluster_differences() -> None:
     t = stats.ttest_1samp(diffs, 0)
     ci = t.confidence_interval(0.95)
     assert d.estimate == pytest.approx(diffs.mean())
-    assert (d.low, d.high, d.p) == pytest.approx((ci.low, ci.high, t.pvalue))
+    assert (d.low, d.high, d.p_t) == pytest.approx((ci.low, ci.high, t.pvalue))
+    assert d.p == max(d.p_t, d.p_permutation)  # a verdict needs both tests (12 clusters)
     assert d.n_clusters == 12 and d.n_units == 36 and d.paired and d.unit == "scene_seed"
     assert d.name == "a - b: reward" and d.to_json()["name"] == "a - b: reward"
     assert "draws" not in d.to_json()
@@ -103,9 +104,10 @@ def test_unpaired_is_welch_on_cluster_means_and_has_a_permutation_p() -> None:
     d = unpaired_difference(a, b, DESIGN, compare="a - b")
     w = stats.ttest_ind(cluster_means(a), cluster_means(b), equal_var=False)
     ci = w.confidence_interval(0.95)
-    assert (d.estimate, d.low, d.high, d.p) == pytest.approx(
+    assert (d.estimate, d.low, d.high, d.p_t) == pytest.approx(
         (cluster_means(a).mean() - cluster_means(b).mean(), ci.low, ci.high, w.pvalue)
     )
+    assert d.p == d.p_t  # 27 clusters: the t reference holds
     assert d.df == pytest.approx(w.df) and d.n_clusters == 27 and not d.paired
     assert d.p_permutation == pytest.approx(d.p, abs=0.1)
     boot = unpaired_difference(a, b, DESIGN, method="bca")
@@ -128,7 +130,8 @@ def test_degenerate_and_bad_inputs() -> None:
     assert math.isnan(d.low) and d.note == "fewer than 2 clusters" and d.estimate == 1.0
     lab = labels(3, 2, 1)
     same = paired_difference(Observations(np.ones(6), lab), Observations(np.zeros(6), lab), PAIRED)
-    assert (same.low, same.high, same.p) == (1.0, 1.0, 0.0)
+    assert (same.low, same.high, same.p_t) == (1.0, 1.0, 0.0)
+    assert same.p == 0.25  # no spread is not proof: 3 clusters all one way is 2 / 2^3 by sign flips
     with pytest.raises(StatsError, match="paired_on"):
         paired_difference(one, one, DESIGN)
     with pytest.raises(StatsError, match="different metrics"):

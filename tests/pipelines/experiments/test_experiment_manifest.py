@@ -66,7 +66,9 @@ def test_built_layouts_are_the_json_the_experiments_wrote() -> None:
 def test_manifest_round_trips(experiment: str, layout: dict | None) -> None:
     doc = _old_manifest(experiment, layout)
     manifest = ExperimentManifest.from_json(doc)
-    assert manifest.to_json() == doc
+    empty = {"registration": {"evaluated_at": None, "hypotheses": [], "selection": []}}
+    assert manifest.to_json() == {**doc, **empty}  # a folder from before registrations reads as having none
+    assert ExperimentManifest.from_json(manifest.to_json()).to_json() == {**doc, **empty}
     assert manifest.stages["demos"].runs == 1 and manifest.stages["demos"].seconds == 3.25
 
 
@@ -94,7 +96,7 @@ def test_experiment_dir_resumes_an_old_folder(tmp_path: Path) -> None:
         pass
     doc = json.loads((tmp_path / EXPERIMENT_MANIFEST).read_text())
     assert doc["layout"] == BC_LAYOUT and doc["created_unix"] == 1.5 and doc["stages"]["demos"]["runs"] == 2
-    assert set(doc) == set(old)
+    assert set(doc) == set(old) | {"registration"}
     with pytest.raises(ExperimentDirError, match="another config"):
         ExperimentDir(tmp_path, BC_POUR, {**old["config"], "agents": 3})
     with pytest.raises(ExperimentDirError, match="holds experiment 'bc-pour'"):
