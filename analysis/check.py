@@ -1,12 +1,17 @@
 """Validation of recorded episodes and runs (what `rolldeck check` reports).
 
 Each check returns a list of problems, one line each; an empty list means the recording
-is sound. Nothing is ever modified.
+is sound. Nothing is ever modified. A training or prediction run (`*.train.mcap`,
+`recorder.training_run`) is not an episode: its MCAP structure is checked, and one line says
+what it is instead of calling it damaged. An episode of a run folder that is a symbolic link
+is not the run's own and is not read.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +22,7 @@ from analysis.mcap_index import McapIndex
 from analysis.mcap_integrity import DECODE_ERRORS, MAGIC, scan_records, verify_file_crcs
 from analysis.replay import Episode, open_episode, open_run
 from recorder import schema
-from recorder.errors import CorruptEpisodeError, RecorderError
+from recorder.errors import CorruptEpisodeError, NotAnEpisodeError, RecorderError
 
 _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 
@@ -128,12 +133,30 @@ def check_consistency(ep: Episode) -> list[str]:
     return problems
 
 
-def check_episode(path: str | os.PathLike[str], *, deep: bool = False) -> list[str]:
+def json_run_kind(path: Path) -> str | None:
+    """What a finished, sound-structured MCAP that is not an episode is: "training run" or
+    "prediction run" (with its epochs or messages), or None for anything else."""
+    from analysis.training_runs import read_prediction_run, read_training_run
+
+    for what, read in (("training run", read_training_run), ("prediction run", read_prediction_run)):
+        try:
+            facts, rows = read(path)
+        except AnalysisError:
+            continue
+        model = f", model {facts['model']}" if isinstance(facts.get("model"), str) else ""
+        count = f"{len(rows)} epoch(s)" if what == "training run" else f"{len(rows)} prediction message(s)"
+        return f"a {what} recording ({count}{model}), not an episode"
+    return None
+
+
+def check_episode(path: str | os.PathLike[str], *, deep: bool = False, notes: list[str] | None = None) -> list[str]:
     """Runs every check on one episode file.
 
     Args:
         path: The episode.
         deep: Also decode every message and image (`check_deep.check_payloads`).
+        notes: Where to add a line about a sound file that is not an episode (a training
+            run); None: print it on stdout.
 
     Returns:
         Problems found; an unfinished (`.partial`) episode is always a problem.
@@ -161,25 +184,50 @@ def check_episode(path: str | os.PathLike[str], *, deep: bool = False) -> list[s
                 problems += check_consistency(ep)
                 if deep:
                     problems += check_payloads(ep)
+    except NotAnEpisodeError as err:
+        kind = None if problems else json_run_kind(path)
+        if kind is None:
+            problems.append(str(err).removeprefix(f"{path}: "))
+        else:
+            _note(notes, f"{path}: {kind}; its MCAP structure and CRCs are sound")
     except (RecorderError, AnalysisError) as err:
         problems.append(str(err).removeprefix(f"{path}: "))
     return problems
 
 
-def check_run(path: str | os.PathLike[str], *, deep: bool = False) -> dict[Path, list[str]]:
+def _note(notes: list[str] | None, line: str) -> None:
+    if notes is None:
+        sys.stdout.write(line + "\n")
+    else:
+        notes.append(line)
+
+
+def check_run(path: str | os.PathLike[str], *, deep: bool = False, notes: list[str] | None = None) -> dict[Path, list[str]]:
     """Checks every episode of a run (`deep`: decoding every message) and the manifest
     against the files (`check_deep.check_manifest`).
+
+    A training run among the episodes is checked as one (a note, see `check_episode`) and is
+    no episode of the manifest; an episode file that is a symbolic link is a problem, not read.
 
     Returns:
         Problems per file (the folder itself for manifest problems); only files with problems.
     """
     run = open_run(path, warn=False)
     out: dict[Path, list[str]] = {}
+    others: set[Path] = set()
     for p in run.episode_paths + run.incomplete_paths:
-        problems = check_episode(p, deep=deep)
+        if p.is_symlink():
+            out[p] = [f"a symbolic link (to {os.readlink(p)}), not an episode of this run; not read"]
+            continue
+        found: list[str] = []
+        problems = check_episode(p, deep=deep, notes=found)
+        if found:
+            others.add(p)
+            _note(notes, found[0])
         if problems:
             out[p] = problems
-    run_problems = check_manifest(run, skip={p.name for p in out})
+    episodes = [p for p in run.episode_paths if p not in others]
+    run_problems = check_manifest(dataclasses.replace(run, episode_paths=episodes), skip={p.name for p in out})
     if run_problems:
         out[run.path] = run_problems
     return out

@@ -24,8 +24,10 @@ def ray_map(
 ) -> None:
     """Runs `fn(*calls[k])` for every k on Ray, reporting each result as it lands.
 
-    Connects to `address` ("local" starts a Ray on this machine) unless Ray is already
-    initialised in this process, and shuts down only what it started.
+    Connects to `address` unless Ray is already initialised in this process, and shuts down
+    only what it started. "local" starts a new Ray instance for this process, always: a
+    cluster left running on the machine (`ray start --head`, its address file, `RAY_ADDRESS`)
+    is joined only when its address (or "auto") is given.
 
     Args:
         fn: A top-level (picklable) function.
@@ -45,8 +47,7 @@ def ray_map(
     started_here = False
     if not ray.is_initialized():
         try:
-            ray.init(address=None if address == "local" else address, ignore_reinit_error=True,
-                     log_to_driver=False)  # fmt: skip
+            ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
         except (ConnectionError, RuntimeError, ValueError) as err:
             raise RayUnavailableError(f"cannot connect to Ray at {address!r}: {err}") from err
         started_here = True

@@ -42,7 +42,8 @@ class AnnotateOptions:
 
 
 def run(args: AnnotateOptions) -> int:
-    """Annotates every complete episode; returns the exit code."""
+    """Annotates every complete episode; returns the exit code (the new run folder is locked
+    while it is written: a second writer of it is refused)."""
     source = open_run(args.run)
     paths = source.episode_paths
     if args.episodes is not None:
@@ -57,25 +58,25 @@ def run(args: AnnotateOptions) -> int:
     options = args.encoders.as_dict()
     perception = rollout.make_perception(options)
     assert perception is not None
-    writer = RunWriter(args.out, {"annotated_from": str(args.run), "encoders": options,
-                                  "source_config": (source.manifest or {}).get("config")},
-                       checkpoints=perception.hashes)
-    for index, path in enumerate(track(paths, description="annotate")):
-        with open_episode(path) as ep:
-            if perception.camera not in {c.name for c in ep.info.cameras}:
-                raise PipelineError(f"{path}: no {perception.camera!r} camera to encode")
-            info = dataclasses.replace(ep.info, encoder=perception.name)
-            cameras = [c.name for c in ep.info.cameras]
-            with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png",
-                               meshes=rollout.scene_parts(ep.scene)) as out:
-                for i, step in enumerate(ep.steps()):
-                    frames = [ep.frame(cam, step=i) for cam in cameras]
-                    rollout.record_step([out], step, ep.poses(i), frames, perception)
-                rest = perception.flush()
-                if rest is not None:
-                    rollout.write_outputs(out, step.sim_time_ns, rest)
-                assert ep.summary is not None
-                out.finish(ep.summary)
-            writer.add_episode(index, ep.summary, ep.info.seed)
+    with RunWriter(args.out, {"annotated_from": str(args.run), "encoders": options,
+                              "source_config": (source.manifest or {}).get("config")},
+                   checkpoints=perception.hashes) as writer:
+        for index, path in enumerate(track(paths, description="annotate")):
+            with open_episode(path) as ep:
+                if perception.camera not in {c.name for c in ep.info.cameras}:
+                    raise PipelineError(f"{path}: no {perception.camera!r} camera to encode")
+                info = dataclasses.replace(ep.info, encoder=perception.name)
+                cameras = [c.name for c in ep.info.cameras]
+                with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png",
+                                   meshes=rollout.scene_parts(ep.scene)) as out:
+                    for i, step in enumerate(ep.steps()):
+                        frames = [ep.frame(cam, step=i) for cam in cameras]
+                        rollout.record_step([out], step, ep.poses(i), frames, perception)
+                    rest = perception.flush()
+                    if rest is not None:
+                        rollout.write_outputs(out, step.sim_time_ns, rest)
+                    assert ep.summary is not None
+                    out.finish(ep.summary)
+                writer.add_episode(index, ep.summary, ep.info.seed)
     print(f"annotated {len(paths)} episode(s) into {args.out}")
     return 0

@@ -2,8 +2,9 @@
 
 A subcommand runs in two phases: its flags become typed options (a `ValueError` there, e.g.
 from an options dataclass's checks, is a usage error), then its entry point runs with them.
-Failures map to exit codes in one table, `exit_codes()`, each as one line on stderr; an
-exception outside the table is a bug and shows its traceback with exit code 70.
+Failures map to exit codes in one table, `exit_codes()`, each as one line on stderr (an
+`OSError`, a full disk or a read-only folder, as `path: reason`); an exception outside the
+table is a bug and shows its traceback with exit code 70.
 """
 
 from __future__ import annotations
@@ -53,6 +54,15 @@ def exit_codes() -> tuple[tuple[tuple[type[BaseException], ...], int], ...]:
     )
 
 
+def message_for(err: BaseException) -> str:
+    """The one line an error is reported as: an `OSError` leads with the file it is about
+    (`path: No space left on device`), whatever call raised it."""
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        where = f"{err.filename} -> {err.filename2}" if err.filename2 is not None else f"{err.filename}"
+        return f"{where}: {err.strerror}"
+    return str(err)
+
+
 def _code_for(err: BaseException) -> int | None:
     for types, code in exit_codes():
         if isinstance(err, types):
@@ -82,7 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
             sys.stderr.write(f"rolldeck {name}: internal error (a bug, not your input): {err!r}\n")
             return BUG_EXIT
-        sys.stderr.write(f"rolldeck {name}: error: {err}\n")
+        sys.stderr.write(f"rolldeck {name}: error: {message_for(err)}\n")
         return code
 
 

@@ -3,13 +3,16 @@
 `record` and the experiments hand a list of `EpisodeJob`s (which run, which index and
 seed, which policy) to `run_jobs`; each finished episode is listed in its run's manifest
 as it lands, so a killed batch keeps everything it finished and a rerun (`record_run`)
-records only what is missing (`resume_jobs`).
+records only what is missing (`resume_jobs`). Worker processes die with the process that
+started them (`recorder.processes.die_with_parent`): a killed `record` leaves no worker finishing
+episodes its manifest will never list, or racing the next resume.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as futures
 import dataclasses
+import os
 import pathlib
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -29,6 +32,7 @@ from pipelines import rollout
 from pipelines.errors import PipelineError, UsageError
 from pipelines.sim.config import TaskConfig
 from recorder.mcap_sink import partial_path
+from recorder.processes import die_with_parent
 from recorder.run import RunWriter, episode_file_name, episode_index_of
 
 console = Console(stderr=True)
@@ -122,12 +126,22 @@ def run_jobs(
         else:
             with futures.ProcessPoolExecutor(
                 max_workers=workers, mp_context=worker_context(),
-                initializer=rollout.worker_init, initargs=(config.as_dict(), options),
+                initializer=_worker_start, initargs=(os.getpid(), config.as_dict(), options),
             ) as pool:
                 pending = {pool.submit(rollout.worker_episode, *a): k for k, a in enumerate(args)}
-                for future in futures.as_completed(pending):
-                    finished(pending[future], future.result())
+                try:
+                    for future in futures.as_completed(pending):
+                        finished(pending[future], future.result())
+                except BaseException:
+                    pool.shutdown(wait=True, cancel_futures=True)  # no new episode after a failure
+                    raise
     return [results[k] for k in range(len(jobs))]
+
+
+def _worker_start(parent: int, config: dict[str, Any], options: dict[str, Any]) -> None:
+    """The pool initializer: die with the parent first, then build the environment."""
+    die_with_parent(parent)
+    rollout.worker_init(config, options)
 
 
 def _ray_episode(config: dict[str, Any], options: dict[str, Any], args: tuple) -> rollout.EpisodeResult:
@@ -147,7 +161,7 @@ def adopt_unlisted(writer: RunWriter) -> list[int]:
     episode's rename and the manifest's rewrite); returns their indices.
 
     Raises:
-        PipelineError: Such a file cannot be read.
+        PipelineError: Such a file cannot be read, or is a symbolic link (not the run's own).
     """
     from analysis.replay import open_episode
     from recorder.errors import RecorderError
@@ -157,6 +171,9 @@ def adopt_unlisted(writer: RunWriter) -> list[int]:
         index = episode_index_of(path.name)
         if index is None or index in writer.listed():
             continue
+        if path.is_symlink():
+            raise PipelineError(f"{path}: a symbolic link, not an episode of this run; move it away to "
+                                f"record episode {index} again")
         try:
             with open_episode(path) as ep:
                 summary, seed = ep.summary, ep.info.seed
@@ -199,12 +216,13 @@ def record_run(
     description: str | None = None,
 ) -> RunWriter:
     """Records episodes 0..episodes-1 (seed + i) of `config` into the run folder `out`,
-    skipping those already finished there (a rerun completes an interrupted run)."""
+    skipping those already finished there (a rerun completes an interrupted run); returns
+    its writer, the folder's lock released."""
     manifest = {"task_config": config.as_dict(), "policy": policy, "episodes": episodes,
                 "seed": seed, **(run_config or {})}
     perception = rollout.make_perception(options or {})
-    writer = RunWriter(out, manifest, resume=True, checkpoints=perception.hashes if perception else None)
-    jobs = resume_jobs(writer, episodes, seed, policy)
-    run_jobs(config, {"run": writer}, jobs, workers=workers, ray_address=ray_address,
-             options=options, description=description or f"record {out.name}", log_episodes=False)
+    with RunWriter(out, manifest, resume=True, checkpoints=perception.hashes if perception else None) as writer:
+        jobs = resume_jobs(writer, episodes, seed, policy)
+        run_jobs(config, {"run": writer}, jobs, workers=workers, ray_address=ray_address,
+                 options=options, description=description or f"record {out.name}", log_episodes=False)
     return writer

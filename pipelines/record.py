@@ -155,7 +155,11 @@ class RecordOptions:
 
 
 def record(options: RecordOptions) -> int:
-    """Records the episodes; returns the exit code."""
+    """Records the episodes; returns the exit code.
+
+    The run folder is locked while it is written (`RunWriter`): a second `record` of the
+    same `--out` is refused in one line naming the first one's pid.
+    """
     config = options.task_config()
     extra = [rollout.rerun_sink_factory(options.rerun, options.rerun_target)] if options.rerun else []
     encoder_options = options.encoders.as_dict()
@@ -170,12 +174,12 @@ def record(options: RecordOptions) -> int:
         **({"frame_every": options.frame_every} if options.frame_every > 1 else {}),
         "encoders": encoder_options,
     }
-    run_writer = RunWriter(options.out, run_config, resume=True, overwrite=options.overwrite,
-                           checkpoints=perception.hashes if perception is not None else None)
-    jobs = resume_jobs(run_writer, options.episodes, options.seed, options.policy)
     job_options = {"image_format": options.image_format, "frame_every": options.frame_every, **encoder_options}
-    results = run_jobs(config, {"run": run_writer}, jobs, workers=options.workers, options=job_options,
-                       description=f"record {config.task}", extra_sinks=extra)
+    with RunWriter(options.out, run_config, resume=True, overwrite=options.overwrite,
+                   checkpoints=perception.hashes if perception is not None else None) as run_writer:
+        jobs = resume_jobs(run_writer, options.episodes, options.seed, options.policy)
+        results = run_jobs(config, {"run": run_writer}, jobs, workers=options.workers, options=job_options,
+                           description=f"record {config.task}", extra_sinks=extra)
     successes = sum(int(r.summary.success) for r in results)
     Console(stderr=True).print(f"recorded {len(results)} episode(s) to {options.out} ({successes} successful)")
     return 0

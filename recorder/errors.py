@@ -39,3 +39,7 @@ class WriterStateError(RecorderError):
 
 class UnknownTopicError(RecorderError):
     """A topic that is not part of the episode format (`recorder.topics`) was to be decoded."""
+
+
+class FolderLockedError(RecorderError):
+    """Another process is writing the folder (or output) this one was to write."""

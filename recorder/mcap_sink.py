@@ -1,7 +1,10 @@
 """`EpisodeWriter`: writes one episode to an MCAP file (the MCAP `Sink`).
 
 The file is written as `<name>.mcap.partial` and renamed to `<name>.mcap` by `finish`,
-so a killed or failed episode stays recognisably incomplete. Layout: `recorder/SCHEMA.md`.
+so a killed or failed episode stays recognisably incomplete. The `.partial` is created new
+(`recorder.safe_files.create_fresh`: a killed run's leftover, or a link planted under that
+name, is unlinked first, never written through); a write error (a full disk) names the
+file and removes it. Layout: `recorder/SCHEMA.md`.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import queue
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
@@ -36,6 +39,7 @@ from recorder.records import (
     Step,
 )
 from recorder.rerun_static import MeshLike
+from recorder.safe_files import NamedWriter, create_fresh, fsync_dir
 
 
 def partial_path(path: str | os.PathLike[str]) -> Path:
@@ -80,8 +84,10 @@ class EpisodeWriter(Closing):
 
     Raises:
         ValueError: An option is out of range.
-        RunDirError: `path` already exists (a finished episode is never overwritten).
-        OSError: The temporary file cannot be created.
+        RunDirError: `path` already exists (a finished episode is never overwritten) or is
+            a symbolic link.
+        OSError: The temporary file cannot be created or written (`filename` names it; a
+            write error also removes it).
     """
 
     def __init__(
@@ -106,14 +112,14 @@ class EpisodeWriter(Closing):
             raise ValueError(f"chunk_size must be positive, got {chunk_size}")
         self.path = Path(path)
         self.partial_path = partial_path(self.path)
-        if self.path.exists():
+        if os.path.lexists(self.path):
             raise RunDirError(f"{self.path}: episode already exists; refusing to overwrite it")
         self.info = info
         self.scene = scene
         self._image_format = image_format
         self._jpeg_quality = jpeg_quality
         self._chunk_size = chunk_size
-        self._stream: IO[bytes] | None = None
+        self._stream: NamedWriter | None = None
         self._writer: Writer | None = None
         self._finished = False
         self._closed = False
@@ -127,7 +133,14 @@ class EpisodeWriter(Closing):
         self._sources: dict[str, set[tuple[str, ModelSource | None]]] = {}
         self._meshes = tuple(meshes or ())
         self._last_slots: dict[str, tuple[int, SlotSet]] = {}
-        self.begin()
+        try:
+            self.begin()
+        except BaseException:
+            if self._stream is not None:  # nothing worth keeping was written yet
+                self._stream.discard()
+            self._writer = self._stream = None
+            self._closed = True
+            raise
         if background:
             self._queue = queue.Queue(maxsize=64)
             self._thread = threading.Thread(target=self._drain, name="rolldeck-writer", daemon=True)
@@ -139,7 +152,7 @@ class EpisodeWriter(Closing):
         """Opens the temporary file and writes the episode's fixed facts (once; idempotent)."""
         if self._writer is not None or self._closed:
             return
-        self._stream = open(self.partial_path, "wb")  # noqa: SIM115 (closed in close/finish)
+        self._stream = create_fresh(self.partial_path)
         self._writer = Writer(
             self._stream,
             chunk_size=self._chunk_size,
@@ -175,6 +188,7 @@ class EpisodeWriter(Closing):
 
         Raises:
             WriterStateError: Already finished or closed.
+            OSError: The file cannot be written (it is removed) or renamed.
         """
         self._live()
         self._stop_thread()
@@ -183,7 +197,7 @@ class EpisodeWriter(Closing):
         self._finished = True
         self._close_file(durable=True)
         os.replace(self.partial_path, self.path)
-        _fsync_dir(self.path.parent)
+        fsync_dir(self.path.parent)
         return self.path
 
     def close(self) -> None:
@@ -203,9 +217,7 @@ class EpisodeWriter(Closing):
 
     def _submit(self, fn: Callable[..., None], *args: Any) -> None:
         if self._thread_error is not None:
-            raise WriterStateError(
-                f"{self.partial_path}: background writing failed: {self._thread_error}"
-            ) from self._thread_error
+            raise _thread_failure(self.partial_path, self._thread_error)
         if self._queue is None:
             fn(*args)
         else:
@@ -235,24 +247,32 @@ class EpisodeWriter(Closing):
             self._queue = None
         if self._thread_error is not None:
             err, self._thread_error = self._thread_error, None
-            raise WriterStateError(f"{self.partial_path}: background writing failed: {err}") from err
+            raise _thread_failure(self.partial_path, err)
 
     def _close_file(self, *, durable: bool) -> None:
+        """Completes and closes the file; one whose writing failed is removed instead."""
         self._closed = True
         writer, stream = self._writer, self._stream
         self._writer = self._stream = None
         if stream is None:
+            return
+        if stream.failed:  # reported where it failed; the rest of the file is not worth keeping
+            stream.discard()
             return
         try:
             if writer is not None:
                 if self._sources:  # finished or not, the file says what produced its outputs
                     writer.add_metadata(schema.PERCEPTION_METADATA, self._perception_metadata())
                 writer.finish()
-            stream.flush()
             if durable:
-                os.fsync(stream.fileno())
-        finally:
+                stream.fsync()
             stream.close()
+        except BaseException:
+            if stream.failed:
+                stream.discard()
+            elif not stream.closed:
+                stream.close()
+            raise
 
     # ------------------------------------------------------------------ messages
 
@@ -366,15 +386,12 @@ class EpisodeWriter(Closing):
         return self._channels
 
 
-def _fsync_dir(path: Path) -> None:
-    """Makes a rename in `path` durable (best effort: not every platform allows it)."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+def _thread_failure(path: Path, err: BaseException) -> BaseException:
+    """What the producer raises for an error of the writer thread: a write error as it is
+    (it names the file), anything else as a `WriterStateError`."""
+    if isinstance(err, OSError):
+        return err
+    failure = WriterStateError(f"{path}: background writing failed: {err}")
+    failure.__cause__ = err
+    return failure
+

@@ -22,7 +22,6 @@ meshes, cameras) is `recorder.rerun_static`.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -43,74 +42,16 @@ from recorder.records import (
     SlotSet,
     Step,
 )
+from recorder.rerun_columns import DEPTH_UNITS_PER_METRE as DEPTH_UNITS_PER_METRE
+from recorder.rerun_columns import MEDIA_TYPES as MEDIA_TYPES
+from recorder.rerun_columns import EncodedFrame as EncodedFrame
+from recorder.rerun_columns import byte_rows, image_bytes
+from recorder.rerun_columns import depth_mm as depth_mm
 from recorder.rerun_static import SLOT_CLASS_BASE as SLOT_CLASS_BASE
 from recorder.rerun_static import MeshLike, blueprint, log_static, xyzw
+from recorder.safe_files import write_atomic
 
 Mode = Literal["spawn", "connect", "save", "stdout"]
-
-MEDIA_TYPES = {"jpeg": "image/jpeg", "jpg": "image/jpeg", "png": "image/png"}
-"""Rerun media types of the image formats a recording's `CompressedImage` names."""
-
-
-@dataclasses.dataclass(frozen=True)
-class EncodedFrame:
-    """A `CameraFrame` whose RGB image stays encoded (logged as `rr.EncodedImage`, so a
-    replay passes the recorded bytes on without decoding them).
-
-    Attributes:
-        camera: Camera name, one of `EpisodeInfo.cameras`.
-        rgb_format: The encoding, e.g. "jpeg" or "png" (`CompressedImage.format`).
-        rgb: The encoded image bytes.
-        depth: (H, W) float32 metres; None if not rendered.
-        segmentation: (H, W) uint16 instance ids; None if not rendered.
-    """
-
-    camera: str
-    rgb_format: str
-    rgb: bytes
-    depth: np.ndarray | None
-    segmentation: np.ndarray | None
-
-
-DEPTH_UNITS_PER_METRE = 1000.0
-"""Depth goes to Rerun as uint16 millimetres, as depth cameras give it (half the bytes of
-float32 and far better compressed by the .rrd's LZ4; the MCAP keeps the exact metres)."""
-
-
-def depth_mm(depth: np.ndarray) -> np.ndarray:
-    """Float metres as uint16 millimetres, rounded (0 stays "nothing hit"; past 65.535 m clips)."""
-    return np.clip(np.rint(np.asarray(depth, np.float64) * DEPTH_UNITS_PER_METRE), 0, 65535).astype(np.uint16)
-
-
-def _bytes(images: np.ndarray, n: int) -> np.ndarray:
-    """(n, ...) images as n rows of their raw little-endian bytes: an image buffer column
-    is bytes, and handing it uint16/float32 elements would narrow each one to a byte
-    (a 64x64 uint16 segmentation arrived as 4,096 bytes of the 8,192 its format says)."""
-    little = np.ascontiguousarray(
-        images, dtype=images.dtype.newbyteorder("<")
-    )  # copies only if needed
-    return little.reshape(n, -1).view(np.uint8)
-
-
-def _byte_rows(rows: np.ndarray | Sequence[bytes]) -> object:
-    """Rows of bytes ((n, k) uint8, or n `bytes`) as one Arrow `list<uint8>` column, the
-    type of Rerun's blobs and image buffers, built without a loop in Python (rerun's own
-    conversion of a list of blobs walks it row by row: ~0.5 s for 4,000 small JPEGs)."""
-    import pyarrow as pa
-
-    if isinstance(rows, np.ndarray):
-        n, k = rows.shape
-        offsets = np.arange(n + 1, dtype=np.int64) * k
-        values = np.ascontiguousarray(rows).reshape(-1)
-    else:
-        offsets = np.zeros(len(rows) + 1, np.int64)
-        np.cumsum(np.fromiter(map(len, rows), np.int64, len(rows)), out=offsets[1:])
-        values = np.frombuffer(b"".join(rows), np.uint8)
-    if offsets[-1] >= 2**31:
-        raise ValueError(f"{offsets[-1]} bytes in one column; flush more often")
-    item = pa.list_(pa.field("item", pa.uint8(), nullable=False))
-    return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), pa.array(values), type=item)
-
 
 class RerunSink(Closing):
     """Logs one episode to Rerun: a file, a spawned viewer, or a running one.
@@ -125,7 +66,11 @@ class RerunSink(Closing):
         info: The episode's facts.
         scene: The scene (its `body_names` order the poses).
         mode: "save" (write `path`), "spawn" (start a viewer), "connect" (to `url`) or
-            "stdout" (a Rerun data loader's output, read by the viewer that ran it).
+            "stdout" (a Rerun data loader's output, read by the viewer that ran it). "save"
+            keeps the recording in memory and writes it whole by `close` (temporary file
+            renamed over `path`, never through a link; an error names the file): a killed
+            or failed export leaves the previous file as it was. Rerun's own file sink is
+            not used: it follows links, leaves a cut file and can hang on a full disk.
         path: The .rrd file for mode "save".
         url: gRPC URL of a running viewer for mode "connect" (None: Rerun's default).
         meshes: Meshes to draw, attached to recorded bodies (static if `body` is None).
@@ -136,6 +81,7 @@ class RerunSink(Closing):
     Raises:
         ValueError: Bad mode, or mode "save" without a path.
         ImportError: rerun-sdk is not installed.
+        OSError: (`close`) mode "save" cannot write `path`.
     """
 
     def __init__(
@@ -169,9 +115,10 @@ class RerunSink(Closing):
         rid = recording_id or f"{info.task}-seed{info.seed}-ep{info.episode_index}"
         self.rec = rr.RecordingStream(application_id, recording_id=rid)
         layout = blueprint(info)
-        if mode == "save":
-            assert self.path is not None
-            self.rec.save(self.path, default_blueprint=layout)
+        self._memory = self.rec.binary_stream() if mode == "save" else None
+        self._abandoned = False
+        if self._memory is not None:
+            self.rec.send_blueprint(layout, make_active=False, make_default=True)
         elif mode == "stdout":
             self.rec.stdout(default_blueprint=layout)
         elif mode == "spawn":
@@ -255,16 +202,27 @@ class RerunSink(Closing):
         self.close()
 
     def close(self) -> None:
-        """Sends what is buffered and closes the stream (safe to call twice)."""
+        """Sends what is buffered and closes the stream (safe to call twice); mode "save"
+        then writes the file, unless the sink was left by an exception (`with`)."""
         if self._closed:
             return
+        data = None
         try:
-            if not self._finished:
+            if not self._finished and not self._abandoned:
                 self.flush()
             self.rec.flush()
+            if self._memory is not None:
+                data = self._memory.read(flush=True)
             self.rec.disconnect()
         finally:
             self._closed = True
+        if data is not None and self.path is not None and not self._abandoned:
+            write_atomic(self.path, data)
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
+        """Closes; an exception abandons the recording (mode "save" writes nothing)."""
+        self._abandoned = exc_type is not None
+        self.close()
 
     # ------------------------------------------------------------------ columns
 
@@ -294,7 +252,7 @@ class RerunSink(Closing):
         n, h, w = images.shape[:3]
         fmt = self._rr.components.ImageFormat(width=w, height=h, color_model=color_model, channel_datatype=datatype)
         self._rr.log(entity, archetype.from_fields(format=fmt, **fields), static=True, recording=self.rec)
-        self._send(entity, index, archetype.columns(buffer=_byte_rows(_bytes(images, n))))
+        self._send(entity, index, archetype.columns(buffer=byte_rows(image_bytes(images, n))))
 
     def _send_encoded(self, entity: str, index: list[object], frames: list[EncodedFrame]) -> None:
         """The recorded image bytes as an `EncodedImage` column (its media type logged once
@@ -305,10 +263,10 @@ class RerunSink(Closing):
         if len(set(types)) == 1:
             rr.log(entity, rr.EncodedImage.from_fields(media_type=types[0]), static=True,
                    recording=self.rec)  # fmt: skip
-            self._send(entity, index, rr.EncodedImage.columns(blob=_byte_rows(blobs)))
+            self._send(entity, index, rr.EncodedImage.columns(blob=byte_rows(blobs)))
         else:
             self._send(
-                entity, index, rr.EncodedImage.columns(blob=_byte_rows(blobs), media_type=types)
+                entity, index, rr.EncodedImage.columns(blob=byte_rows(blobs), media_type=types)
             )
 
     def _send_steps(
@@ -404,7 +362,7 @@ class RerunSink(Closing):
                     recording=self.rec,
                 )
                 self._send(
-                    entity, idx, rr.SegmentationImage.columns(buffer=_byte_rows(_bytes(data, n)))
+                    entity, idx, rr.SegmentationImage.columns(buffer=byte_rows(image_bytes(data, n)))
                 )
             elif entity.endswith("/reconstruction"):
                 h, w = data.shape[1:3]
@@ -419,7 +377,7 @@ class RerunSink(Closing):
                     static=True,
                     recording=self.rec,
                 )
-                self._send(entity, idx, rr.Image.columns(buffer=_byte_rows(data.reshape(n, -1))))
+                self._send(entity, idx, rr.Image.columns(buffer=byte_rows(data.reshape(n, -1))))
             else:
                 width = data.shape[1]
                 cols = rr.Scalars.columns(scalars=data.reshape(-1)).partition([width] * n)

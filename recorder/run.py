@@ -1,8 +1,8 @@
 """Run folders: `episode_XXXX.mcap` files plus a `run.json` manifest.
 
-The manifest is rewritten atomically (temporary file + `os.replace`) after every finished
-episode, so a killed run always leaves a readable manifest listing every finished
-episode. Episodes still being written are `episode_XXXX.mcap.partial` and are never in it.
+The manifest is rewritten atomically (temporary file + `os.replace`, `recorder.safe_files`)
+after every finished episode, so a killed run always leaves a readable manifest listing
+every finished episode. Episodes still being written are `episode_XXXX.mcap.partial` and are never in it.
 Running the same recording again resumes it (`RunWriter(..., resume=True)`): only the
 episodes it does not list are recorded; a different config is refused before anything
 is written.
@@ -17,10 +17,13 @@ from pathlib import Path
 from typing import Any
 
 from recorder import schema
+from recorder.closing import Closing
 from recorder.errors import ManifestError, RunDirError
+from recorder.folder_lock import FolderLock, is_lock_file
 from recorder.provenance import code_version as code_version
 from recorder.provenance import provenance
 from recorder.records import EpisodeSummary
+from recorder.safe_files import STALE_TEMP, inside, sweep_stale, write_atomic
 
 MANIFEST_NAME = "run.json"
 MANIFEST_FORMAT = "rolldeck.run"
@@ -47,7 +50,8 @@ def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """Reads and checks a run's `run.json`.
 
     Raises:
-        ManifestError: Missing, not JSON, not a rolldeck manifest, or an unknown version.
+        ManifestError: Missing, not JSON, not a rolldeck manifest, an unknown version, or an
+            episode file name that is absolute or leads out of the folder.
     """
     path = Path(run_dir) / MANIFEST_NAME
     try:
@@ -70,6 +74,10 @@ def read_manifest(run_dir: str | os.PathLike[str]) -> dict[str, Any]:
         if not (isinstance(entry, dict) and isinstance(entry.get("index"), int)
                 and isinstance(entry.get("file"), str)):  # fmt: skip
             raise ManifestError(f"{path}: episode entry {str(entry)[:60]!r} is not an object with an index and a file")
+        try:
+            inside(run_dir, entry["file"], what="episode file")
+        except ValueError as err:
+            raise ManifestError(f"{path}: {err}; not a manifest this rolldeck follows") from err
     return data
 
 
@@ -91,20 +99,23 @@ def config_differences(old: Any, new: Any, prefix: str = "") -> list[str]:
     return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} -> {new!r}"]
 
 
-class RunWriter:
+class RunWriter(Closing):
     """Creates or resumes a run folder and keeps its manifest current.
 
     Example:
-        run = RunWriter("runs/pour", {"task": "pour", "episodes": 2}, resume=True)
-        for i in run.missing(2):
-            with EpisodeWriter(run.episode_path(i), info, scene) as writer:
-                ...
-                writer.finish(summary)
-            run.add_episode(i, summary, seed)
+        with RunWriter("runs/pour", {"task": "pour", "episodes": 2}, resume=True) as run:
+            for i in run.missing(2):
+                with EpisodeWriter(run.episode_path(i), info, scene) as writer:
+                    ...
+                    writer.finish(summary)
+                run.add_episode(i, summary, seed)
 
     The manifest only ever changes together with the episodes it describes: a new run writes
     it at once (empty), a resumed one first when an episode is added. Everything is checked
-    before anything is written, so a refusal leaves the folder as it was.
+    before anything is written, so a refusal leaves the folder as it was. The writer holds
+    the folder's lock (`recorder.folder_lock`) until `close` (or until it is garbage): a
+    second process writing the same folder is refused. Nothing in the folder is followed
+    through a symbolic link: an episode that is one is refused as foreign.
 
     Args:
         run_dir: The run folder; created if missing.
@@ -118,7 +129,9 @@ class RunWriter:
 
     Raises:
         RunDirError: The folder holds another run (or a run of a different config when
-            resuming), is not empty and `overwrite` is False, or is not a folder.
+            resuming), is not empty and `overwrite` is False, is not a folder, or lists an
+            episode that is a symbolic link or not under its own name.
+        FolderLockedError: Another process is writing the folder.
         ManifestError: The folder's manifest is unreadable.
         ValueError: `config` is not JSON-serialisable.
     """
@@ -137,7 +150,19 @@ class RunWriter:
             raise RunDirError(f"{self.run_dir}: exists and is not a folder")
         config = json.loads(json.dumps(config))  # fail now, and compare as JSON
         checkpoints = dict(checkpoints or {})
-        existing = sorted(p.name for p in self.run_dir.iterdir()) if self.run_dir.exists() else []
+        created = not self.run_dir.exists()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._lock = FolderLock.of_folder(self.run_dir).release_with(self)
+        try:
+            self._open(config, checkpoints, resume=resume, overwrite=overwrite)
+        except BaseException:
+            self._lock.close()
+            if created:
+                _remove_if_empty(self.run_dir)
+            raise
+
+    def _open(self, config: dict[str, Any], checkpoints: dict[str, str], *, resume: bool, overwrite: bool) -> None:
+        existing = sorted(name for name in os.listdir(self.run_dir) if not is_lock_file(name))
         self._episodes: dict[int, dict[str, Any]] = {}
         self.resumed = False
         if MANIFEST_NAME in existing:
@@ -149,20 +174,21 @@ class RunWriter:
             old = read_manifest(self.run_dir)
             self._check_same_run(old, config, checkpoints)
             for entry in old["episodes"]:
-                if (self.run_dir / entry["file"]).is_file():
+                path = self._own_episode(int(entry["index"]), entry["file"])
+                if path.is_file():
                     self._episodes[int(entry["index"])] = entry
             episodes = [v for v in (old["config"].get("episodes"), config.get("episodes")) if isinstance(v, int)]
             if episodes:
                 config["episodes"] = max(episodes)
             self._manifest: dict[str, Any] = {**old, "config": config}
             self.resumed = True
+            sweep_stale(self.run_dir, STALE_TEMP)  # manifest temp files of killed runs
             return
         if existing and not overwrite:
             raise RunDirError(
                 f"{self.run_dir}: not empty, holds {len(existing)} entries and no run; choose a new "
                 f"folder or pass overwrite=True (--overwrite) to record into it"
             )
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         self._manifest = {
             "format": MANIFEST_FORMAT,
             "version": MANIFEST_VERSION,
@@ -176,6 +202,22 @@ class RunWriter:
             "episodes": [],
         }
         self._write_manifest()
+
+    def _own_episode(self, index: int, name: str) -> Path:
+        """The file of a listed episode, refused unless it is this run's own: under its own
+        name (`episode_XXXX.mcap`) and not a symbolic link."""
+        if index < 0 or name != episode_file_name(index):
+            raise RunDirError(f"{self.run_dir}: run.json lists episode {index} as {name[:80]!r}, not "
+                              f"{episode_file_name(max(index, 0))}; not a run this rolldeck resumes")
+        path = self.run_dir / name
+        if path.is_symlink():
+            raise RunDirError(f"{path}: a symbolic link, not an episode of this run; move it away to "
+                              f"record episode {index} again")
+        return path
+
+    def close(self) -> None:
+        """Releases the folder's lock (safe to call twice; the manifest is always current)."""
+        self._lock.close()
 
     def _check_same_run(self, old: dict[str, Any], config: dict[str, Any], checkpoints: dict[str, str]) -> None:
         def free(c: Any) -> Any:
@@ -211,6 +253,9 @@ class RunWriter:
             RunDirError: That episode is already finished in this folder.
         """
         path = self.run_dir / episode_file_name(index)
+        if path.is_symlink():
+            raise RunDirError(f"{path}: a symbolic link, not an episode of this run; move it away to "
+                              f"record episode {index}")
         if path.exists():
             raise RunDirError(f"{path}: episode {index} already exists; it is never overwritten")
         return path
@@ -222,8 +267,9 @@ class RunWriter:
             RunDirError: The episode's file is not in the folder (not finished).
         """
         name = episode_file_name(index)
-        if not (self.run_dir / name).is_file():
-            raise RunDirError(f"{self.run_dir / name}: no finished episode to add")
+        path = self.run_dir / name
+        if path.is_symlink() or not path.is_file():
+            raise RunDirError(f"{path}: no finished episode to add")
         self._episodes[index] = {
             "index": index,
             "file": name,
@@ -239,10 +285,12 @@ class RunWriter:
         entries = [self._episodes[i] for i in sorted(self._episodes)]
         self._manifest["episodes"] = entries
         self._manifest["seeds"] = [e["seed"] for e in entries]
-        tmp = self.manifest_path.with_name(f".{MANIFEST_NAME}.{os.getpid()}.tmp")
-        with open(tmp, "w") as f:
-            json.dump(self._manifest, f, indent=2, sort_keys=True)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.manifest_path)
+        write_atomic(self.manifest_path, json.dumps(self._manifest, indent=2, sort_keys=True) + "\n")
+
+
+def _remove_if_empty(folder: Path) -> None:
+    """Removes a folder this writer created for a run it then refused (nothing in it)."""
+    try:
+        folder.rmdir()
+    except OSError:
+        pass  # not empty after all: someone else's files stay

@@ -4,7 +4,9 @@ A training run is recorded like an episode so that reports and the viewer plot i
 curves from a file: metadata `rolldeck.training_run` (model, config, data hash, seed),
 then per epoch a JSON object {"epoch": e, "train/loss": ..., "val/loss": ..., ...} with
 log_time = epoch x 1e9 ns (time base: epochs, not simulation). Written as
-`<name>.mcap.partial` and renamed on `finish`, like episodes.
+`<name>.mcap.partial` and renamed on `finish`, like episodes: the `.partial` is created new
+(`recorder.safe_files.create_fresh`, never through a link), and a write error (a full disk)
+names it and removes it.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from recorder.errors import WriterStateError
+from recorder.safe_files import create_fresh
 
 TRAINING_METADATA = "rolldeck.training_run"
 EPOCH_TOPIC = "/train/epoch"
@@ -37,6 +40,9 @@ class JsonRunWriter:
         meta: Facts of the run, JSON-serialisable.
         topic: The messages' topic.
         schema: (title, JSON schema bytes) of the messages.
+
+    Raises:
+        OSError: The file cannot be created or written (`filename` names it; it is removed).
     """
 
     def __init__(self, path: str | os.PathLike[str], metadata: str, meta: dict[str, Any], topic: str,
@@ -44,12 +50,18 @@ class JsonRunWriter:
         self.path = Path(path)
         self.partial_path = self.path.with_name(self.path.name + ".partial")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._stream = open(self.partial_path, "wb")  # noqa: SIM115 (closed in close)
-        self._writer: Writer | None = Writer(self._stream, compression=CompressionType.ZSTD, enable_data_crcs=True)
-        self._writer.start(profile="", library="rolldeck")
-        self._writer.add_metadata(metadata, {k: json.dumps(v) for k, v in meta.items()})
-        schema_id = self._writer.register_schema(schema[0], "jsonschema", schema[1])
-        self._channel = self._writer.register_channel(topic, "json", schema_id)
+        self._stream = create_fresh(self.partial_path)
+        try:
+            self._writer: Writer | None = Writer(self._stream, compression=CompressionType.ZSTD,
+                                                 enable_data_crcs=True)
+            self._writer.start(profile="", library="rolldeck")
+            self._writer.add_metadata(metadata, {k: json.dumps(v) for k, v in meta.items()})
+            schema_id = self._writer.register_schema(schema[0], "jsonschema", schema[1])
+            self._channel = self._writer.register_channel(topic, "json", schema_id)
+            self._stream.flush()  # a full disk or read-only folder fails here, not at the first epoch
+        except BaseException:
+            self._stream.discard()
+            raise
 
     def __enter__(self) -> JsonRunWriter:
         return self
@@ -65,7 +77,14 @@ class JsonRunWriter:
         self._stream.flush()
 
     def finish(self) -> Path:
-        """Closes the file under its final name."""
+        """Closes the file under its final name.
+
+        Raises:
+            WriterStateError: Already closed.
+            OSError: The file cannot be written (it is removed) or renamed.
+        """
+        if self._writer is None:
+            raise WriterStateError(f"{self.partial_path}: {type(self).__name__} is closed")
         self._close()
         os.replace(self.partial_path, self.path)
         return self.path
@@ -75,10 +94,19 @@ class JsonRunWriter:
         self._close()
 
     def _close(self) -> None:
-        if self._writer is not None:
-            self._writer.finish()
-            self._writer = None
+        """Completes and closes the file; one whose writing failed is removed instead."""
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        if self._stream.failed:  # reported where it failed
+            self._stream.discard()
+            return
+        try:
+            writer.finish()
             self._stream.close()
+        except BaseException:
+            self._stream.discard()
+            raise
 
 
 class TrainingRunWriter(JsonRunWriter):

@@ -6,6 +6,12 @@ JPEG/PNG bytes, never decoded); the meshes are the recording's `/scene` glTF, or
 compiled when it has none (`viewer.meshes`). A run folder's episodes become one recording
 each, merged into one file by the `rerun` CLI that ships with rerun-sdk. Nothing here
 imports the sim, torch or (for an episode with `/scene`) mujoco.
+
+The output is replaced whole: an episode goes to a temporary file beside it (the sink's
+`write_atomic`), a run's parts and their merge to a temporary folder beside it,
+`.rolldeck-rrd-<pid>-*`, renamed into place when complete and removed on every way out.
+A kill leaves the previous file as it was; the temporary names carry the pid, so the next
+export removes those of processes that are gone.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ import contextlib
 import dataclasses
 import importlib.abc
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -26,8 +33,12 @@ import numpy as np
 
 from analysis.replay import Episode, open_episode, open_run
 from recorder import schema
+from recorder.safe_files import sweep_stale
 from viewer.errors import ExportError
 from viewer.meshes import extract_meshes, recorded_meshes
+
+TEMP_PREFIX = ".rolldeck-rrd-"
+_STALE_FOLDER = re.compile(r"^\.rolldeck-rrd-(?P<pid>\d+)-")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,8 +166,11 @@ def export_rrd(
 ) -> ExportResult:
     """Exports an episode file, or every episode (or `episode`) of a run folder, to one .rrd.
 
+    The previous `output` stays as it was until the new one is complete (see the module).
+
     Raises:
         ExportError: The output cannot be written, or `episode` is not in the run.
+        OSError: The output's folder is read-only or full (`filename` names the file).
         PathNotFoundError, NotARunError, NotAnEpisodeError, CorruptEpisodeError: Bad input.
     """
     path, output = Path(path), Path(output)
@@ -179,19 +193,22 @@ def export_rrd(
             raise ExportError(f"{path}: the run has no finished episode to export")
     else:
         paths = [path]
+    sweep_stale(output.parent, _STALE_FOLDER)  # what killed exports left
+    sweep_stale(output.parent, re.compile(rf"^\.{re.escape(output.name)}\.(?P<pid>\d+)\.tmp$"))
     if len(paths) == 1:
         with open_episode(paths[0]) as ep:
             return ExportResult(1, export_episode(ep, output))
     steps = 0
-    with tempfile.TemporaryDirectory(prefix="rolldeck-rrd-", dir=output.parent) as tmp:
+    with tempfile.TemporaryDirectory(prefix=f"{TEMP_PREFIX}{os.getpid()}-", dir=output.parent) as tmp:
         parts = []
         for p in paths:
             part = Path(tmp) / (p.name.split(".")[0] + ".rrd")
             with open_episode(p) as ep:
                 steps += export_episode(ep, part)
             parts.append(str(part))
+        merged = Path(tmp) / "merged.rrd"
         proc = subprocess.run(
-            [_rerun_cli(), "rrd", "merge", *parts, "-o", str(output)],
+            [_rerun_cli(), "rrd", "merge", *parts, "-o", str(merged)],
             capture_output=True,
             text=True,
             env={**os.environ, "RERUN_ANALYTICS": "off"},
@@ -199,5 +216,6 @@ def export_rrd(
         )
         if proc.returncode != 0:
             last = (proc.stderr.strip().splitlines() or ["unknown error"])[-1]
-            raise ExportError(f"rerun rrd merge failed: {last}")
+            raise ExportError(f"{output}: rerun rrd merge failed ({last}); nothing was replaced")
+        os.replace(merged, output)
     return ExportResult(len(paths), steps)

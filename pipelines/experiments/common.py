@@ -4,7 +4,9 @@ An experiment folder holds `experiment.json` (`analysis.studies.manifest`: the
 experiment, its config, the code version, how long each stage took and the folder's
 layout) beside the runs, checkpoints and the report it made. Stages are resumable: rerunning the same command on the same folder skips what
 is finished (recorded episodes, trained checkpoints) and redoes nothing else; a
-different config in an existing folder is refused.
+different config in an existing folder is refused. The folder is locked while an
+experiment runs (`recorder.folder_lock`): a second `experiment --out` of it is refused; and
+the layout an existing manifest gives is followed only where it stays inside the folder.
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
 import pathlib
 import time
 from collections.abc import Iterator
@@ -28,8 +29,10 @@ from analysis.studies.manifest import (
     read_experiment,
 )
 from pipelines.errors import PipelineError, UsageError
+from recorder.folder_lock import FolderLock, is_lock_file
 from recorder.provenance import provenance
 from recorder.run import code_version
+from recorder.safe_files import inside, write_atomic
 
 console = Console(stderr=True)
 
@@ -80,8 +83,13 @@ class ExperimentDir:
         legacy: Keys added to the config since older folders were made, each with the value
             such a folder (which lacks the key) ran with: the same value resumes it.
 
+    The folder's lock is held until `close` (or until the object is garbage, or the
+    process ends).
+
     Raises:
-        ExperimentDirError: The folder holds another experiment or another config.
+        ExperimentDirError: The folder holds another experiment or another config, or its
+            manifest's layout names a path outside the folder.
+        FolderLockedError: Another process is running an experiment in the folder.
     """
 
     def __init__(self, path: pathlib.Path, experiment: str, config: dict[str, Any],
@@ -91,8 +99,26 @@ class ExperimentDir:
         config = json.loads(json.dumps(config))
         if self.path.exists() and not self.path.is_dir():
             raise ExperimentDirError(f"{self.path}: exists and is not a folder")
+        created = not self.path.exists()
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._lock = FolderLock.of_folder(self.path).release_with(self)
+        try:
+            self._open(experiment, config, growable, legacy)
+        except BaseException:
+            self._lock.close()
+            if created:
+                with contextlib.suppress(OSError):
+                    self.path.rmdir()
+            raise
+
+    def _open(self, experiment: str, config: dict[str, Any], growable: tuple[str, ...],
+              legacy: dict[str, Any] | None) -> None:
+        if self.manifest_path.is_symlink():
+            raise ExperimentDirError(f"{self.manifest_path}: a symbolic link, not this folder's manifest")
         if self.manifest_path.is_file():
             old = read_experiment(self.path)
+            if old.layout is not None:
+                _check_layout(self.path, old.layout.to_json())
             if old.experiment != experiment:
                 raise ExperimentDirError(f"{self.path}: holds experiment {old.experiment!r}, not {experiment!r}")
             legacy = {k: v for k, v in (legacy or {}).items() if k not in old.config}
@@ -114,9 +140,8 @@ class ExperimentDir:
             old.config = config
             self.manifest = old
         else:
-            if self.path.exists() and any(self.path.iterdir()):
+            if any(not is_lock_file(p.name) for p in self.path.iterdir()):
                 raise ExperimentDirError(f"{self.path}: not empty and not an experiment folder; choose a new --out")
-            self.path.mkdir(parents=True, exist_ok=True)
             self.manifest = ExperimentManifest(experiment, config, time.time())
         self.manifest.code_version = code_version()
         self.manifest.provenance = provenance()
@@ -138,10 +163,36 @@ class ExperimentDir:
         self.manifest.layout = layout
         self._write()
 
+    def close(self) -> None:
+        """Releases the folder's lock (safe to call twice; the manifest is always current)."""
+        self._lock.close()
+
     def _write(self) -> None:
-        tmp = self.manifest_path.with_name(f".{EXPERIMENT_MANIFEST}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(self.manifest.to_json(), indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, self.manifest_path)
+        write_atomic(self.manifest_path, json.dumps(self.manifest.to_json(), indent=2, sort_keys=True) + "\n")
+
+
+def _check_layout(root: pathlib.Path, doc: Any) -> None:
+    """Refuses a layout (its JSON) with a string that is not a relative path inside `root`.
+
+    The layouts hold paths (runs, checkpoints, frames files) and names (encoders, cameras,
+    merges); every name is also a valid relative path, so each string is checked alike.
+
+    Raises:
+        ExperimentDirError: One is absolute or leads out of the folder.
+    """
+    stack = [doc]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            stack += [*item.keys(), *item.values()]
+        elif isinstance(item, list):
+            stack += item
+        elif isinstance(item, str) and item:
+            try:
+                inside(root, item, what="layout path")
+            except ValueError as err:
+                raise ExperimentDirError(f"{root / EXPERIMENT_MANIFEST}: {err}; not a manifest this "
+                                         f"rolldeck follows") from err
 
 
 def _grows(old: Any, new: Any) -> bool:

@@ -15,7 +15,9 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from torch import nn
 
+from pipelines.errors import PipelineError
 from pipelines.models.registry import load_checkpoint, model_name, save_checkpoint
+from recorder.folder_lock import FolderLock
 from recorder.training_run import TrainingRunWriter
 
 console = Console(stderr=True)
@@ -93,7 +95,32 @@ def train_loop(
 
     Returns:
         The per-epoch history.
+
+    Raises:
+        FolderLockedError: Another process is training into `out` (its lock,
+            `.<name>.rolldeck.lock` beside it, is held while this runs).
+        OSError: The checkpoint or the training log cannot be written (named; the log's
+            unfinished file is removed, the last checkpoint stays whole).
     """
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with FolderLock.of_output(out):
+        return _train_loop(model, n_train=n_train, step_fn=step_fn, eval_fn=eval_fn, cfg=cfg, out=out,
+                           data_hash=data_hash, resume=resume, meta=meta, quiet=quiet)
+
+
+def _train_loop(
+    model: nn.Module,
+    *,
+    n_train: int,
+    step_fn: Callable[[torch.Tensor], dict[str, torch.Tensor]],
+    eval_fn: Callable[[], dict[str, float]],
+    cfg: LoopConfig,
+    out: pathlib.Path,
+    data_hash: str,
+    resume: pathlib.Path | None,
+    meta: dict[str, Any] | None,
+    quiet: bool,
+) -> list[dict[str, float]]:
     generator = seed_everything(cfg.seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     history: list[dict[str, float]] = []
@@ -145,13 +172,28 @@ def train_loop(
             row["epoch"] = float(epoch + 1)
             history.append(row)
             log.log(epoch + 1, {k: v for k, v in row.items() if k != "epoch"})
-            save_checkpoint(out, model, data_hash=data_hash, epoch=epoch + 1, optimizer=optimizer,
-                            history=history, extra=meta)
+            _save(out, model, data_hash=data_hash, epoch=epoch + 1, optimizer=optimizer,
+                  history=history, extra=meta)
             if not quiet:
                 console.print("epoch " + str(epoch + 1) + ": " + ", ".join(
                     f"{k} {v:.4f}" for k, v in row.items() if k != "epoch"))
         log.finish()
     return history
+
+
+def _save(out: pathlib.Path, model: nn.Module, **payload: Any) -> None:
+    """`save_checkpoint`, its write errors naming `out` (a checkpoint already there is kept
+    whole: the write goes to a temporary file first)."""
+    try:
+        save_checkpoint(out, model, **payload)
+    except OSError as err:
+        if err.filename is not None:
+            raise
+        raise OSError(err.errno, err.strerror, str(out)) from err
+    except RuntimeError as err:  # torch's zip writer reports a failed write as a RuntimeError
+        reason = (str(err).strip().splitlines() or ["write failed"])[-1]
+        raise PipelineError(f"{out}: the checkpoint could not be written ({reason}); {out.name} was "
+                            f"not replaced") from err
 
 
 def _replace_unfinished_log(run_path: pathlib.Path, start_epoch: int, *, quiet: bool) -> None:

@@ -134,7 +134,9 @@ def test_sigkill_mid_episode_keeps_finished_episodes(tmp_path: Path) -> None:
     finally:
         child.wait(timeout=30)
     assert child.returncode == -signal.SIGKILL
-    names = sorted(p.name for p in run_dir.iterdir())
+    from recorder.folder_lock import is_lock_file  # a killed writer's lock file stays, unlocked
+
+    names = sorted(p.name for p in run_dir.iterdir() if not is_lock_file(p.name))
     assert names == [
         "episode_0000.mcap",
         "episode_0001.mcap",

@@ -63,3 +63,22 @@ def test_replace_files_keeps_the_folders_other_files(tmp_path: Path) -> None:
     replace_files(tmp_path, {"results.json": "A", "report.html": "A"})
     replace_files(tmp_path, {"results.json": "B", "report.html": "B"})
     assert _contents(tmp_path) == {"notes.txt": "mine", "report.html": "B", "results.json": "B"}
+
+
+def test_a_second_writer_of_the_same_output_is_refused_untouched(tmp_path: Path) -> None:
+    from recorder.errors import FolderLockedError  # noqa: PLC0415
+    from tests.faults import hold  # noqa: PLC0415
+
+    out = tmp_path / "rep"
+    replace_folder(out, {"metrics.json": "A"})
+    holder = hold(["import time; from recorder.folder_lock import FolderLock; "
+                   f"l = FolderLock.of_output({str(out)!r}); print('ready', flush=True); time.sleep(600)"])
+    try:
+        with pytest.raises(FolderLockedError, match=f"pid {holder.pid}"):
+            replace_folder(out, {"metrics.json": "B"})
+    finally:
+        holder.kill()
+        holder.wait()
+    assert _contents(out) == {"metrics.json": "A"}
+    replace_folder(out, {"metrics.json": "C"})  # the holder's SIGKILL freed it
+    assert _contents(out) == {"metrics.json": "C"}

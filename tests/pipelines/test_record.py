@@ -215,3 +215,101 @@ def test_a_resume_adopts_finished_files_the_manifest_missed(tmp_path: Path) -> N
     jobs = resume_jobs(resumed, 3, 100, "expert")
     assert [(j.index, j.seed) for j in jobs] == [(1, 101), (2, 102)]
     assert [(e["index"], e["seed"]) for e in read_manifest(tmp_path / "run")["episodes"]] == [(0, 100)]
+
+
+# -- one writer per folder, workers that die with their parent, full and read-only disks ----------
+
+SLOW = ["--task", "pour", "--resolution", "32", "--camera", "top", "--seconds", "3"]
+
+
+def test_a_second_record_of_the_same_folder_is_refused_naming_the_first(tmp_path: Path) -> None:
+    from tests.faults import one_line, rolldeck, start, wait_for  # noqa: PLC0415
+
+    out = tmp_path / "run"
+    first = start("record", *SLOW, "--episodes", "3", "--out", out)
+    try:
+        assert wait_for(lambda: (out / "episode_0000.mcap.partial").exists(), 240, alive=first), "never started"
+        second = rolldeck("record", *SLOW, "--episodes", "3", "--out", out)
+        assert second.returncode == 1
+        line = one_line(second.stderr)
+        assert f"pid {first.pid}" in line and str(out) in line and "in use" in line
+        assert first.wait(timeout=300) == 0, first.stderr.read() if first.stderr else ""
+    finally:
+        first.kill()
+        first.wait()
+    manifest = json.loads((out / "run.json").read_text())
+    assert [e["index"] for e in manifest["episodes"]] == [0, 1, 2]
+    assert sorted(p.name for p in out.iterdir()) == ["episode_0000.mcap", "episode_0001.mcap",
+                                                      "episode_0002.mcap", "run.json"]
+    assert _rolldeck("check", str(out)).returncode == 0
+
+
+def test_workers_die_with_a_killed_parent_and_the_resume_is_consistent(tmp_path: Path) -> None:
+    import psutil  # noqa: PLC0415
+
+    from tests.faults import gone_within, rolldeck, start, wait_for  # noqa: PLC0415
+
+    out = tmp_path / "run"
+    args = ["record", *SLOW, "--episodes", "6", "--workers", "2", "--out", out]
+    parent = start(*args)
+    try:
+        me = psutil.Process(parent.pid)
+
+        def workers() -> list[psutil.Process]:
+            try:
+                kids = me.children(recursive=True)
+                return [k for k in kids if k.cmdline()[:3] == me.cmdline()[:3]]  # forked, not the tracker
+            except psutil.Error:
+                return []
+
+        def recording() -> bool:
+            return len(workers()) >= 2 and any(out.glob("*.mcap.partial"))
+
+        assert wait_for(recording, 240, every=0.1, alive=parent), "workers never started an episode"
+        pool = [w.pid for w in workers()]
+        os.kill(parent.pid, signal.SIGKILL)
+        lived = gone_within(pool, 5.0)
+        parent.wait()
+        assert lived is not None, f"workers {pool} outlived their parent by more than 5 s"
+        print(f"{len(pool)} workers gone {lived * 1000:.0f} ms after the parent's SIGKILL")
+    finally:
+        parent.kill()
+        parent.wait()
+    listed = {e["file"] for e in json.loads((out / "run.json").read_text())["episodes"]}
+    finished = {p.name for p in out.glob("*.mcap")}
+    time.sleep(1.0)  # a surviving worker would finish an episode the manifest does not list
+    assert {p.name for p in out.glob("*.mcap")} == finished
+    assert finished - listed <= {f"episode_{i:04d}.mcap" for i in range(6)}
+    again = rolldeck(*args)
+    assert again.returncode == 0, again.stderr
+    manifest = json.loads((out / "run.json").read_text())
+    assert [e["index"] for e in manifest["episodes"]] == list(range(6))
+    assert [e["seed"] for e in manifest["episodes"]] == list(range(6))
+    assert not list(out.glob("*.partial")) and not list(out.glob(".*"))
+    check = rolldeck("check", out)
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def test_a_full_disk_is_one_line_naming_the_file_and_leaves_no_half_episode(tmp_path: Path) -> None:
+    from tests.faults import one_line, rolldeck  # noqa: PLC0415
+
+    out = tmp_path / "run"
+    proc = rolldeck("record", "--task", "pour", "--out", out, *CHEAP, fsize=20_000)
+    assert proc.returncode == 1
+    line = one_line(proc.stderr, progress=True)
+    assert f"{out / 'episode_0000.mcap.partial'}: File too large" in line
+    assert sorted(p.name for p in out.iterdir()) == ["run.json"], "no half-written episode, no lock left"
+    assert json.loads((out / "run.json").read_text())["episodes"] == []
+
+
+def test_a_read_only_folder_is_one_line_naming_the_file(tmp_path: Path) -> None:
+    from tests.faults import one_line, read_only_method, rolldeck_read_only  # noqa: PLC0415
+
+    out = tmp_path / "run"
+    out.mkdir()
+    proc = rolldeck_read_only(out, "record", "--task", "pour", "--out", out, *CHEAP)
+    assert proc.returncode == 1, proc.stderr
+    line = one_line(proc.stderr)
+    reason = {"bind-mount": "Read-only file system", "chmod": "Permission denied", "fsize=0": "File too large"}
+    assert str(out) in line and reason[read_only_method()] in line, line
+    assert list(out.iterdir()) == []

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from recorder.errors import ManifestError, RunDirError
+from recorder.folder_lock import LOCK_NAME
 from recorder.run import MANIFEST_NAME, RunWriter, code_version, read_manifest
 from tests.fakes.episodes import summary_for, write_episode
 
@@ -26,6 +27,8 @@ def test_manifest_lists_finished_episodes(tmp_path: Path) -> None:
     assert manifest["config"] == {"task": "pour", "episodes": 2}
     assert manifest["seeds"] == [100, 101] and manifest["checkpoints"] == {}
     assert manifest["code_version"] == code_version() != ""
+    assert (run.run_dir / LOCK_NAME).is_file(), "the folder is locked while it is written"
+    run.close()
     assert [(e["file"], e["success"], e["status"], e["length"]) for e in manifest["episodes"]] == [
         ("episode_0000.mcap", True, "complete", 2),
         ("episode_0001.mcap", False, "complete", 2),
@@ -34,7 +37,7 @@ def test_manifest_lists_finished_episodes(tmp_path: Path) -> None:
         "episode_0000.mcap",
         "episode_0001.mcap",
         MANIFEST_NAME,
-    ]  # no temp file left
+    ]  # no temp file left, and no lock file once closed
 
 
 def test_refuses_other_runs_and_non_empty_folders(tmp_path: Path) -> None:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -227,3 +229,81 @@ def test_sink_passes_encoded_frames_through(tmp_path: Path) -> None:
     assert [bytes(blobs[s.index][0]) for s, _, _ in records] == [
         b"\x89PNG fake " + bytes([k]) for k in range(5)
     ]  # type: ignore[index]
+
+
+# -- the output is replaced whole: kills, full disks and read-only folders leave the old one ------
+
+
+def _leftovers(folder: Path) -> list[str]:
+    return sorted(n for n in os.listdir(folder) if n.startswith((".", "rolldeck-rrd-")))
+
+
+def _kill_when_writing(source: Path, out: Path, attempts: int = 10) -> int:
+    """Starts exports of `source` over `out` and SIGKILLs one as soon as it writes anything
+    beside or over `out`; returns how many were killed mid-write (the others finished)."""
+    from tests.faults import start  # noqa: PLC0415
+
+    killed = 0
+    for _ in range(attempts):
+        before = out.stat()
+        proc = start("export-rrd", source, "-o", out)
+        while proc.poll() is None:
+            now = out.stat()
+            if _leftovers(out.parent) or (now.st_ino, now.st_size, now.st_mtime_ns) != (
+                    before.st_ino, before.st_size, before.st_mtime_ns):
+                proc.send_signal(signal.SIGKILL)
+                break
+        killed += proc.wait() == -signal.SIGKILL
+        if killed:
+            return killed
+    return killed
+
+
+@pytest.mark.parametrize("source", [PUSH3 / "episode_0000.mcap", POUR], ids=["episode", "run"])
+def test_a_killed_export_leaves_the_previous_file_whole_and_its_litter_is_swept(
+        tmp_path: Path, source: Path) -> None:
+    out = tmp_path / "x.rrd"
+    assert _cli("export-rrd", str(source), "-o", str(out)).returncode == 0
+    good = out.read_bytes()
+    assert _kill_when_writing(source, out) >= 1, "no export was caught mid-write"
+    assert out.read_bytes() == good, "the previous export is intact"
+    _verify(out)
+    again = _cli("export-rrd", str(source), "-o", str(out))
+    assert again.returncode == 0, again.stderr
+    _verify(out)
+    assert _leftovers(tmp_path) == [], "what the killed export left is swept by the next one"
+
+
+@pytest.mark.parametrize("source", [PUSH3 / "episode_0000.mcap", POUR], ids=["episode", "run"])
+def test_a_full_disk_is_one_line_and_keeps_the_previous_export(tmp_path: Path, source: Path) -> None:
+    from tests.faults import one_line, rolldeck  # noqa: PLC0415
+
+    out = tmp_path / "x.rrd"
+    assert _cli("export-rrd", str(source), "-o", str(out)).returncode == 0
+    good = out.read_bytes()
+    proc = rolldeck("export-rrd", source, "-o", out, fsize=200_000)
+    assert proc.returncode == 1, proc.stderr
+    line = one_line(proc.stderr)
+    assert str(tmp_path) in line and ("File too large" in line or "merge failed" in line), line
+    assert out.read_bytes() == good and _leftovers(tmp_path) == []
+
+
+def test_a_read_only_folder_is_one_line_and_keeps_the_previous_export(tmp_path: Path) -> None:
+    from tests.faults import one_line, rolldeck_read_only  # noqa: PLC0415
+
+    out = tmp_path / "x.rrd"
+    assert _cli("export-rrd", str(PUSH3 / "episode_0000.mcap"), "-o", str(out)).returncode == 0
+    good = out.read_bytes()
+    proc = rolldeck_read_only(tmp_path, "export-rrd", PUSH3 / "episode_0000.mcap", "-o", out)
+    assert proc.returncode == 1, proc.stderr
+    assert str(tmp_path) in one_line(proc.stderr)
+    assert out.read_bytes() == good and _leftovers(tmp_path) == []
+
+
+def test_an_export_over_a_link_replaces_the_link_not_its_target(tmp_path: Path) -> None:
+    victim = tmp_path / "victim.txt"
+    victim.write_text("not yours")
+    (tmp_path / "x.rrd").symlink_to(victim)
+    assert _cli("export-rrd", str(PUSH3 / "episode_0000.mcap"), "-o", str(tmp_path / "x.rrd")).returncode == 0
+    assert victim.read_text() == "not yours" and not (tmp_path / "x.rrd").is_symlink()
+    _verify(tmp_path / "x.rrd")
