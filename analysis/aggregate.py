@@ -1,8 +1,11 @@
 """Per-run and per-group figures from evaluated episodes: the content of `metrics.json`.
 
 Every figure names the recordings it came from (run folder and episode files). Runs are
-grouped as seeds of one agent only when their configs differ in seeds alone
-(`analysis.stats.identity`); every other group says how it differs from the first.
+grouped as seeds of one config only when their configs differ in seeds alone
+(`analysis.stats.identity`); every other group says how it differs from the first. A run's
+intervals treat its episodes as the top random level (one run = one agent); a group's
+cluster at the agent seed, each run one cluster (`analysis.metrics.stats.seed_table`), and
+both say so in words (`design`).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from analysis.batch import RunResults
 from analysis.episode_eval import MERGE_KEYS, SEG_KEYS, affordance_scores
 from analysis.metrics.affordance import tune_thresholds
 from analysis.metrics.latent import latent_statistics
-from analysis.metrics.stats import mean_std, policy_summary, seed_table
+from analysis.metrics.stats import mean_std, policy_summary, reward_bounds, seed_table
 from analysis.stats.identity import config_difference, config_identity
 from recorder.errors import RecorderError
 from recorder.records import AFFORDANCES
@@ -162,10 +165,20 @@ def episode_facts(result: dict[str, Any]) -> dict[str, Any]:
     return facts
 
 
+def _outcomes(eps: list[dict[str, Any]]) -> tuple[list[bool], list[float]]:
+    """(successes, rewards) of a run's evaluated episodes."""
+    return [e["episode"]["success"] for e in eps], [e["episode"]["reward"] for e in eps]
+
+
 def run_metrics(run: RunResults, *, val_fraction: float | None = None) -> dict[str, Any]:
-    """Aggregated figures of one run (one agent / seed), with its identity (`config_identity`)."""
+    """Aggregated figures of one run (one agent / seed), with its identity (`config_identity`).
+
+    `agent_seed` is the manifest config's agent seed (None when it records none): compare
+    pairs two groups' runs by it.
+    """
     eps = run.episodes
     manifest = run.manifest or {}
+    config = manifest.get("config") if isinstance(manifest.get("config"), dict) else {}
     first = eps[0]["episode"] if eps else {}
     keys = sorted({k for e in eps for k, v in e["episode"].items() if isinstance(v, int | float)})
     keys = [
@@ -178,11 +191,12 @@ def run_metrics(run: RunResults, *, val_fraction: float | None = None) -> dict[s
         "encoder": first.get("encoder"),
         "code_version": manifest.get("code_version"),
         "identity": config_identity(manifest.get("config"), episode_facts(eps[0]) if eps else None),
+        "agent_seed": config.get("agent_seed"),
         "episode_paths": [e["path"] for e in eps],
         "damaged": [{"path": p, "error": err} for p, err in run.damaged],
         "incomplete": list(run.incomplete),
         "policy_summary": policy_summary(
-            [e["episode"]["success"] for e in eps], [e["episode"]["reward"] for e in eps]
+            *_outcomes(eps), reward_range=reward_bounds([first.get("task")])
         ),
         "episode": {k: _numeric_summary([e["episode"].get(k) for e in eps]) for k in keys},
         "segmentation": _pooled_segmentation(eps),
@@ -196,13 +210,21 @@ def group_key(run: dict[str, Any]) -> str:
     return f"{run['task']}|{run['policy']}|{run['encoder'] or '-'}"
 
 
-def run_groups(per_run: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def run_groups(
+    per_run: list[dict[str, Any]],
+    outcomes: dict[str, tuple[list[bool], list[float]]] | None = None,
+) -> list[dict[str, Any]]:
     """Runs whose identities are equal (configs equal but for seeds), one group each.
+
+    Args:
+        per_run: `run_metrics` of every run.
+        outcomes: Run path -> (successes, rewards) of its episodes, for intervals clustered
+            at the agent seed over episodes; None (or a run missing): from the summaries.
 
     Returns:
         In order of first run: `group` (1, 2, ...), `key` (`group_key`), `identity`, `runs`
         (paths), `differs_in` (`config_difference` from group 1; empty for group 1 itself)
-        and `seed_table`'s figures over the runs (one run = one seed).
+        and `seed_table`'s figures over the runs (one run = one agent seed).
     """
     groups: list[tuple[dict[str, Any], list[dict[str, Any]]]] = []
     for r in per_run:
@@ -223,10 +245,22 @@ def run_groups(per_run: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "identity": identity,
             "runs": [r["path"] for r in rs],
             "differs_in": config_difference(first, identity) if i > 1 else [],
-            **seed_table([r["policy_summary"] for r in rs]),
+            **_seed_table(rs, outcomes),
         }
         for i, (identity, rs) in enumerate(groups, start=1)
     ]
+
+
+def _seed_table(
+    runs: list[dict[str, Any]], outcomes: dict[str, tuple[list[bool], list[float]]] | None
+) -> dict[str, Any]:
+    """`seed_table` of a group's runs, over their episodes when every run's are known."""
+    known = outcomes is not None and all(r["path"] in outcomes for r in runs)
+    return seed_table(
+        [r["policy_summary"] for r in runs],
+        outcomes=[outcomes[r["path"]] for r in runs] if known and outcomes else None,
+        reward_range=reward_bounds(r["task"] for r in runs),
+    )
 
 
 def build_metrics(
@@ -242,7 +276,7 @@ def build_metrics(
         "version": METRICS_VERSION,
         "options": options or {},
         "runs": per_run,
-        "groups": run_groups(per_run),
+        "groups": run_groups(per_run, {str(r.path): _outcomes(r.episodes) for r in runs}),
         "episodes": [dict(episode_entry(e), run=str(r.path)) for r in runs for e in r.episodes],
     }
 

@@ -4,10 +4,12 @@ Each side is a run folder, a folder holding several run folders (one per agent s
 report's `metrics.json` (or the report folder holding it). A difference is flagged when
 it exceeds the spread: with several seeds on either side, the larger std across seeds
 (the study's table form); with one seed per side, 1.96 x the combined standard error across
-episodes (only for per-episode figures; others have no spread and are not judged).
-Below that table, every per-episode figure is tested with episodes paired by scene seed
-(`analysis.compare_paired`): exact McNemar on success, paired t on numbers, Holm-adjusted,
-with a verdict each; `--fail-on regressed` makes a regression exit 1 (for CI).
+episodes (only for per-episode figures; others have no spread and are not flagged).
+That table is descriptive. Below it, every per-episode figure is tested by the statistics
+layer (`analysis.compare_paired`, `analysis.stats`): unit episode, paired by scene seed where
+the sides share scenes, clustered at the agent seed when a side holds several seed runs; all
+figures form one Holm family (its size printed), and each verdict (IMPROVED, REGRESSED, ...)
+comes from the family's adjustment. `--fail-on regressed` makes a regression exit 1 (for CI).
 
 Above everything it shows how the two sides' configs differ (`analysis.stats.identity`), and
 it refuses sides of different tasks (exit 2) unless `--allow-different-task`.
@@ -242,6 +244,7 @@ def run_compare(args: CompareOptions) -> int:
             f"{printable(r['figure']):<{width}}  {esc(r['a']):>10}  {esc(r['b']):>10}  {esc(r['diff']):>10}  "
             f"{esc(r['threshold']):>10}  {mark}  {r['spread'] if r['exceeds'] is not None else ''}"
         )
+    print("(descriptive: each difference against its spread; the verdicts below are the statistics layer's)")
     print()
     print("\n".join(verdict_table(tests, how)))
     if code:

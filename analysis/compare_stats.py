@@ -1,12 +1,26 @@
-"""The statistics of `rolldeck compare`: paired by scene seed where it can, unpaired where not.
+"""The statistics of `rolldeck compare` and `regress`: one family of tests from `analysis.stats`.
 
-rolldeck evaluates policies on the same scene seeds, so two runs' episodes pair up: success
-is compared with the exact McNemar test and Newcombe's paired score interval (1998, method
-10), every per-episode number with a paired t interval (and the Wilcoxon signed-rank test
-beside it). Unpaired sides fall back to Fisher's exact test with Newcombe's independent
-interval, and Welch's t. P values are Holm-adjusted across the figures compared; each
-figure gets the minimum difference its sample size can detect (80% power, two-sided 5%)
-and a verdict.
+Every figure compared between sides A and B is one `analysis.stats.Difference` (B - A, from
+`paired_difference` or `unpaired_difference`; `analysis.compare_paired` declares the design),
+and all of them form ONE `Family`, Holm-adjusted across success, reward and every other
+figure. A figure is resolved only by `Family.adjust()` (adjusted p < 5% and its adjusted,
+simultaneous interval excludes 0); its verdict:
+
+* UNDERPOWERED: fewer than `MIN_PAIRS` pairs (or episodes on the smaller side), or no test
+  (fewer than 2 clusters on a side);
+* IMPROVED / REGRESSED: resolved, in the better / worse direction (`better`); CHANGED:
+  resolved, no better direction known;
+* SUSPECT: not resolved, but the raw p < 5% in the worse direction;
+* HELD: otherwise.
+
+Each row carries the family-adjusted interval (clipped to the range a difference of a
+bounded figure can take: +/-1 for a rate, +/-100 for a percentage reward) and the minimum
+difference the family could resolve at 80% power.
+
+The older per-episode tests (exact McNemar with Newcombe's paired interval, Fisher's exact
+test, paired t with Wilcoxon, Welch's t, `holm`, `judge`) are kept below, unchanged, for the
+studies (`analysis.studies`) until they move onto `analysis.stats`; compare and regress no
+longer use them.
 """
 
 from __future__ import annotations
@@ -17,10 +31,15 @@ import math
 import numpy as np
 from scipy import stats
 
+from analysis.metrics.stats import wilson_interval as wilson  # the one Wilson (NaN at n = 0)
+from analysis.stats import Difference, Family, FamilyResult
+
 ALPHA = 0.05
 POWER = 0.80
 MIN_PAIRS = 10
-"""Below this many episodes per side a comparison is UNDERPOWERED whatever it shows."""
+"""Below this many pairs (or episodes on the smaller side) a comparison is UNDERPOWERED."""
+CORRECTION = "holm"
+"""The family's multiplicity correction."""
 VERDICTS = ("REGRESSED", "SUSPECT", "HELD", "IMPROVED", "CHANGED", "UNDERPOWERED")
 
 
@@ -29,17 +48,23 @@ class Comparison:
     """One figure compared between sides A and B (difference = B - A).
 
     Attributes:
-        figure: Its name ("success_rate", "reward", "episode/action_jerk_rms", ...).
+        figure: Its name ("success_rate", "reward", "action_jerk_rms", ...).
         n: Pairs (paired) or the smaller side's episodes (unpaired).
         paired: Whether episodes were paired by scene seed.
         a: Side A's mean. b: Side B's mean. diff: b - a.
-        low, high: 95% interval of the difference.
-        p: The test's two-sided p value; p_holm: adjusted across the figures compared.
+        low, high: The interval of the difference at `confidence` (compare: the family's
+            adjusted level, clipped to the difference's range).
+        p: The test's raw two-sided p value; p_holm: adjusted across the family.
         test: Which test gave `p`.
-        mdd: Minimum detectable difference (80% power, two-sided 5%).
+        mdd: Minimum detectable difference (80% power, at the interval's level).
         better: +1 if higher is better, -1 if lower is, 0 if neither is known.
-        verdict: One of `VERDICTS` (set by `judge`).
-        extra: Other facts (discordant pairs, Wilcoxon p).
+        verdict: One of `VERDICTS`.
+        extra: Other facts (clusters, the sign-flip or permutation p, discordant pairs).
+        confidence: The level of [low, high].
+        n_clusters: Top-level clusters the test used (both sides together when unpaired).
+        level: The top random level the test clusters at ("episode", "agent_seed").
+        resolved: `Family.adjust()`'s resolved flag.
+        note: Why the test is degenerate, if it is ("no spread between clusters").
     """
 
     figure: str
@@ -57,16 +82,83 @@ class Comparison:
     p_holm: float = math.nan
     verdict: str = ""
     extra: dict[str, float] = dataclasses.field(default_factory=dict)
+    confidence: float = 0.95
+    n_clusters: int = 0
+    level: str = ""
+    resolved: bool = False
+    note: str = ""
 
 
-def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval of a proportion k/n (clamped to [0, 1]; (0, 1) for n = 0)."""
-    if n == 0:
-        return 0.0, 1.0
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+def from_difference(test: Difference, *, n: int, better: int = 0) -> Comparison:
+    """A row of compare's table from a layer difference (B - A); `judge_family` finishes it."""
+    paired = bool(test.paired)
+    extra = {"clusters": float(test.n_clusters),
+             ("sign-flip p" if paired else "permutation p"): test.p_permutation}  # fmt: skip
+    if test.unmatched:
+        extra["unmatched"] = float(test.unmatched)
+    return Comparison(
+        test.metric, n, paired, test.mean_second, test.mean_first, test.estimate, test.low,
+        test.high, test.p, f"{'paired' if paired else 'Welch'} cluster t", math.nan,
+        better=better, extra=extra, confidence=test.confidence, n_clusters=test.n_clusters,
+        level=test.level, note=test.note,
+    )  # fmt: skip
+
+
+def _mdd(test: Difference, confidence: float) -> float:
+    """(t_{df, (1 + confidence)/2} + t_{df, POWER}) x SE; NaN without spread or df."""
+    se, df = test.se, test.df
+    if not (math.isfinite(se) and se > 0 and math.isfinite(df) and df > 0):
+        return math.nan
+    return float(stats.t.ppf(0.5 + confidence / 2, df) + stats.t.ppf(POWER, df)) * se
+
+
+def _clip(low: float, high: float, span: float | None) -> tuple[float, float]:
+    if span is None:
+        return low, high
+    return (max(low, -span) if math.isfinite(low) else low,
+            min(high, span) if math.isfinite(high) else high)  # fmt: skip
+
+
+def judge_family(
+    rows: list[Comparison],
+    tests: list[Difference],
+    *,
+    name: str = "compare B - A",
+    spans: dict[str, float] | None = None,
+) -> FamilyResult:
+    """Corrects `tests` as one Holm family and sets each row's interval, p and verdict.
+
+    Args:
+        rows: One row per test (`from_difference`), in the same order; changed in place.
+        tests: The family's tests.
+        name: The family's name.
+        spans: Figure -> the largest |difference| it can take (a rate 1, a percentage
+            reward 100): adjusted intervals are clipped to +/- that.
+
+    Returns:
+        The adjusted family (its size, correction and each test's adjusted figures).
+    """
+    result = Family(name, tuple(tests), correction=CORRECTION, alpha=ALPHA).adjust()
+    for row, adjusted in zip(rows, result.tests, strict=True):
+        test = adjusted.test
+        row.p_holm = adjusted.p_adjusted
+        row.low, row.high = _clip(adjusted.low, adjusted.high, (spans or {}).get(row.figure))
+        row.confidence = adjusted.confidence
+        row.resolved = adjusted.resolved
+        row.mdd = _mdd(test, adjusted.confidence)
+        direction = row.better * (1 if row.diff > 0 else -1 if row.diff < 0 else 0)
+        if row.n < MIN_PAIRS or not math.isfinite(test.p):
+            row.verdict = "UNDERPOWERED"
+        elif adjusted.resolved:
+            row.verdict = {1: "IMPROVED", -1: "REGRESSED", 0: "CHANGED"}[direction]
+        elif test.p < ALPHA and direction < 0:
+            row.verdict = "SUSPECT"
+        else:
+            row.verdict = "HELD"
+    return result
+
+
+# ------------------------------------------------------------------ older tests (studies only)
 
 
 def _z(q: float) -> float:

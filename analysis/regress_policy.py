@@ -10,9 +10,11 @@ A fixture folder holding `policy_reference.json` is a policy fixture:
 `rolldeck report`, or a run folder to evaluate), relative to the fixture. The fixture's own
 episodes are the candidate: they are evaluated and paired with the reference's by (task,
 scene seed), and every per-episode figure gets `compare`'s test and verdict
-(`analysis.compare_paired`). The fixture fails when a verdict reaches `fail_on`
-("regressed": a REGRESSED figure; "suspect": REGRESSED or SUSPECT). `--update` rewrites a
-reference file kept inside the fixture from the current episodes.
+(`analysis.compare_paired`: the statistics layer's paired differences, all figures one Holm
+family). The fixture fails when a verdict reaches `fail_on` ("regressed": a REGRESSED
+figure; "suspect": REGRESSED or SUSPECT). `--update` rewrites a reference file kept inside
+the fixture from the current episodes. The golden figures (`analysis.regress`) stay exact
+comparisons; only these verdicts are statistical.
 """
 
 from __future__ import annotations
@@ -75,9 +77,10 @@ def judge_fixture(run_dir: Path, reference: dict[str, Any], *, update: bool = Fa
         print(f"     {line}")
     failing = FAILING[reference["fail_on"]]
     bad = [t for t in tests if t.verdict in failing]
+    size = how.get("family", {}).get("size", len(tests))
     for t in bad:
         print(f"FAIL {run_dir}: {t.figure} {t.verdict} against the reference "
-              f"({t.a:.4g} -> {t.b:.4g}, {t.test} p = {t.p_holm:.3g} after Holm)")  # fmt: skip
+              f"({t.a:.4g} -> {t.b:.4g}, {t.test} p = {t.p_holm:.3g} after Holm over {size} tests)")  # fmt: skip
     counts = {v: sum(t.verdict == v for t in tests) for v in sorted({t.verdict for t in tests})}
     summary = ", ".join(f"{n} {v}" for v, n in counts.items())
     print(f"{'FAIL' if bad else 'ok  '} {run_dir}: policy verdicts against {reference['reference']}"

@@ -2,14 +2,16 @@
 
 Every figure is computed from the recordings given (through replay); the HTML inlines its
 images (base64) and needs no network. Runs are pooled as seeds only when their configs differ
-in seeds alone; the summary says how the other groups differ, and a report made from
-uncommitted code (or code of unknown version) says so in the terminal and in a banner.
+in seeds alone; the summary says how the other groups differ and gives each seed group's
+intervals clustered at the agent seed (with their unit and random levels), and a report made
+from uncommitted code (or code of unknown version) says so in the terminal and in a banner.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -197,14 +199,27 @@ def training_logs(paths: list[str]) -> dict[str, list[dict[str, Any]]]:
     return logs
 
 
+def _ci_text(pair: list[float | None] | None) -> str:
+    lo, hi = pair or (None, None)
+    ok = all(isinstance(x, int | float) and math.isfinite(x) for x in (lo, hi))
+    return f"[{lo:.3g}, {hi:.3g}]" if ok else "[-, -]"
+
+
+def seed_line(group: dict[str, Any]) -> str:
+    """A seed group's pooled figures and their agent-level intervals, with the design."""
+    return (f"success {_ci_text(group.get('success_interval'))}, reward {_ci_text(group.get('reward_interval'))} "
+            f"(95%, {group.get('design', 'unit: episode; random levels: agent seed (top), episode')})")  # fmt: skip
+
+
 def group_lines(doc: dict[str, Any]) -> list[str]:
-    """The terminal's account of how runs were grouped (nothing for a single run)."""
+    """The terminal's account of how runs were grouped (nothing for a single run), with each
+    seed group's intervals clustered at the agent seed."""
     groups = doc["groups"]
     if sum(len(g["runs"]) for g in groups) < 2:
         return []
     if len(groups) == 1:
         return [f"{len(groups[0]['runs'])} runs pooled as seeds of one config ({printable(groups[0]['key'])}): "
-                "their configs differ in seeds alone"]  # fmt: skip
+                "their configs differ in seeds alone", f"  {seed_line(groups[0])}"]  # fmt: skip
     lines = [f"{len(groups)} groups of runs (pooled as seeds only where configs differ in seeds alone):"]
     for g in groups:
         runs = ", ".join(g["runs"][:3]) + (f", and {len(g['runs']) - 3} more" if len(g["runs"]) > 3 else "")
@@ -212,6 +227,8 @@ def group_lines(doc: dict[str, Any]) -> list[str]:
         if g["group"] > 1:
             line += f"; against 1, differs in: {summarise_difference(g['differs_in']) or '(nothing recorded)'}"
         lines.append(line)
+        if len(g["runs"]) > 1:
+            lines.append(f"     {seed_line(g)}")
     return lines
 
 

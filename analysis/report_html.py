@@ -29,6 +29,19 @@ img.plot{max-width:100%;display:block;margin:8px 0}
 """
 
 
+_RUN_NOTE = (
+    '<p class="note">One run = one agent. Unit: episode; random levels: episode (top). '
+    "Success: Wilson score interval; mean reward: t interval on the episodes, on the logit "
+    "scale inside the task's documented reward range [0, 100] when every reward lies in it.</p>"
+)
+_SEED_NOTE = (
+    '<p class="note">Intervals cluster at the agent seed (each run one cluster, its episodes '
+    "the units; cluster-robust t on runs - 1 df, on the logit scale inside [0, 1] for success "
+    "and the task's reward range): agents differ, so their episodes are not pooled as if "
+    "independent. With few seeds the intervals are wide.</p>"
+)
+
+
 def _img(b64: str | None, alt: str) -> str:
     if b64 is None:
         return ""
@@ -59,9 +72,9 @@ def _runs_section(doc: dict[str, Any]) -> str:
                 _ci(ps["reward_ci95"]), len(r["damaged"]), len(r["incomplete"]),
             ]
         )  # fmt: skip
-    out = "<h2>Runs</h2>" + _table(
-        ["run", "task", "policy", "encoder", "episodes", "success rate", "Wilson 95%",
-         "mean reward", "t 95%", "damaged (skipped)", "incomplete (skipped)"],
+    out = "<h2>Runs</h2>" + _RUN_NOTE + _table(
+        ["run", "task", "policy", "encoder", "episodes", "success rate", "success 95% (Wilson)",
+         "mean reward", "reward 95% (t)", "damaged (skipped)", "incomplete (skipped)"],
         rows,
     )  # fmt: skip
     for r in doc["runs"]:
@@ -74,11 +87,13 @@ def _runs_section(doc: dict[str, Any]) -> str:
     out += _groups_section(doc["groups"])
     groups = [g for g in doc["groups"] if g["seeds"] > 1]
     if groups:
-        out += "<h3>Across seeds (one run = one agent seed)</h3>" + _table(
+        out += "<h3>Across seeds (one run = one agent seed)</h3>" + _SEED_NOTE + _table(
             ["group", "task | policy | encoder", "seeds", "success mean", "success std (ddof 1)",
-             "reward mean", "reward std", "pooled success Wilson 95%"],
+             "success 95% (agent level)", "reward mean", "reward std", "reward 95% (agent level)",
+             "design"],
             [[g.get("group", "-"), g["key"], g["seeds"], g["success_mean"], g["success_std"],
-              g["reward_mean"], g["reward_std"], _ci(g["success_ci95"])] for g in groups],
+              _ci(g.get("success_interval") or [None, None]), g["reward_mean"], g["reward_std"],
+              _ci(g.get("reward_interval") or [None, None]), g.get("design", "-")] for g in groups],
         )  # fmt: skip
     return out
 

@@ -297,13 +297,34 @@ def _finish(
     return Difference(**fields, low=low, high=high, p=p, p_t=p_t, draws=draws, bca=bca)
 
 
+NORMAL_UNITS = 10
+"""Units per cluster from which a cluster mean is taken as normal (by the central limit
+theorem) and the cluster t test stands alone (`needs_permutation`)."""
+
+
+def needs_permutation(se: float, n_clusters: int, n_units: int) -> bool:
+    """Whether a verdict on a difference also needs the cluster permutation test to agree.
+
+    The cluster t test assumes roughly normal cluster means. It does not stand alone when
+    there is no spread (se = 0: its p would be 0), with 3 clusters or fewer, or, with at
+    most `EXACT_FLIPS` clusters, when clusters average fewer than `NORMAL_UNITS` units
+    (single binary episodes: t on 0/1 differences with few discordant pairs is more
+    liberal than the exact McNemar test, which the sign flip then equals). Clusters that
+    average many units (an agent's mean over 100 scenes) have normal means, and their t
+    test keeps its power with few clusters (5 agents: a sign flip cannot go below 2/32).
+    """
+    if se == 0 or n_clusters <= 3:
+        return True
+    return n_clusters <= EXACT_FLIPS and n_units < NORMAL_UNITS * n_clusters
+
+
 def _agreed(p_t: float, fields: dict[str, Any]) -> float:
-    """The verdicts' p (see `Difference.p`): with at most `EXACT_FLIPS` clusters, the larger
-    of the t p and the cluster permutation p; with more, the t p (the t reference holds
-    there, and a Monte Carlo p would only add its own floor)."""
+    """The verdicts' p (see `Difference.p`): the t p, or the larger of it and the cluster
+    permutation p where `needs_permutation` says the t test does not stand alone."""
     perm = fields["p_permutation"]
-    few = fields["n_clusters"] <= EXACT_FLIPS
-    return max(p_t, perm) if few and math.isfinite(perm) and math.isfinite(p_t) else p_t
+    if not (math.isfinite(perm) and math.isfinite(p_t)):
+        return p_t
+    return max(p_t, perm) if needs_permutation(fields["se"], fields["n_clusters"], fields["n_units"]) else p_t
 
 
 def _welch_df(v1: float, v2: float, g1: int, g2: int) -> float:

@@ -34,7 +34,7 @@ from typing import Any
 
 from scipy import stats
 
-from analysis.stats import intervals as iv
+from analysis.stats.differences import needs_permutation
 from analysis.stats.errors import StatsError
 from analysis.stats.family import (
     Family,
@@ -166,7 +166,7 @@ def _directional_p(test: Difference, sign: int) -> float:
         return math.nan
     p_t = (0.0 if sign * est > 0 else 1.0) if se == 0 else float(stats.t.sf(sign * est / se, df))
     perm = test.p_permutation
-    if not math.isfinite(perm) or test.n_clusters > 16:  # as `Difference.p` (EXACT_FLIPS)
+    if not math.isfinite(perm) or not needs_permutation(test.se, test.n_clusters, test.n_units):
         return p_t
     p_perm = perm / 2 if sign * est > 0 else 1 - perm / 2
     return max(p_t, p_perm)
@@ -332,7 +332,9 @@ def _decide(
     if p_equivalence < alpha:
         why = f"equivalent within +/-{h.margin:g} (TOST p {p_equivalence:.3g} after {correction})"
         return "refuted", why, math.nan
-    if (sign > 0 and wide[1] < 0) or (sign < 0 and wide[0] > 0):
+    if t.se > 0 and ((sign > 0 and wide[1] < 0) or (sign < 0 and wide[0] > 0)):
         return "refuted", f"interval wholly {'below' if sign > 0 else 'above'} 0", math.nan
+    if t.se == 0:
+        return "indeterminate", "no spread between clusters: no effect size can be bounded", math.nan
     mde = float(stats.t.ppf(0.5 + confidence / 2, t.df) + stats.t.ppf(POWER, t.df)) * t.se
     return "indeterminate", f"minimum detectable effect {mde:.3g} at {POWER:.0%} power", mde

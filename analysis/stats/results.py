@@ -90,13 +90,12 @@ class Difference:
         estimate: Mean of the first arm minus mean of the second.
         low: Lower end of the interval (NaN with fewer than 2 clusters).
         high: Upper end of the interval.
-        p: Two-sided p of "no difference" that verdicts use: with at most 16 clusters
-            (`differences.EXACT_FLIPS`) the larger of the method's p (`p_t` for
-            "cluster_t") and the cluster-level `p_permutation`; with more, the method's p.
-            A verdict thus needs the parametric and the randomisation test to agree: with
-            G clusters the sign flip cannot go below 2 / 2^G (no "resolved" on 2 or 3
-            clusters, none from a zero spread alone), and on a binary outcome with few
-            discordant pairs it is as strict as the exact McNemar test.
+        p: Two-sided p of "no difference" that verdicts use: the method's p (`p_t` for
+            "cluster_t"), or the larger of it and the cluster-level `p_permutation` where
+            the t test does not stand alone (`differences.needs_permutation`: no spread,
+            3 clusters or fewer, or few clusters of few units each). There a verdict
+            needs both tests to agree: no "resolved" on 2 or 3 clusters or from a zero
+            spread alone, and on single binary episodes as strict as exact McNemar.
         se: Cluster-robust standard error of the difference.
         df: Degrees of freedom (n_clusters - 1 paired; Welch–Satterthwaite unpaired).
         n_clusters: Top clusters used (paired: clusters holding a matched pair; unpaired:

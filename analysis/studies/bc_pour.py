@@ -4,13 +4,17 @@ Every number comes from replaying the evaluation runs the folder's manifest
 (`experiment.json`, its `BCPourLayout`) lists (episode summaries: success = at least one
 sphere in the target cup, reward = % of the 12 spheres in it) and from the agents' training-run files. The table has the study's
 form: per encoder its representation size, success rate and mean reward as mean +- std
-over the agents (seeds), a Wilson 95% interval of the pooled success rate and a t 95%
-interval of the mean reward over agents. Each cell links to the runs behind it. Beside it,
-the merged-mask figures of the demos (`analysis.studies.bc_pour_merge`), and every row
-compared with the reference row (`slots`) on the same scenes: pairs are (agent seed, scene
-seed), exact McNemar on success and a paired t interval on reward
-(`analysis.studies.paired`). With the SOLV rows, the fine-tuning comparison (study A's
-OcE_SOLV_SS against OcE_SOLV_YT) pairs them as FINE_TUNING lists.
+over the agents (seeds), and beside each the 95% interval of the mean over rollouts,
+clustered at the agent seed (`analysis.studies.bc_pour_stats`: the design, stated at the
+top of every table, is rollouts within agent seeds, one encoder seed per row). Each cell
+links to the runs behind it. Beside it, the merged-mask figures of the demos
+(`analysis.studies.bc_pour_merge`), and every row compared with the reference row (`slots`)
+on the same scenes, paired on (agent seed, scene seed) and clustered at the agent seed; the
+comparisons of the main table and its held-out splits are one family (Holm or BH, the
+config's `correction`), and only that family's adjustment calls a row resolved. With the
+SOLV rows, the fine-tuning comparison (study A's OcE_SOLV_SS against OcE_SOLV_YT) pairs them
+as FINE_TUNING lists. The folder's pre-registered hypotheses get their verdicts
+(`analysis.studies.verdicts`); every other figure is exploratory.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from rich.table import Table
 from analysis.errors import AnalysisError
 from analysis.formatting import esc, json_safe
 from analysis.links import DEFAULT_VIEWER, episode_link
-from analysis.metrics.stats import policy_summary, seed_table, t_interval
+from analysis.metrics.stats import mean_std, policy_summary
 from analysis.output_files import replace_files
 from analysis.replay import open_episode, open_run
 from analysis.studies import bc_pour_plots
@@ -37,8 +41,27 @@ from analysis.studies.bc_pour_merge import (
     row_merge_table_html,
     row_merges,
 )
+from analysis.studies.bc_pour_stats import (
+    FINE_TUNING,
+    MERGE_PAIRS,
+    PAIRING,
+    REFERENCE,
+    TRAIN,
+    design,
+    families,
+    hypothesis_tests,
+    row_estimates,
+    rows_of,
+)
 from analysis.studies.manifest import BC_POUR, BCPourLayout, read_layout
-from analysis.studies.paired import compare_rows, resolved
+from analysis.studies.paired import resolved
+from analysis.studies.verdicts import (
+    family_note,
+    hypotheses_html,
+    judge_study,
+    marker,
+    print_hypotheses,
+)
 from analysis.training_runs import read_training_run
 
 
@@ -53,42 +76,6 @@ def run_episodes(run_dir: Path) -> list[dict[str, Any]]:
                         "success": bool(ep.summary.success), "reward": float(ep.summary.reward),
                         "spheres": float(ep.summary.extra.get("spheres_in_target", float("nan"))),
                         "length": int(ep.summary.length), "policy": ep.info.policy})
-    return out
-
-
-REFERENCE = "slots"
-"""The row every other row is compared with (study A's design: 4 merged slots, what+where)."""
-
-
-FINE_TUNING: tuple[tuple[str, str], ...] = (
-    ("solv_pretrained", "solv_finetuned"),  # does fine-tuning on action videos help? (0.46 -> 0.61 in study A)
-    ("solv_finetuned", "solv_oace"),
-    ("solv_act", "solv_finetuned"),  # does pretraining without interaction add to action videos alone?
-    ("solv_act", "solv_oace"),  # OAcE's slots against the spatial slots it maps
-    ("solv_finetuned", "solv_oace_finetuned"),  # the same, on the fine-tuned binder
-    ("solv_oace", "solv_oace_finetuned"),
-)
-"""(a, b) row pairs of the fine-tuning comparison (difference = b - a), where both ran."""
-MERGE_PAIRS: tuple[tuple[str, str], ...] = (
-    ("slots", "slots_occupied"),
-    ("solv_finetuned", "solv_finetuned_occupied"),
-    ("solv_oace_finetuned", "solv_oace_finetuned_occupied"),
-)
-"""(a, b) row pairs of the merge comparison: the same agents' recorded sets, merged by cosine
-on the slot vectors (a) or by the "occupied" merge (b)."""
-
-
-def comparisons(encoders: list[dict[str, Any]], reference: str = REFERENCE,
-                pairs: tuple[tuple[str, str], ...] | None = None) -> list[dict[str, Any]]:
-    """Each row against `reference` (difference = row - reference), paired on the same scenes;
-    or, given `pairs`, each (a, b) of them that both ran (difference = b - a)."""
-    rows = {e["name"]: {s["seed"]: s["episodes"] for s in e["seeds"]} for e in encoders}
-    if pairs is None:
-        pairs = tuple((reference, name) for name in rows if name != reference) if reference in rows else ()
-    out = []
-    for a, b in pairs:
-        if a in rows and b in rows:
-            out += [{"a": a, "b": b, **c} for c in compare_rows(rows[a], rows[b], value="reward", better=1)]
     return out
 
 
@@ -114,6 +101,7 @@ def _rows(root: Path, layout: BCPourLayout, split: str | None) -> list[dict[str,
             if not episodes:
                 continue
             summary = policy_summary([e["success"] for e in episodes], [e["reward"] for e in episodes])
+            summary = {k: v for k, v in summary.items() if not k.endswith("_ci95")}  # per agent: not the design's
             curve = _curve(root / entry.agents[seed])
             per_seed.append({"seed": seed, "run": rel, "agent": entry.agents[seed],
                              "val_loss": _final(curve, "val/loss"), "val_joint_rmse": _final(curve, "val/joint_rmse"),
@@ -121,11 +109,16 @@ def _rows(root: Path, layout: BCPourLayout, split: str | None) -> list[dict[str,
                              "summary": summary, "episodes": episodes})
         if not per_seed:
             continue
-        table = seed_table([s["summary"] for s in per_seed])
-        table["reward_ci95"] = list(t_interval([s["summary"]["mean_reward"] for s in per_seed]))
-        table["episodes"] = sum(s["summary"]["episodes"] for s in per_seed)
+        success_mean, success_std = mean_std([s["summary"]["success_rate"] for s in per_seed])
+        reward_mean, reward_std = mean_std([s["summary"]["mean_reward"] for s in per_seed])
+        table: dict[str, Any] = {"seeds": len(per_seed), "success_mean": success_mean, "success_std": success_std,
+                                 "reward_mean": reward_mean, "reward_std": reward_std,
+                                 "episodes": sum(s["summary"]["episodes"] for s in per_seed)}
+        estimates = row_estimates(rows_of([{"name": name, "seeds": per_seed}])[name])
+        for metric, est in estimates.items():  # clustered at the agent seed, inside the metric's range
+            table[f"{metric}_interval"] = [est["low"], est["high"]]
         encoders.append({"name": name, "size": entry.size, "ablation": entry.ablation, "merge": entry.merge,
-                         "table": table, "seeds": per_seed})
+                         "table": table, "estimates": estimates, "seeds": per_seed})
     return encoders
 
 
@@ -136,17 +129,21 @@ def compute(root: Path) -> dict[str, Any]:
     encoders = _rows(root, layout, None)
     if not encoders:
         raise AnalysisError(f"{root}: no evaluated episodes yet")
-    splits = {}
-    for split in layout.splits:
-        rows = _rows(root, layout, split)
-        if rows:
-            splits[split] = {"encoders": rows, "comparisons": comparisons(rows)}
+    held = {split: rows for split in layout.splits if (rows := _rows(root, layout, split))}
+    correction = str(manifest.config.get("correction", "holm"))
+    tables = families(encoders, held, correction)
+    splits = {split: {"encoders": rows, "design": design(rows), "comparisons": tables["split_comparisons"][split]}
+              for split, rows in held.items()}
+    hypotheses = judge_study(manifest, hypothesis_tests(encoders), correction=correction,
+                             name=f"bc-pour pre-registered hypotheses ({TRAIN} split)")
     demo_summary = policy_summary([e["success"] for e in demos], [e["reward"] for e in demos]) if demos else None
     return {"experiment": BC_POUR, "config": manifest.config, "stages": manifest.stages_json(),
             "code_version": manifest.code_version, "demos": {"run": layout.demos, "summary": demo_summary},
-            "merge": merge_figures(root / layout.demos, root=root), "row_merge": row_merges(root, encoders), "encoders": encoders,
-            "comparisons": comparisons(encoders), "fine_tuning": comparisons(encoders, pairs=FINE_TUNING),
-            "merge_pairs": comparisons(encoders, pairs=MERGE_PAIRS), "splits": splits}
+            "merge": merge_figures(root / layout.demos, root=root), "row_merge": row_merges(root, encoders),
+            "design": design(encoders), "encoders": encoders, "families": tables["families"],
+            "hypotheses": hypotheses, "comparisons": tables["comparisons"], "fine_tuning": tables["fine_tuning"],
+            "merge_pairs": tables["merge_pairs"], "splits": splits, "reference": REFERENCE,
+            "pairs": {"fine_tuning": FINE_TUNING, "merge": MERGE_PAIRS}}
 
 
 def _pm(mean: float, std: float, digits: int) -> str:
@@ -155,22 +152,26 @@ def _pm(mean: float, std: float, digits: int) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
-def _ci(pair: list[float]) -> str:
+def _ci(pair: list[float | None], digits: int = 3) -> str:
     lo, hi = pair
-    if lo != lo or hi != hi:
+    if lo is None or hi is None or lo != lo or hi != hi:
         return "-"
-    lo = 0.0 if abs(lo) < 1e-9 else lo  # Wilson's lower bound at 0 successes is 0 up to rounding
-    return f"[{lo:.3g}, {hi:.3g}]"
+    return f"[{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
 def _cell(text: str, anchor: str) -> str:
     return f'<td><a href="#{anchor}">{esc(text)}</a></td>'
 
 
-def _table_html(encoders: list[dict[str, Any]], prefix: str = "") -> str:
+def _design_note(design_doc: dict[str, Any] | None) -> str:
+    """The design in words, at the top of a table."""
+    return f"<p class='note'><b>Design</b>: {esc(design_doc['text'])}.</p>" if design_doc else ""
+
+
+def _table_html(encoders: list[dict[str, Any]], prefix: str = "", design_doc: dict[str, Any] | None = None) -> str:
     head = ("<tr><th>encoder</th><th>size</th><th>agents</th><th>episodes</th><th>success (mean ± std)</th>"
-            "<th>success Wilson 95% (pooled)</th><th>mean reward (mean ± std)</th><th>reward t 95%</th>"
-            "<th>BC val loss</th></tr>")
+            "<th>success 95% (clustered at agent seed)</th><th>mean reward (mean ± std)</th>"
+            "<th>reward 95% (clustered at agent seed)</th><th>BC val loss</th></tr>")
     rows = []
     for e in encoders:
         t, a = e["table"], f"{prefix}runs-{e['name']}"
@@ -178,16 +179,20 @@ def _table_html(encoders: list[dict[str, Any]], prefix: str = "") -> str:
         rows.append("<tr>" + "".join([
             _cell(e["name"] + (" (ablation)" if e["ablation"] else ""), a), _cell(str(e["size"]), a),
             _cell(str(t["seeds"]), a), _cell(str(t["episodes"]), a),
-            _cell(_pm(t["success_mean"], t["success_std"], 2), a), _cell(_ci(t["success_ci95"]), a),
-            _cell(_pm(t["reward_mean"], t["reward_std"], 2), a), _cell(_ci(t["reward_ci95"]), a),
+            _cell(_pm(t["success_mean"], t["success_std"], 2), a), _cell(_ci(t["success_interval"]), a),
+            _cell(_pm(t["reward_mean"], t["reward_std"], 2), a), _cell(_ci(t["reward_interval"], 1), a),
             _cell(f"{sum(vals) / len(vals):.3f}" if vals else "-", a)]) + "</tr>")
-    return f"<table>{head}{''.join(rows)}</table>"
+    return (f"{_design_note(design_doc)}<p class='note'>± is the std over agents; each interval is the mean over "
+            "rollouts with the cluster-robust t interval at the agent seed (agents − 1 df), built on the logit "
+            "scale so it stays inside [0, 1] (success) and [0, 100] (reward).</p>"
+            f"<table>{head}{''.join(rows)}</table>")
 
 
-def _pairs_html(rows: list[dict[str, Any]], title: str, note: str) -> str:
-    """A pair table (`comparisons(..., pairs=...)`) under `title`; '' when no pair ran."""
-    return _comparison_html(rows, "h2", title=title, note=f"<p class='note'>{note} Same tests as above, b − a.</p>") \
-        if rows else ""
+def _pairs_html(rows: list[dict[str, Any]], title: str, note: str, doc: dict[str, Any], family: str) -> str:
+    """A pair table (rows of one family) under `title`; '' when no pair ran."""
+    if not rows:
+        return ""
+    return _comparison_html(rows, doc, family, title=title, lead=f"{note} Same tests as above, b − a.")
 
 
 FINE_TUNING_NOTE = (
@@ -205,21 +210,35 @@ MERGE_NOTE = (
     "<code>analysis.slot_merge_options</code>). Each row trains its own agents on the same demos.")
 
 
-def _comparison_html(rows: list[dict[str, Any]], heading: str = "h2", *, title: str = "Paired comparisons",
-                     note: str | None = None) -> str:
+def _n(x: float | None, fmt: str = "+.3f") -> str:
+    return "–" if x is None or x != x else format(x, fmt)
+
+
+def _verdict(c: dict[str, Any], doc: dict[str, Any]) -> str:
+    """"exploratory[, resolved][ · H<i>]" of one comparison row."""
+    h = marker(doc.get("hypotheses"), c["a"], c["b"], c["figure"]) if c["split"] == TRAIN else ""
+    return "exploratory" + (", resolved" if resolved(c) else "") + (f" · {h}" if h else "")
+
+
+def _comparison_html(rows: list[dict[str, Any]], doc: dict[str, Any], family: str, heading: str = "h2", *,
+                     title: str = "Paired comparisons", lead: str | None = None) -> str:
     if not rows:
         return "<p class='note'>No paired comparison (the reference row did not run).</p>"
-    if note is None:
-        note = (f"<p class='note'>Every row against <code>{esc(rows[0]['a'])}</code> on the "
-                "same scenes: pairs are (agent seed, scene seed); exact McNemar on success, paired t on reward, Holm "
-                "within each row. Resolved: the 95% interval of the difference excludes 0 and the test is significant after Holm.</p>")
-    head = ("<tr><th>row − reference</th><th>figure</th><th>pairs</th><th>reference</th><th>row</th>"
-            "<th>difference</th><th>95% interval</th><th>p (Holm)</th><th>test</th><th>verdict</th></tr>")
+    fam = (doc.get("families") or {}).get(family)
+    lead = lead or f"Every row against <code>{esc(rows[0]['a'])}</code> on the same scenes."
+    design_doc = (doc.get("splits") or {}).get(rows[0]["split"], {}).get("design") or doc.get("design")
+    note = (f"{_design_note(design_doc)}<p class='note'>{lead} {esc(PAIRING)} "
+            f"{family_note(fam) if fam else ''}</p>")
+    head = ("<tr><th>row − reference</th><th>figure</th><th>pairs</th><th>agents</th><th>reference</th><th>row</th>"
+            "<th>difference</th><th>95% interval</th><th>adjusted interval</th><th>p</th><th>p (adjusted)</th>"
+            "<th>sign-flip p</th><th>verdict</th></tr>")
     body = "".join(
-        f"<tr><td>{esc(c['b'])} − {esc(c['a'])}</td><td>{esc(c['figure'])}</td><td>{c['n']}</td>"
-        f"<td>{c['mean_a']:.3f}</td><td>{c['mean_b']:.3f}</td><td>{c['diff']:+.3f}</td>"
-        f"<td>[{c['low']:+.3f}, {c['high']:+.3f}]</td><td>{c['p_holm']:.3g}</td><td>{esc(c['test'])}</td>"
-        f"<td>{esc(c['verdict'])}{' (resolved)' if resolved(c) else ''}</td></tr>" for c in rows)
+        f"<tr><td>{esc(c['b'])} − {esc(c['a'])}</td><td>{esc(c['figure'])}</td><td>{c['n_units']}</td>"
+        f"<td>{c['n_clusters']}</td><td>{_n(c['mean_second'], '.3f')}</td><td>{_n(c['mean_first'], '.3f')}</td>"
+        f"<td>{_n(c['estimate'])}</td><td>[{_n(c['low'])}, {_n(c['high'])}]</td>"
+        f"<td>[{_n(c['low_adjusted'])}, {_n(c['high_adjusted'])}]</td><td>{_n(c['p'], '.3g')}</td>"
+        f"<td>{_n(c['p_adjusted'], '.3g')}</td><td>{_n(c['p_permutation'], '.3g')}</td>"
+        f"<td>{esc(_verdict(c, doc))}</td></tr>" for c in rows)
     return f"<{heading}>{esc(title)}</{heading}>{note}<table>{head}{body}</table>"
 
 
@@ -228,15 +247,15 @@ SPLIT_NOTES = {"ood-colour": "target and distractors in hues held out of trainin
                "ood": "held-out hues and the held-out kind together"}
 
 
-def _splits_html(splits: dict[str, Any]) -> str:
+def _splits_html(results: dict[str, Any]) -> str:
     parts = []
-    for split, doc in splits.items():
+    for split, doc in (results.get("splits") or {}).items():
         main = [e for e in doc["encoders"] if not e["ablation"]]
         bars = bc_pour_plots.outcome_bars(main, split)
-        comparison = _comparison_html(doc["comparisons"], "h3")
+        comparison = _comparison_html(doc["comparisons"], results, "main", "h3")
         parts.append(f"<h2>Held-out split: {esc(split)}</h2><p class='note'>The same agents (trained on the train "
                      f"split's demos) on {esc(split)} scenes: {esc(SPLIT_NOTES.get(split, ''))}.</p>"
-                     f"{_table_html(doc['encoders'], f'{split}-')}{comparison}"
+                     f"{_table_html(doc['encoders'], f'{split}-', doc.get('design'))}{comparison}"
                      + (f'<img class="plot" src="data:image/png;base64,{bars}">' if bars else ""))
     return "".join(parts)
 
@@ -304,14 +323,15 @@ def render_html(root: Path, doc: dict[str, Any], *, viewer: str = DEFAULT_VIEWER
         f"<p class='note'>{esc(str(root))}: {esc(cfg.get('preset', ''))} preset, {esc(demo_line)}; "
         f"{cfg.get('agents')} agents per encoder × {cfg.get('eval_episodes')} evaluation rollouts "
         f"(the same scenes for every agent). Success = at least one sphere in the target cup; reward = % "
-        f"of the 12 spheres in it. ± is the std over agents. {_frames_note(cfg)} Stage times: {esc(timing)}.</p>"
-        f"<h2>Table</h2>{_table_html(encoders)}"
+        f"of the 12 spheres in it. ± is the std over agents. {_frames_note(cfg)} Multiplicity: {esc(cfg.get('correction', 'holm'))} within each table's family. Stage times: {esc(timing)}.</p>"
+        f"<h2>Table</h2>{_table_html(encoders, design_doc=doc.get('design'))}"
         "<p class='note'>Study A's own table (a different simulator and demos, for reference only): "
         "slots fine-tuned 0.61 ± 0.04 / 25.25 ± 2.95, slots not fine-tuned 0.46 ± 0.06 / 15.07 ± 2.24, "
         "DINOv2 0.55 ± 0.04 / 18.72 ± 1.78.</p>"
-        f"{_comparison_html(doc.get('comparisons') or [])}{_pairs_html(doc.get('fine_tuning') or [], 'Fine-tuning comparison (SOLV rows)', FINE_TUNING_NOTE)}"
-        f"{_pairs_html(doc.get('merge_pairs') or [], 'Merge comparison', MERGE_NOTE)}"
-        f"{_splits_html(splits)}{merge_table_html(doc.get('merge'))}{row_merge_table_html(doc.get('row_merge'))}"
+        f"{hypotheses_html(doc.get('hypotheses'))}{_comparison_html(doc.get('comparisons') or [], doc, 'main')}"
+        f"{_pairs_html(doc.get('fine_tuning') or [], 'Fine-tuning comparison (SOLV rows)', FINE_TUNING_NOTE, doc, 'fine_tuning')}"
+        f"{_pairs_html(doc.get('merge_pairs') or [], 'Merge comparison', MERGE_NOTE, doc, 'merge')}"
+        f"{_splits_html(doc)}{merge_table_html(doc.get('merge'))}{row_merge_table_html(doc.get('row_merge'))}"
         f"<h2>Plots</h2>{imgs}{_runs_html(root, encoders, viewer)}"
         + "".join(_runs_html(root, d["encoders"], viewer, f"{s}-") for s, d in splits.items())
         + "</body></html>")
@@ -340,28 +360,34 @@ def write_report(root: str | os.PathLike[str], *, viewer: str = DEFAULT_VIEWER) 
 
 def print_table(doc: dict[str, Any]) -> None:
     """The table on the terminal."""
+    console = Console()
+    console.print(f"design: {doc['design']['text']}", markup=False)
     table = Table(title="bc-pour: success and mean reward over agents")
-    for col in ("encoder", "size", "agents", "success", "Wilson 95%", "mean reward", "t 95%"):
+    for col in ("encoder", "size", "agents", "success", "95% (agents)", "mean reward", "95% (agents)"):
         table.add_column(col, justify="left" if col == "encoder" else "right")
     for e in doc["encoders"]:
         t = e["table"]
         table.add_row(e["name"] + (" *" if e["ablation"] else ""), str(e["size"]), str(t["seeds"]),
-                      _pm(t["success_mean"], t["success_std"], 2), _ci(t["success_ci95"]),
-                      _pm(t["reward_mean"], t["reward_std"], 2), _ci(t["reward_ci95"]))
-    Console().print(table)
-    for split, rows in [("train", doc.get("comparisons") or []), ("fine-tuning", doc.get("fine_tuning") or []),
-                        ("merge", doc.get("merge_pairs") or []),
-                        *((s, d["comparisons"]) for s, d in (doc.get("splits") or {}).items())]:
+                      _pm(t["success_mean"], t["success_std"], 2), _ci(t["success_interval"]),
+                      _pm(t["reward_mean"], t["reward_std"], 2), _ci(t["reward_interval"], 1))
+    console.print(table)
+    print_hypotheses(doc.get("hypotheses"), console)
+    families_doc = doc.get("families") or {}
+    for key, rows in [("main", doc.get("comparisons") or []), ("fine_tuning", doc.get("fine_tuning") or []),
+                      ("merge", doc.get("merge_pairs") or []),
+                      *(("main", d["comparisons"]) for d in (doc.get("splits") or {}).values())]:
+        fam = families_doc.get(key) or {}
         for c in rows:
             if resolved(c):
-                Console().print(f"resolved ({split}): {c['b']} − {c['a']} {c['figure']} {c['diff']:+.3f} "
-                                f"[{c['low']:+.3f}, {c['high']:+.3f}] ({c['verdict']})")
+                console.print(f"resolved ({fam.get('name')}, {fam.get('size')} tests, {fam.get('correction')}): "
+                              f"{c['b']} − {c['a']} {c['figure']} [{c['split']}] {c['estimate']:+.3f} adjusted "
+                              f"[{c['low_adjusted']:+.3f}, {c['high_adjusted']:+.3f}]", markup=False)
     for split, d in (doc.get("splits") or {}).items():
         sub = Table(title=f"bc-pour, held-out split {split}")
-        for col in ("encoder", "success", "Wilson 95%", "mean reward"):
+        for col in ("encoder", "success", "95% (agents)", "mean reward"):
             sub.add_column(col, justify="left" if col == "encoder" else "right")
         for e in d["encoders"]:
             t = e["table"]
             sub.add_row(e["name"] + (" *" if e["ablation"] else ""), _pm(t["success_mean"], t["success_std"], 2),
-                        _ci(t["success_ci95"]), _pm(t["reward_mean"], t["reward_std"], 2))
-        Console().print(sub)
+                        _ci(t["success_interval"]), _pm(t["reward_mean"], t["reward_std"], 2))
+        console.print(sub)

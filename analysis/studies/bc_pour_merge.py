@@ -111,7 +111,9 @@ def merge_table_html(doc: dict[str, Any] | None) -> str:
                     + "".join(f"<td>{_fmt(r[k])}</td>" for k, _ in FIGURES)
                     + f"<td>{_fmt(r['merge_changes'])}</td><td>{r['merge_partitions']:.1f}</td></tr>")
     return (
-        "<h2>Merged slot masks</h2><p class='note'>The masks the slot representations are made of, "
+        "<h2>Merged slot masks</h2><p class='note'><b>Design</b>: unit: scored frame, pooled over the demo "
+        "episodes; random levels: none sampled (one slot model, one demo run): descriptive figures, no "
+        "interval.</p><p class='note'>The masks the slot representations are made of, "
         f"scored against the true segmentation on {len(doc['episodes'])} demo episode(s) of "
         f"{esc(doc['run'])} ({doc['frames']} frames): the recorded slots, and the slots merged as the "
         "policy merges them (agglomerative, cosine, complete linkage), and merged by the <code>slots_occupied</code> row's merge (empty slots set aside, cosine mixed with mask overlap). Partition changes: fraction of "
@@ -149,7 +151,9 @@ def row_merge_table_html(docs: dict[str, Any] | None) -> str:
         rows.append(f"<tr><td>{esc(name)}</td><td>{esc(merged['merge'])}</td><td>{doc['frames']}</td>{cells}"
                     f"<td>{_fmt(merged['merge_changes'])}</td></tr>")
     return (
-        "<h2>Merged masks per row</h2><p class='note'>Each row's slot sets as its seed-0 agent's evaluation "
+        "<h2>Merged masks per row</h2><p class='note'><b>Design</b>: unit: scored frame, pooled over the "
+        "episodes; random levels: none sampled (agent seed 0 only, one encoder seed per row): descriptive "
+        "figures, no interval.</p><p class='note'>Each row's slot sets as its seed-0 agent's evaluation "
         f"episodes recorded them (the first {EPISODES}; a set every policy query), scored against the true "
         "segmentation recorded at the same steps: all 8 masks, and merged to 4 as the row's policy merges "
         "them. Partition changes: fraction of consecutive queries whose grouping changes.</p>"

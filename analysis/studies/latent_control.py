@@ -12,8 +12,18 @@ Every number comes from the files the folder's manifest (`experiment.json`, its
 - learning curves from the agents' training-run files, VAE losses from the VAE's, the
   transition model's held-out error from the JSON its training wrote.
 
-Rows are paired by (seed index, scene seed): every row ran the same scene seeds; the expert,
-deterministic, ran once and is paired with every seed of the others.
+Design (stated at the top of every table): the unit of analysis is the rollout (one scene of
+one seed of a row); the random levels are the row's seed (an agent's training seed, the
+planner's or random pushes' sampling seed: the top level, at which every interval and test
+clusters) and the scene within it. Success and final distance per row are the mean over
+rollouts with the cluster-robust t interval at the seed (success on the logit scale, inside
+[0, 1]). Rows are paired by (seed index, scene seed): every row ran the same scene seeds;
+the expert, deterministic, ran once and is paired with every seed of the others (its one run
+shared by every cluster: `analysis.studies.paired`). Every comparison of every object count
+is one family (the config's `correction`, Holm by default); only that family's adjustment
+calls a comparison resolved. The folder's pre-registered hypotheses (`planner - random` on
+success by default) are judged on every object count pooled (units: count x scene within
+seed index) by `analysis.studies.verdicts`; everything else is exploratory.
 """
 
 from __future__ import annotations
@@ -29,20 +39,33 @@ from rich.console import Console
 from rich.table import Table
 from scipy.stats import spearmanr
 
-from analysis.compare_stats import wilson
 from analysis.formatting import esc, json_safe
 from analysis.output_files import replace_files
 from analysis.replay import Episode, open_episode, open_run
 from analysis.studies import latent_control_plots as plots
+from analysis.studies.latent_control_stats import (
+    METRICS,
+    comparisons,
+    design,
+    hypothesis_tests,
+)
 from analysis.studies.manifest import LatentControlLayout, read_layout
-from analysis.studies.paired import compare_rows
+from analysis.studies.paired import (
+    estimate,
+    family_doc,
+    family_rows,
+    resolved,
+)
+from analysis.studies.verdicts import (
+    family_note,
+    hypotheses_html,
+    judge_study,
+    print_hypotheses,
+)
 from analysis.training_runs import read_training_run
 
 GOAL_TOLERANCE = 0.05
 """Metres: an object is at its goal within this distance (per-object score >= 0.5)."""
-COMPARISONS = (("random", "planner"), ("planner", "rl-latent"), ("rl-latent", "rl-oracle"),
-               ("random", "rl-latent"), ("planner", "planner-oracle"), ("planner-oracle", "expert"))
-"""(A, B) pairs tested per object count (difference = B - A)."""
 
 
 def push_events(ep: Episode) -> list[tuple[int, dict[str, Any]]]:
@@ -108,25 +131,17 @@ def _summary(per_seed: dict[int, list[dict[str, Any]]]) -> dict[str, Any]:
         return {"episodes": 0}
     rates = [float(np.mean([e["success"] for e in eps])) for eps in per_seed.values() if eps]
     dists = [float(np.mean([e["final_distance"] for e in eps])) for eps in per_seed.values() if eps]
-    k = sum(e["success"] for e in episodes)
+    row = {s: eps for s, eps in per_seed.items() if eps}
+    estimates = {m: estimate(row, m, bounds=bounds).to_json() for m, bounds in METRICS.items()}
     return {"episodes": len(episodes), "seeds": len(rates),
-            "success_rate": float(np.mean(rates)), "success_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
-            "success_wilson": list(wilson(int(k), len(episodes))),
+            "success_rate": float(np.mean(rates)), "success_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else None,
+            "success_interval": [estimates["success"]["low"], estimates["success"]["high"]], "estimates": estimates,
             "task_success_rate": float(np.mean([e["task_success"] for e in episodes])),
             "final_distance": float(np.mean(dists)),
             "final_distance_median": float(np.median([e["final_distance"] for e in episodes])),
-            "final_distance_std": float(np.std(dists, ddof=1)) if len(dists) > 1 else 0.0,
+            "final_distance_std": float(np.std(dists, ddof=1)) if len(dists) > 1 else None,
             "start_distance": float(np.mean([e["start_distance"] for e in episodes])),
             "pushes": float(np.mean([e["pushes"] for e in episodes]))}
-
-
-def comparisons(rows: dict[str, dict[int, list[dict[str, Any]]]]) -> list[dict[str, Any]]:
-    """Paired tests of `COMPARISONS`: exact McNemar on success, paired t on final distance."""
-    out = []
-    for a, b in COMPARISONS:
-        if a in rows and b in rows:
-            out += [{"a": a, "b": b, **c} for c in compare_rows(rows[a], rows[b], value="final_distance", better=-1)]
-    return out
 
 
 def latent_metric(episodes: list[dict[str, Any]], near: float = GOAL_TOLERANCE) -> dict[str, Any]:
@@ -160,10 +175,12 @@ def _curves(root: Path, agents: dict[int, str]) -> list[list[dict[str, Any]]]:
 def compute(root: Path) -> dict[str, Any]:
     """The results document (what results.json holds)."""
     manifest, lay = read_layout(root, LatentControlLayout)
-    counts = []
+    counts, outcomes = [], {}
     for n, entry in lay.counts.items():
         rows = {row: {s: run_outcomes(root / run) for s, run in runs.items() if (root / run).is_dir()}
                 for row, runs in entry.runs.items()}
+        outcomes[n] = {row: {s: eps for s, eps in per_seed.items() if eps} for row, per_seed in rows.items()}
+        outcomes[n] = {row: per_seed for row, per_seed in outcomes[n].items() if per_seed}
         transition_file = root / Path(entry.transition).with_suffix(".json")
         planner_eps = [e for eps in rows.get("planner", {}).values() for e in eps]
         sq = [x for e in planner_eps for x in e.get("prediction_sq_error", [])]
@@ -175,11 +192,18 @@ def compute(root: Path) -> dict[str, Any]:
             "latent_metric": latent_metric(latent_eps),
             "rows": {row: _summary(per_seed) for row, per_seed in rows.items()},
             "episodes": {row: {str(s): eps for s, eps in per_seed.items()} for row, per_seed in rows.items()},
-            "comparisons": comparisons(rows),
             "learning": {row: _curves(root, agents) for row, agents in entry.agents.items()},
             "runs": {row: runs for row, runs in entry.runs.items()}})
+    correction = str(manifest.config.get("correction", "holm"))
+    family, meta = comparisons(outcomes, correction)
+    tested = family_rows(family, meta)
+    for c in counts:
+        c["comparisons"] = [r for r in tested if r["n_objects"] == c["n_objects"]]
+    hypotheses = judge_study(manifest, hypothesis_tests(outcomes), correction=correction,
+                             name="latent-control pre-registered hypotheses (object counts pooled)")
     return {"experiment": manifest.experiment, "config": manifest.config, "stages": manifest.stages_json(),
-            "goal_tolerance": GOAL_TOLERANCE, "rows": list(LatentControlLayout.ROWS), "counts": counts}
+            "goal_tolerance": GOAL_TOLERANCE, "rows": list(LatentControlLayout.ROWS), "design": design(outcomes),
+            "families": {"comparisons": family_doc(family)}, "hypotheses": hypotheses, "counts": counts}
 
 
 _CSS = ("body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;"
@@ -194,8 +218,20 @@ def _f(x: Any, digits: int = 2) -> str:
     return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
 
 
+def _span(lo: float | None, hi: float | None) -> str:
+    return "–" if lo is None or hi is None else f"{_f(lo)}–{_f(hi)}"
+
+
+def _cm(x: Any, scale: float = 100.0) -> Any:
+    return None if x is None else scale * x
+
+
+def _design_note(doc: dict[str, Any]) -> str:
+    return f"<p class='note'><b>Design</b>: {esc(doc['design']['text'])}.</p>" if doc.get("design") else ""
+
+
 def _table(doc: dict[str, Any]) -> str:
-    head = ("<tr><th>objects</th><th>row</th><th>success (all within 5 cm)</th><th>95% Wilson</th>"
+    head = ("<tr><th>objects</th><th>row</th><th>success (all within 5 cm)</th><th>success 95% (clustered at seed)</th>"
             "<th>task success</th><th>final distance, cm</th><th>median, cm</th><th>start, cm</th><th>pushes</th><th>episodes</th></tr>")
     body = []
     for c in doc["counts"]:
@@ -203,14 +239,17 @@ def _table(doc: dict[str, Any]) -> str:
             r = c["rows"].get(row) or {}
             if not r.get("episodes"):
                 continue
-            lo, hi = r["success_wilson"]
+            lo, hi = r["success_interval"]
             body.append(f"<tr><td>{c['n_objects']}</td><td style='text-align:left'>{esc(LABELS.get(row, row))}</td>"
-                        f"<td>{_f(r['success_rate'])} ± {_f(r['success_std'])}</td><td>{_f(lo)}–{_f(hi)}</td>"
+                        f"<td>{_f(r['success_rate'])} ± {_f(r['success_std'])}</td><td>{_span(lo, hi)}</td>"
                         f"<td>{_f(r['task_success_rate'])}</td>"
-                        f"<td>{_f(100 * r['final_distance'], 1)} ± {_f(100 * r['final_distance_std'], 1)}</td>"
+                        f"<td>{_f(100 * r['final_distance'], 1)} ± {_f(_cm(r['final_distance_std']), 1)}</td>"
                         f"<td>{_f(100 * r['final_distance_median'], 1)}</td><td>{_f(100 * r['start_distance'], 1)}</td><td>{_f(r['pushes'], 1)}</td>"
                         f"<td>{r['episodes']} ({r['seeds']} seed{'s' if r['seeds'] > 1 else ''})</td></tr>")
-    return f"<table>{head}{''.join(body)}</table>"
+    return (f"{_design_note(doc)}<p class='note'>± is the std over seeds (– with one seed); the interval is the mean "
+            "over rollouts with the cluster-robust t interval at the seed (seeds − 1 df; on the logit scale, inside "
+            "[0, 1]); with one seed there is none.</p>"
+            f"<table>{head}{''.join(body)}</table>")
 
 
 def _comparison_table(doc: dict[str, Any]) -> str:
@@ -218,12 +257,20 @@ def _comparison_table(doc: dict[str, Any]) -> str:
     for c in doc["counts"]:
         for x in c["comparisons"]:
             scale, unit = (100, " cm") if x["figure"] == "final_distance" else (1, "")
+            verdict = "exploratory" + (", resolved" if resolved(x) else "")
             rows.append(f"<tr><td>{c['n_objects']}</td><td style='text-align:left'>{esc(x['b'])} − {esc(x['a'])}</td>"
-                        f"<td>{esc(x['figure'])}</td><td>{x['n']}</td><td>{_f(scale * x['diff'])}{unit}</td>"
-                        f"<td>{_f(scale * x['low'])} … {_f(scale * x['high'])}</td><td>{x['p']:.2g}</td>"
-                        f"<td>{esc(x['test'])}</td><td>{esc(x['verdict'])}</td></tr>")
-    return ("<table><tr><th>objects</th><th>B − A</th><th>figure</th><th>pairs</th><th>difference</th>"
-            f"<th>95% interval</th><th>p</th><th>test</th><th>verdict</th></tr>{''.join(rows)}</table>")
+                        f"<td>{esc(x['figure'])}</td><td>{x['n_units']}</td><td>{x['n_clusters']}</td>"
+                        f"<td>{_f(_cm(x['estimate'], scale))}{unit}</td>"
+                        f"<td>{_f(_cm(x['low'], scale))} … {_f(_cm(x['high'], scale))}</td>"
+                        f"<td>{_f(_cm(x['low_adjusted'], scale))} … {_f(_cm(x['high_adjusted'], scale))}</td>"
+                        f"<td>{_f(x['p'], 3)}</td><td>{_f(x['p_adjusted'], 3)}</td><td>{_f(x['p_permutation'], 3)}</td>"
+                        f"<td>{esc(x['test'])}</td><td>{esc(verdict)}</td></tr>")
+    fam = (doc.get("families") or {}).get("comparisons")
+    return (f"{_design_note(doc)}<p class='note'>Pairs are (seed, scene); the expert is paired with every seed. "
+            f"{family_note(fam) if fam else ''}</p>"
+            "<table><tr><th>objects</th><th>B − A</th><th>figure</th><th>pairs</th><th>seeds</th><th>difference</th>"
+            "<th>95% interval</th><th>adjusted interval</th><th>p</th><th>p (adjusted)</th><th>sign-flip p</th>"
+            f"<th>test</th><th>verdict</th></tr>{''.join(rows)}</table>")
 
 
 def _models_table(doc: dict[str, Any]) -> str:
@@ -276,10 +323,11 @@ def render_html(root: Path, doc: dict[str, Any]) -> str:
         f"[z, z_goal, object centroids]. The expert uses the true object positions. Success: every object within "
         f"{100 * doc['goal_tolerance']:.0f} cm of its goal; task success: the push task's own (mean score ≥ 0.5).</p>"
         f"<h2>Control table</h2>{_table(doc)}{img(plots.outcome_bars(doc), 'outcomes')}"
-        f"<h2>Paired comparisons</h2><p class='note'>Pairs are (seed, scene); the expert is paired with every seed. "
-        f"Holm-adjusted within each pair of rows.</p>{_comparison_table(doc)}"
+        f"{hypotheses_html(doc.get('hypotheses'))}<h2>Paired comparisons</h2>{_comparison_table(doc)}"
         f"<h2>Study B's claim, restated</h2><p class='note'>{esc(claim(doc))}</p>{img(plots.claim_plot(doc), 'claim')}"
-        f"<h2>Models</h2>{_models_table(doc)}<p class='note'>Transition mse: squared error of the predicted next latent "
+        "<h2>Models</h2><p class='note'><b>Design</b>: unit: one model per object count (one VAE and one "
+        "transition model, one training seed each; their errors pooled over held-out frames and pushes): "
+        f"descriptive figures, no interval.</p>{_models_table(doc)}<p class='note'>Transition mse: squared error of the predicted next latent "
         f"mean, summed over dimensions, on held-out collect episodes; no-change: the same for predicting z_next = z; "
         f"on-policy: the planner's recorded predictions against the next recorded latent. ρ: Spearman correlation "
         f"of the latent distance to the goal with the true mean object-to-goal distance at every recorded decision "
@@ -305,15 +353,18 @@ def write_report(root: str | os.PathLike[str]) -> dict[str, Any]:
 
 def print_table(doc: dict[str, Any]) -> None:
     """The control table on the terminal."""
+    console = Console(width=120)
+    console.print(f"design: {doc['design']['text']}", markup=False)
     table = Table(title="latent-control: success (every object within 5 cm), final distance, pushes")
-    for col in ("obj", "row", "success", "wilson", "final cm", "pushes", "episodes"):
+    for col in ("obj", "row", "success", "95% (seeds)", "final cm", "pushes", "episodes"):
         table.add_column(col, justify="right")
     for c in doc["counts"]:
         for row in doc["rows"]:
             r = c["rows"].get(row) or {}
             if r.get("episodes"):
-                lo, hi = r["success_wilson"]
-                table.add_row(str(c["n_objects"]), row, f"{r['success_rate']:.2f} ± {r['success_std']:.2f}",
-                              f"{lo:.2f}-{hi:.2f}", f"{100 * r['final_distance']:.1f}", f"{r['pushes']:.1f}",
+                lo, hi = r["success_interval"]
+                table.add_row(str(c["n_objects"]), row, f"{r['success_rate']:.2f} ± {_f(r['success_std'])}",
+                              _span(lo, hi), f"{100 * r['final_distance']:.1f}", f"{r['pushes']:.1f}",
                               str(r["episodes"]))
-    Console(width=120).print(table)
+    console.print(table)
+    print_hypotheses(doc.get("hypotheses"), console)

@@ -17,7 +17,8 @@ COLOURS = {"planner": "C0", "rl-latent": "C1", "rl-oracle": "C2", "planner-oracl
 
 
 def outcome_bars(doc: dict[str, Any]) -> str | None:
-    """Success (Wilson 95%) and final distance per row, grouped by object count."""
+    """Success (95%, clustered at the seed; none with one seed) and final distance (± std over
+    seeds) per row, grouped by object count."""
     counts = doc["counts"]
     if not counts:
         return None
@@ -31,10 +32,11 @@ def outcome_bars(doc: dict[str, Any]) -> str | None:
                 continue
             xs.append(i + (j - len(doc["rows"]) / 2 + 0.5) * width)
             ys.append(r["success_rate"])
-            lo.append(max(0.0, r["success_rate"] - r["success_wilson"][0]))
-            hi.append(max(0.0, r["success_wilson"][1] - r["success_rate"]))
+            low, high = (np.nan if v is None else v for v in r["success_interval"])
+            lo.append(max(0.0, np.nan_to_num(r["success_rate"] - low)))
+            hi.append(max(0.0, np.nan_to_num(high - r["success_rate"])))
             ds.append(100 * r["final_distance"])
-            de.append(100 * r["final_distance_std"])
+            de.append(100 * (r["final_distance_std"] or 0.0))
         if xs:
             axes[0].bar(xs, ys, width, yerr=[lo, hi], color=COLOURS.get(row), label=row, capsize=2)
             axes[1].bar(xs, ds, width, yerr=de, color=COLOURS.get(row), label=row, capsize=2)

@@ -18,49 +18,61 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
    (`pipelines.experiments.affordance_slots`): `runs/<role>_slots/`.
 6. pairs: Algorithm 3 on the annotated recordings (`analysis.studies.affordance_pairs`),
    per split and mask family: `datasets/pairs_<split>.json`.
-7. heads: the ACM on each row's vectors, `seeds` seeds: `heads/<split>/<row>/seed<k>.pt`;
-   their validation and test probabilities: `eval/<split>_predictions.mcap`.
-8. iterations: the slot-iterations ablation (the thesis's Figure 43): for each count of
+7. heads: the ACM on each row's vectors, `seeds` seeds: `heads/<split>/<row>/seed<k>.pt`.
+8. evaluate: the evaluation begins (the folder's registration records when, and that the
+   validation episodes choose each head's decision thresholds, with every earlier choice made
+   on this folder's scenes: `HISTORY`); every head's validation and test probabilities:
+   `eval/<split>_predictions.mcap`. The config's `hypotheses` are fixed when the folder is
+   first opened with them, before this stage.
+9. iterations: the slot-iterations ablation (the thesis's Figure 43): for each count of
    binding iterations, the video run annotated with the spatial binder run that many
    times (`runs/video_slots_it<n>/`), its video-split pairs and SOLV's three rows' heads
    (`eval/video_it<n>_predictions.mcap`).
-9. viewer: the video split's test episodes annotated as `record --encoder solv` records
+10. viewer: the video split's test episodes annotated as `record --encoder solv` records
    them, with each SOLV row's seed-0 head: `runs/video_test_view/` (`rolldeck view` it and
    switch the slots between spatial, temporal and OAcE).
-10. report: `analysis.studies.affordances` recomputes every table from those files:
-   `report.html`, `results.json`.
+11. report: `analysis.studies.affordances` recomputes every table from those files:
+   `report.html`, `results.json`: Table 23 with intervals over test episodes, its family of
+   comparisons against the spatial row, and the verdicts on the pre-registered hypotheses.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 from typing import Any
 
 import numpy as np
-import torch
 
-from analysis.replay import open_run
-from analysis.studies import affordance_pairs as pairs_lib
+from analysis.studies.affordance_stats import METRICS
 from analysis.studies.manifest import AFFORDANCES, AffordancesLayout
 from pipelines.datasets import FrameSet, load_frames
 from pipelines.errors import PipelineError, UsageError
+from pipelines.experiments.affordance_heads import (
+    done,
+    predict_heads,
+    train_heads,
+    train_iteration_heads,
+    write_pairs,
+)
+from pipelines.experiments.affordance_splits import (
+    CAMERA,
+    ROLES,
+    record_selection,
+    write_splits,
+)
 from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
+from pipelines.experiments.evaluation_start import evaluated_before
+from pipelines.experiments.hypotheses import check_correction, check_hypotheses
 from pipelines.jobs import record_run
-from pipelines.models.registry import load_checkpoint, read_checkpoint
+from pipelines.models.registry import load_checkpoint
 from pipelines.models.slot_attention import SlotConfig
 from pipelines.models.temporal import OAcEConfig, TemporalBinderConfig
 from pipelines.sim.config import TaskConfig, default_config
-from pipelines.training.affordance import SlotPairs, train_affordance
 from pipelines.training.common import LoopConfig
 from pipelines.training.slots import SlotTrainConfig, train_slots
 from pipelines.training.temporal import bound_slots, train_oace, train_temporal_binder
-from recorder.prediction_run import PredictionRunWriter
-from recorder.records import AFFORDANCES as LABELS
 
-CAMERA = "close"
-ROLES = ("video", "kinds_a", "kinds_b")
 ROLE_SPLIT = {"video": "train", "kinds_a": "kinds-a", "kinds_b": "kinds-b"}
 """Run role -> the `act` scene distribution it records."""
 
@@ -99,6 +111,15 @@ class AffordancesConfig:
         hue_join: Also `SlotConfig`'s: touching chromatic pieces within 8 degrees of hue are
             one segment too (a bowl's lit wall and shadowed inside, ~40 apart in CIELAB).
             Added in session 14 after session 13's test bowl; judged on fresh episodes.
+            (Both choices are recorded in the folder's registration where its episodes
+            share those scenes: `HISTORY`.)
+        hypotheses: Pre-registered hypotheses, each {"compare": "a - spatial" (a a row of
+            `AffordancesLayout.ROWS`; any two rows may be compared), "metric": "<split>/<m>"
+            (split "video" or "object", m one of recall, precision, f1, accuracy),
+            "direction", "margin"}; None (the default): `CLAIMS`. Fixed in the folder when
+            it is first opened with them; one added after the evaluation began is judged
+            exploratory.
+        correction: Multiplicity correction across each table's family: "holm" or "fdr_bh".
     """
 
     episodes: tuple[int, int, int] = (60, 40, 20)
@@ -124,6 +145,8 @@ class AffordancesConfig:
     colour_join: float = 8.0
     hue_join: float = 8.0
     min_piece: float = 0.0125
+    hypotheses: list[dict[str, Any]] | None = None
+    correction: str = "holm"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "episodes", tuple(int(n) for n in self.episodes))
@@ -142,6 +165,10 @@ class AffordancesConfig:
             raise ValueError(f"temporal_frames must be odd, got {self.temporal_frames}")
         if not (0 < self.val_fraction < 1 and 0 < self.test_fraction < 1 and self.val_fraction + self.test_fraction < 1):
             raise ValueError("val_fraction and test_fraction must be in (0, 1) and sum to under 1")
+        check_correction(self.correction)
+        object.__setattr__(self, "hypotheses", check_hypotheses(
+            [dict(h) for h in CLAIMS] if self.hypotheses is None else self.hypotheses,
+            rows=AffordancesLayout.ROWS, metrics=HYPOTHESIS_METRICS))
 
     def task_config(self, role: str) -> TaskConfig:
         return default_config("act", cameras=(CAMERA,), resolution=self.resolution, mesh=self.mesh,
@@ -154,47 +181,29 @@ class AffordancesConfig:
         return AffordancesLayout.build(seeds=self.seeds, iterations=self.iterations)
 
 
+CLAIMS: tuple[dict[str, Any], ...] = (
+    # SEEDS.md A2, Table 23 (video split F1): temporal slots .838 and OAcE_SOLV .810 against spatial .808
+    {"compare": "temporal - spatial", "metric": "video/f1", "direction": ">", "margin": 0.02},
+    {"compare": "oace - spatial", "metric": "video/f1", "direction": ">", "margin": 0.02},
+)
+"""Study A's Table 23 claims, the default hypotheses (margin: equivalence within +/- 0.02 F1)."""
+HYPOTHESIS_METRICS = tuple(f"{split}/{m}" for split in AffordancesLayout.SPLITS for m in METRICS)
+"""The metrics a hypothesis may name: "<split>/<Table 23 column>"."""
+LEGACY: dict[str, Any] = {"hypotheses": [], "correction": "holm"}
+"""Config keys added since the first folders, with the value an older folder ran with (it
+registered no hypotheses: the config's are added after its evaluation, so exploratory)."""
+GROWABLE = ("hypotheses",)
+"""Config keys a folder may grow by on resume (a hypothesis added is fixed when added)."""
+
 QUICK: dict[str, Any] = {"episodes": (5, 3, 2), "resolution": 32, "spatial_epochs": 1, "supervised_epochs": 1,
                          "temporal_epochs": 1, "oace_epochs": 1, "head_epochs": 2, "pair_every": 4, "seeds": 2,
-                         "temporal_frames": 3, "iterations": (1, 3)}
-"""The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
+                         "temporal_frames": 3, "iterations": (1, 3), "test_fraction": 0.4}
+"""The `--quick` preset: a couple of minutes on 2 cores (tests, the demo). Two test episodes
+per split (test_fraction 0.4 of the 5 video episodes), so every interval over test episodes
+has the 2 clusters it needs."""
 
 
-# -- splits and frames -----------------------------------------------------------------------
-
-
-def write_splits(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout) -> dict[str, Any]:
-    """The episodes (role, file name) of every split part; written once, then read back."""
-    path = root / lay.splits
-    if path.is_file():
-        return json.loads(path.read_text())
-    files = {role: [p.name for p in open_run(root / lay.runs[role]).episode_paths] for role in ROLES}
-    for role, n in zip(ROLES, cfg.episodes, strict=True):
-        if len(files[role]) != n:
-            raise PipelineError(f"{lay.runs[role]}: {len(files[role])} episodes, expected {n}")
-    rng = np.random.default_rng(cfg.train_seed)
-    video = [files["video"][int(i)] for i in rng.permutation(len(files["video"]))]
-    n_test = max(1, round(cfg.test_fraction * len(video)))
-    n_val = max(1, round(cfg.val_fraction * len(video)))
-    kinds_a = [files["kinds_a"][int(i)] for i in rng.permutation(len(files["kinds_a"]))]
-    n_val_a = max(1, round(cfg.val_fraction * len(kinds_a)))
-    doc = {
-        "video": {"test": sorted(video[:n_test]), "val": sorted(video[n_test:n_test + n_val]),
-                  "train": sorted(video[n_test + n_val:])},
-        "object": {"val": sorted(kinds_a[:n_val_a]), "train": sorted(kinds_a[n_val_a:]),
-                   "test": sorted(files["kinds_b"])},
-    }
-    doc = {split: {part: [[_role(split, part), f] for f in names] for part, names in parts.items()}
-           for split, parts in doc.items()}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=1) + "\n")
-    return doc
-
-
-def _role(split: str, part: str) -> str:
-    if split == "video":
-        return "video"
-    return "kinds_b" if part == "test" else "kinds_a"
+# -- frames ---------------------------------------------------------------------------------
 
 
 def _frames(root: pathlib.Path, lay: AffordancesLayout, entries: list[list[str]], every: int) -> FrameSet:
@@ -211,10 +220,6 @@ def _frames(root: pathlib.Path, lay: AffordancesLayout, entries: list[list[str]]
 # -- encoders --------------------------------------------------------------------------------
 
 
-def _done(path: pathlib.Path, epochs: int) -> bool:
-    return path.is_file() and int(read_checkpoint(path).get("epoch", 0)) >= epochs
-
-
 def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout, splits: dict[str, Any]) -> None:
     """The spatial binder (self-supervised), the supervised upper bound, the temporal binder
     and OAcE, each skipped when finished (an unfinished one resumes)."""
@@ -227,7 +232,7 @@ def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesL
     for name, recipe, epochs in (("solv_spatial", SlotTrainConfig(mask_supervision=1.0, mask_source="depth", fill_edges=True), cfg.spatial_epochs),
                                  ("supervised", SlotTrainConfig(mask_supervision=1.0), cfg.supervised_epochs)):
         out = root / lay.models[name]
-        if _done(out, epochs):
+        if done(out, epochs):
             continue
         if train is None:
             train, val = _frames(root, lay, video["train"], cfg.every), _frames(root, lay, video["val"], cfg.every)
@@ -236,10 +241,10 @@ def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesL
                     resume=out if out.is_file() else None)
     spatial, _ = load_checkpoint(root / lay.models["solv_spatial"], expect="slots")
     binder_path, oace_path = root / lay.models["temporal_binder"], root / lay.models["oace"]
-    if not (_done(binder_path, cfg.temporal_epochs) and _done(oace_path, cfg.oace_epochs)):
+    if not (done(binder_path, cfg.temporal_epochs) and done(oace_path, cfg.oace_epochs)):
         clips_train, clips_val = _frames(root, lay, video["train"], 1), _frames(root, lay, video["val"], 1)
         config = TemporalBinderConfig(frames=cfg.temporal_frames, dim=spatial.config.slot_dim)
-        if not _done(binder_path, cfg.temporal_epochs):
+        if not done(binder_path, cfg.temporal_epochs):
             binder_path.unlink(missing_ok=True)
             train_temporal_binder(spatial, clips_train, clips_val, config=config,
                                   loop=loop(cfg.temporal_epochs), out=binder_path)
@@ -250,64 +255,6 @@ def train_encoders(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesL
         train_oace(x, y, vx, vy, config=OAcEConfig(dim=spatial.config.slot_dim),
                    loop=LoopConfig(epochs=cfg.oace_epochs, batch_size=18, warmup=100, seed=cfg.train_seed),
                    out=oace_path, data_hash=clips_train.data_hash())
-
-
-# -- heads and their predictions ---------------------------------------------------------------
-
-
-def write_pairs(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout, splits: dict[str, Any]) -> None:
-    """Every split's Algorithm-3 items per mask family and part (`analysis.studies.affordance_pairs`)."""
-    annotated = {role: root / path for role, path in lay.annotated.items()}
-    for split, parts in splits.items():
-        _pairs_file(root / lay.pairs[split], cfg, parts, annotated, pairs_lib.FAMILIES)
-
-
-def _pairs_file(path: pathlib.Path, cfg: AffordancesConfig, parts: dict[str, Any], annotated: dict[str, pathlib.Path],
-                families: Any) -> None:
-    if path.is_file():
-        return
-    doc: dict[str, Any] = {"labels": list(LABELS), "every": cfg.pair_every, "camera": CAMERA, "families": {}}
-    for family in families:
-        doc["families"][family] = {part: [
-            {**item, "role": role}
-            for role, name in entries
-            for item in pairs_lib.episode_items(annotated[role] / name, CAMERA, cfg.pair_every, family,
-                                                cfg.train_seed)]
-            for part, entries in parts.items()}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc) + "\n")
-
-
-def _slot_pairs(vectors: np.ndarray, items: list[dict[str, Any]]) -> SlotPairs:
-    return SlotPairs(vectors, np.array([it["target"] for it in items], np.float32), np.zeros(len(items), int),
-                     np.array([it["kind"] for it in items]), np.zeros(len(items), int))
-
-
-def train_heads(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout) -> None:
-    """Trains every (split, row, seed) head and writes each split's predictions file."""
-    annotated = {role: root / path for role, path in lay.annotated.items()}
-    for split in AffordancesLayout.SPLITS:
-        _heads_file(root, cfg, split, root / lay.pairs[split], root / lay.predictions[split], annotated,
-                    {row: {k: root / p for k, p in seeds.items()} for row, seeds in lay.heads[split].items()},
-                    facts={"pairs": lay.pairs[split]})
-
-
-def train_iteration_heads(root: pathlib.Path, cfg: AffordancesConfig, lay: AffordancesLayout,
-                          splits: dict[str, Any]) -> None:
-    """The slot-iterations ablation: per binding-iteration count, the video run annotated
-    by SOLV with that many iterations, its video-split pairs and SOLV's rows' heads."""
-    from pipelines.experiments.affordance_slots import RowEncoders, annotate_run
-
-    models = {name: root / path for name, path in lay.models.items()}
-    for n, files in sorted(lay.iterations.items()):
-        run_dir = root / files["annotated"]
-        if not (root / files["predictions"]).is_file():
-            annotate_run(root / lay.runs["video"], run_dir, RowEncoders(CAMERA, models, iterations=n, solv_only=True),
-                         experiment=AFFORDANCES)
-        _pairs_file(root / files["pairs"], cfg, splits["video"], {"video": run_dir}, ("solv",))
-        _heads_file(root, cfg, "video", root / files["pairs"], root / files["predictions"], {"video": run_dir},
-                    {row: {k: root / p for k, p in seeds.items()} for row, seeds in files["heads"].items()},
-                    facts={"pairs": files["pairs"], "iterations": n})
 
 
 def write_viewer_run(root: pathlib.Path, lay: AffordancesLayout, splits: dict[str, Any]) -> None:
@@ -332,48 +279,19 @@ def write_viewer_run(root: pathlib.Path, lay: AffordancesLayout, splits: dict[st
                                           EncoderOptions(("solv",), CAMERA, tuple(checkpoints)), episodes=names))
 
 
-def _heads_file(root: pathlib.Path, cfg: AffordancesConfig, split: str, pairs_path: pathlib.Path,
-                predictions: pathlib.Path, annotated: dict[str, pathlib.Path],
-                heads: dict[str, dict[int, pathlib.Path]], *, facts: dict[str, Any]) -> None:
-    """Trains the heads of `heads` (row -> seed -> checkpoint) on one pairs file and writes
-    their validation and test probabilities to `predictions` (skipped when it exists)."""
-    if predictions.is_file():
-        return
-    doc = json.loads(pairs_path.read_text())
-    rows = list(heads)
-    with PredictionRunWriter(predictions, {**facts, "split": split, "labels": list(LABELS), "rows": rows,
-                                           "seeds": cfg.seeds}) as writer:
-        for row in rows:
-            items = doc["families"][pairs_lib.ROW_FAMILY[row]]
-            data = {part: _slot_pairs(pairs_lib.item_vectors(annotated, items[part], row), items[part])
-                    for part in items}
-            if min(len(d.slots) for d in data.values()) < 2:
-                raise PipelineError(f"{split}: too few Algorithm-3 items for {row} "
-                                    f"({', '.join(f'{p} {len(d.slots)}' for p, d in data.items())})")
-            for seed in range(cfg.seeds):
-                out = heads[row][seed]
-                if not _done(out, cfg.head_epochs):
-                    out.unlink(missing_ok=True)
-                    train_affordance(data["train"], data["val"], out=out, data_hash=f"{split}:{row}",
-                                     loop=LoopConfig(epochs=cfg.head_epochs, batch_size=18, warmup=100, seed=seed))
-                head, _ = load_checkpoint(out, expect="affordance")
-                head.eval()
-                with torch.no_grad():
-                    for part in ("val", "test"):
-                        probs = head(torch.from_numpy(data[part].slots)).probabilities.numpy()
-                        writer.log(row, seed, part, probs.tolist())
-            console.print(f"heads {predictions.stem.removesuffix('_predictions')}/{row}: {cfg.seeds} seed(s)")
-        writer.finish()
-
-
 def run(args: ExperimentOptions) -> int:
     """Runs (or resumes) the experiment; returns the exit code."""
     if args.backbone is not None:
         raise UsageError("--backbone is a bc-pour option")
     preset = dict(QUICK) if args.quick else {}
     cfg: AffordancesConfig = load_config(AffordancesConfig, preset, args.config, {})
-    exp = ExperimentDir(args.out, AFFORDANCES, {**dataclasses.asdict(cfg), "preset": args.preset})
+    exp = ExperimentDir(args.out, AFFORDANCES, {**dataclasses.asdict(cfg), "preset": args.preset},
+                        growable=GROWABLE, legacy=LEGACY)
     root, lay = exp.path, cfg.layout()
+    reg = exp.manifest.registration  # ExperimentDir fixes the hypotheses too; both calls are idempotent
+    evaluated_before(reg, [root / p for p in lay.predictions.values()]
+                     + [root / a["predictions"] for a in lay.iterations.values()] + [root / "results.json"])
+    reg.fix(cfg.hypotheses or [])
     with exp.stage("record"):
         for role, n in zip(ROLES, cfg.episodes, strict=True):
             record_run(root / lay.runs[role], cfg.task_config(role), episodes=n, seed=cfg.role_seed(role),
@@ -392,8 +310,14 @@ def run(args: ExperimentOptions) -> int:
     with exp.stage("pairs"):
         write_pairs(root, cfg, lay, splits)
     exp.set_layout(lay)
+    cache: dict[Any, Any] = {}
     with exp.stage("heads"):
-        train_heads(root, cfg, lay)
+        train_heads(root, cfg, lay, cache)
+    with exp.stage("evaluate"):
+        reg.begin_evaluation()  # also ExperimentDir's on this stage (idempotent): before any test prediction
+        record_selection(reg, root, lay, splits)
+        exp.set_layout(lay)  # writes the manifest: the evaluation's start is on disk first
+        predict_heads(root, cfg, lay, cache)
     with exp.stage("iterations"):
         train_iteration_heads(root, cfg, lay, splits)
     with exp.stage("viewer"):

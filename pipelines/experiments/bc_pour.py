@@ -11,7 +11,10 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
 4. evaluate: every agent on the same `eval_episodes` randomised scenes (seeds eval_seed + i),
    each episode recorded with the encoder's outputs (`eval/<encoder>/seed<k>/`).
 5. report: `analysis.studies.bc_pour` replays the evaluation runs and writes `report.html` and
-   `results.json`: success rate and mean reward, mean +- std over agents, with 95% intervals.
+   `results.json`: success rate and mean reward, mean +- std over agents, with 95% intervals
+   clustered at the agent seed, the comparison families (`correction`) and the verdicts on the
+   pre-registered `hypotheses` (fixed in the folder's registration when it is opened; the
+   evaluation's start is recorded when stage "evaluate" begins).
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ from analysis.batch import worker_context
 from analysis.studies.manifest import BC_POUR, BCPourLayout
 from pipelines.encoders import DEFAULTS
 from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
+from pipelines.experiments.evaluation_start import evaluated_before
+from pipelines.experiments.hypotheses import check_correction, check_hypotheses, compared_rows
 from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
 from pipelines.representations import get_spec
 from pipelines.sim.config import SPLITS, TaskConfig, default_config
@@ -73,6 +78,15 @@ class BCPourConfig:
             their kept frames: "first-agent" (agent seed 0's runs, the ones the merged-mask
             figures score; the other runs skip the pass), or "all" (every run, as folders made
             before this key did).
+        hypotheses: Pre-registered hypotheses, each {"compare": "a - b", "metric": "success"
+            or "reward", "direction": ">", "<" or "!=", "margin": equivalence margin}, a and b
+            rows of this config; judged on the training split. None (the default): the
+            claims of `CLAIMS` whose two rows this config evaluates (the full preset:
+            `slots - slots_what`; the quick preset adds `solv_finetuned - solv_pretrained`).
+            The folder fixes each when it is first opened with it; one added after the
+            evaluation began is judged exploratory.
+        correction: Multiplicity correction within each table's family: "holm" (family-wise
+            error) or "fdr_bh" (Benjamini–Hochberg false discovery rate).
     """
 
     task: str = "pour"
@@ -99,6 +113,8 @@ class BCPourConfig:
     eval_segmentation: str = "first-agent"
     ensemble: tuple[str, ...] = ("slots",)
     ensemble_replan: int = 2
+    hypotheses: list[dict[str, Any]] | None = None
+    correction: str = "holm"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "encoders", tuple(self.encoders))
@@ -128,6 +144,11 @@ class BCPourConfig:
             raise ValueError(f"eval_segmentation must be one of {', '.join(EVAL_SEGMENTATION)}, got {self.eval_segmentation!r}")
         if self.demos < 2:
             raise ValueError("demos must be >= 2 (one episode is held out for validation)")
+        check_correction(self.correction)
+        claims = [dict(h) for h in CLAIMS if all(r in self.rows for r in compared_rows(h))]
+        hypotheses = check_hypotheses(claims if self.hypotheses is None else self.hypotheses, rows=self.rows,
+                                      metrics=HYPOTHESIS_METRICS)
+        object.__setattr__(self, "hypotheses", hypotheses)
 
     @property
     def all_encoders(self) -> tuple[str, ...]:
@@ -164,15 +185,28 @@ class BCPourConfig:
 EVAL_SEGMENTATION = ("first-agent", "all")
 """The `eval_segmentation` settings."""
 
-LEGACY = {"eval_segmentation": "all"}
-"""Config keys added since the first folders: the value an older folder (which lacks the
-key) ran with."""
+CLAIMS: tuple[dict[str, Any], ...] = (
+    # SEEDS.md A3: slots fine-tuned on action videos 0.61 +- 0.04 against not fine-tuned 0.46 +- 0.06
+    {"compare": "solv_finetuned - solv_pretrained", "metric": "success", "direction": ">", "margin": 0.05},
+    # SEEDS.md A3's ablation: "what" vs "what+where" (where helps)
+    {"compare": "slots - slots_what", "metric": "success", "direction": ">", "margin": 0.05},
+)
+"""Study A's claims, the default hypotheses (those whose rows a config evaluates)."""
+HYPOTHESIS_METRICS = ("success", "reward")
+"""The metrics a hypothesis may name (the table's)."""
 
-GROWABLE = ("encoders", "ablations", "ensemble", "agents", "eval_episodes")
+
+LEGACY = {"eval_segmentation": "all", "hypotheses": [], "correction": "holm"}
+"""Config keys added since the first folders: the value an older folder (which lacks the
+key) ran with (an older folder registered no hypotheses: the config's are added, after its
+evaluation, so they are judged exploratory)."""
+
+GROWABLE = ("encoders", "ablations", "ensemble", "agents", "eval_episodes", "hypotheses")
 """Config keys a folder's experiment may grow by on resume: rows added train and evaluate
 their own agents beside the finished ones (same demos, seeds and scenes); more agent seeds
 train and evaluate only the new seeds; more evaluation scenes extend every evaluation run
-(scenes eval_seed + i, so the old ones are the first of the new)."""
+(scenes eval_seed + i, so the old ones are the first of the new); hypotheses added are
+fixed when added (after an evaluation: exploratory)."""
 
 QUICK: dict[str, Any] = {"demos": 6, "agents": 2, "eval_episodes": 3, "epochs": 10, "ablations": ("slots6", "slots_occupied"),
                          "episode_seconds": 9.0,
@@ -279,6 +313,10 @@ def run(args: ExperimentOptions) -> int:
     cfg: BCPourConfig = load_config(BCPourConfig, preset, args.config, {"backbone": args.backbone})
     exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": args.preset}, growable=GROWABLE,
                         legacy=LEGACY)
+    reg = exp.manifest.registration  # ExperimentDir fixes the hypotheses too; both calls are idempotent
+    evaluated_before(reg, [p for row in cfg.rows for seed in range(cfg.agents) for split in (None, *cfg.splits)
+                           for p in sorted(_eval_dir(exp.path, row, seed, split).glob("episode_*.mcap"))])
+    reg.fix(cfg.hypotheses or [])
     demos_dir, pairs = exp.path / "demos", exp.path / "demos" / "pairs.npz"
     with exp.stage("demos"):
         options = {"encoders": ["slots", "vae"], "encoder_camera": cfg.camera, "checkpoints": {}}
@@ -312,6 +350,7 @@ def run(args: ExperimentOptions) -> int:
                                       agent_of={n: e for n, (e, _) in rows.items()}, splits=cfg.splits,
                                       merges={n: get_spec(e).merge for n, (e, _) in rows.items()}))
     with exp.stage("evaluate"):
+        reg.begin_evaluation()  # also ExperimentDir's on this stage (idempotent): before any rollout
         _evaluate(exp, cfg, sizes, args.workers, args.ray)
     with exp.stage("report"):
         from analysis.studies.bc_pour import print_table, write_report

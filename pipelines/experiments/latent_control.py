@@ -19,7 +19,8 @@ for every object count n:
    its agents must be retrained.
 7. evaluate: every row (planner, both RL agents, the expert, random pushes) on the same
    `eval_episodes` scene seeds, `seeds` seeds each: `eval/<row>_<n>obj/seed<k>/`.
-8. report: `analysis.studies.latent_control` replays the runs: `report.html`, `results.json`.
+8. report: `analysis.studies.latent_control` replays the runs: `report.html`, `results.json`
+   (the comparison family and the verdicts on the `hypotheses` the folder registered).
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ from pipelines.experiments.common import (
     console,
     load_config,
 )
+from pipelines.experiments.evaluation_start import evaluated_before
+from pipelines.experiments.hypotheses import check_correction, check_hypotheses
 from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.push_macro import CAMERA, macro_config
@@ -77,6 +80,10 @@ class LatentControlConfig:
         seeds: Seeds per row (agents: training seeds; planner, random: their sampling seeds).
         eval_episodes: Evaluation scenes per seed (the same scene seeds for every row).
         eval_seed: Scene seed of evaluation episode 0.
+        hypotheses: Pre-registered hypotheses {"compare": "a - b" (two `ROWS`), "metric":
+            "success" or "final_distance", "direction", "margin"}, judged on every object
+            count pooled (default `CLAIMS`); one added after the evaluation is exploratory.
+        correction: Multiplicity correction of the comparison family: "holm" or "fdr_bh".
     """
 
     object_counts: tuple[int, ...] = (1, 2, 3)
@@ -94,6 +101,8 @@ class LatentControlConfig:
     seeds: int = 5
     eval_episodes: int = 100
     eval_seed: int = 50_000
+    hypotheses: list[dict[str, Any]] = dataclasses.field(default_factory=lambda: [dict(h) for h in CLAIMS])
+    correction: str = "holm"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "object_counts", tuple(int(n) for n in self.object_counts))
@@ -112,6 +121,9 @@ class LatentControlConfig:
                     "eval_episodes"):
             if int(getattr(self, key)) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
+        check_correction(self.correction)
+        hypotheses = check_hypotheses(self.hypotheses, rows=LatentControlLayout.ROWS, metrics=HYPOTHESIS_METRICS)
+        object.__setattr__(self, "hypotheses", hypotheses)
 
     def task_config(self, n: int) -> TaskConfig:
         return macro_config(n, resolution=self.resolution)
@@ -123,6 +135,14 @@ class LatentControlConfig:
     def layout(self) -> LatentControlLayout:
         return LatentControlLayout.build(self.object_counts, seeds=self.seeds)
 
+
+CLAIMS = ({"compare": "planner - random", "metric": "success", "direction": ">", "margin": 0.05},)
+"""The default hypotheses (both presets): planning on the VAE latent beats random pushes."""
+HYPOTHESIS_METRICS = ("success", "final_distance")
+"""The metrics a hypothesis may name (the comparison table's)."""
+LEGACY, GROWABLE = {"hypotheses": [], "correction": "holm"}, ("hypotheses",)
+"""Keys older folders lack (with the value they ran with), and keys that may grow on resume
+(a hypothesis added is fixed when added: after an evaluation, it is exploratory)."""
 
 QUICK: dict[str, Any] = {"object_counts": [1, 2], "collect_episodes": 6, "scenes": 6, "vae_epochs": 15, "vae_batch": 32,
                          "transition_epochs": 60, "rl_timesteps": 64, "rl_n_steps": 32, "seeds": 1,
@@ -350,8 +370,13 @@ def run(args: ExperimentOptions) -> int:
     preset = dict(QUICK) if args.quick else {}
     cfg: LatentControlConfig = load_config(LatentControlConfig, preset, args.config, {})
     refuse_zip_agents(args.out, cfg.layout())  # before the folder's manifest is touched
-    exp = ExperimentDir(args.out, LATENT_CONTROL, {**dataclasses.asdict(cfg), "preset": args.preset})
+    exp = ExperimentDir(args.out, LATENT_CONTROL, {**dataclasses.asdict(cfg), "preset": args.preset},
+                        growable=GROWABLE, legacy=LEGACY)
     root, lay = exp.path, cfg.layout()
+    reg = exp.manifest.registration  # ExperimentDir fixes the hypotheses too; both calls are idempotent
+    evaluated_before(reg, [p for c in lay.counts.values() for runs in c.runs.values() for run in runs.values()
+                           for p in sorted((root / run).glob("episode_*.mcap"))])
+    reg.fix(cfg.hypotheses)
     with exp.stage("collect"):
         for n in cfg.object_counts:
             record_run(root / lay.counts[n].collect, cfg.task_config(n), episodes=cfg.collect_episodes,
@@ -375,6 +400,7 @@ def run(args: ExperimentOptions) -> int:
     with exp.stage("rl"):
         train_agents(root, cfg, lay, args.workers)
     with exp.stage("evaluate"):
+        reg.begin_evaluation()  # also ExperimentDir's on this stage (idempotent): before any rollout
         evaluate(root, cfg, lay, args.workers, args.ray)
     with exp.stage("report"):
         from analysis.studies.latent_control import print_table, write_report

@@ -13,11 +13,17 @@ Stages (each resumable; rerun the command on the same folder to finish an interr
    step and listed by (episode file, step) in `datasets/frames_<n>obj.json`.
 4. train: study B's MLP VAE on the masks (latent 7n) and the conv VAE on RGB (latent 7n)
    per object count: `models/{mlp,conv}_vae_<n>obj.pt` with their `.train.mcap` curves.
+   The evaluation begins here (the folder's registration records when): the curves hold
+   each epoch's loss on the validation episodes, the held-out set the hypotheses are about.
 5. annotate: copies of the push and goal runs with both models' latents (mean, log-variance,
    reconstruction) on `/perception/latent/{mlp,conv}_vae_<n>obj`: `runs/push_<n>obj_latents/`
    and `runs/push_<n>obj_goal_latents/`.
-6. report: `analysis.studies.vae_objects` replays those runs and training runs and writes
-   `report.html` and `results.json`.
+6. evaluate: every model's loss on each validation frame and each frame's visible object
+   pixels (`analysis.studies.vae_objects_stats`): `eval/val_losses_<n>obj.json`.
+7. report: `analysis.studies.vae_objects` replays those runs and training runs and writes
+   `report.html` and `results.json`, with the losses' intervals over validation episodes, the
+   comparison family across object counts and the verdicts on the pre-registered hypotheses
+   (the config's `hypotheses`, fixed when the folder is first opened with them).
 """
 
 from __future__ import annotations
@@ -25,7 +31,6 @@ from __future__ import annotations
 import concurrent.futures as futures
 import dataclasses
 import json
-import os
 import pathlib
 from collections import defaultdict
 from collections.abc import Callable
@@ -38,20 +43,22 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from analysis.batch import worker_context
 from analysis.replay import open_episode, open_run
 from analysis.studies.manifest import VAE_OBJECTS, VAEModel, VAEObjectsLayout
+from analysis.studies.vae_objects_stats import METRICS, val_losses_path
 from pipelines.datasets import FrameSet
 from pipelines.errors import PipelineError, UsageError
 from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
+from pipelines.experiments.evaluation_start import evaluated_before
 from pipelines.experiments.goal_episodes import record_goals
+from pipelines.experiments.hypotheses import check_correction, check_hypotheses, compared_rows
 from pipelines.jobs import record_run
-from pipelines.models.registry import file_hash, load_checkpoint, read_checkpoint
-from pipelines.rollout import scene_parts
+from pipelines.models.registry import load_checkpoint, read_checkpoint
+from pipelines.models.vae import kl_per_dim
 from pipelines.sim.config import TaskConfig, default_config
 from pipelines.training.common import LoopConfig
 from pipelines.training.slots import to_tensors
 from pipelines.training.vae import foreground_masks, train_vae
-from recorder.mcap_sink import EpisodeWriter
-from recorder.records import CameraFrame, Latent, ModelSource
-from recorder.run import RunWriter
+from recorder.records import CameraFrame
+from recorder.safe_files import write_atomic
 
 CAMERA = "top"
 MODELS = ("mlp", "conv")
@@ -76,6 +83,11 @@ class VAEObjectsConfig:
         lr: Peak Adam learning rate (Keras' default 1e-3; here warm-up, then decay to lr/10).
         warmup: Linear warm-up steps.
         train_seed: Seed of the frame draw, initialisation and batch order.
+        hypotheses: Pre-registered hypotheses, each {"compare": "<a>obj - <b>obj" (two of
+            `object_counts`), "metric": "<kind>/<m>" (kind "mlp" or "conv", m
+            "val_loss_per_object_pixel" or "val_loss"), "direction", "margin"}; None (the
+            default): `CLAIMS` whose counts this config runs.
+        correction: Multiplicity correction across the final-losses family: "holm" or "fdr_bh".
     """
 
     object_counts: tuple[int, ...] = (1, 2, 3)
@@ -92,6 +104,8 @@ class VAEObjectsConfig:
     lr: float = 1e-3
     warmup: int = 100
     train_seed: int = 0
+    hypotheses: list[dict[str, Any]] | None = None
+    correction: str = "holm"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "object_counts", tuple(int(n) for n in self.object_counts))
@@ -114,6 +128,12 @@ class VAEObjectsConfig:
             raise ValueError(f"conv_epochs must be >= 0, got {self.conv_epochs}")
         for n in counts:
             self.task_config(n)  # a bad length fails now, not after recording
+        check_correction(self.correction)
+        rows = [f"{n}obj" for n in counts]
+        claims = [dict(h) for h in CLAIMS if all(r in rows for r in compared_rows(h))]
+        object.__setattr__(self, "hypotheses", check_hypotheses(
+            claims if self.hypotheses is None else self.hypotheses, rows=rows,
+            metrics=[f"{k}/{m}" for k in MODELS for m in METRICS]))
 
     @property
     def kinds(self) -> tuple[str, ...]:
@@ -135,9 +155,23 @@ class VAEObjectsConfig:
                                       epochs={k: self.loop(k).epochs for k in self.kinds})
 
 
+CLAIMS: tuple[dict[str, Any], ...] = (
+    # SEEDS.md B: "more objects -> slower convergence, higher loss", on the loss per visible object
+    # pixel (raw loss grows with the area objects cover). Margin: 0.1 nats per object pixel, a
+    # seventh of ln 2 (an object pixel decoded at chance): a smaller difference is no effect.
+    {"compare": "3obj - 1obj", "metric": "mlp/val_loss_per_object_pixel", "direction": ">", "margin": 0.1},
+)
+"""Study B's claim, the default hypothesis (when the config runs 1 and 3 objects)."""
+LEGACY: dict[str, Any] = {"hypotheses": [], "correction": "holm"}
+"""Config keys added since the first folders, with the value an older folder ran with (it
+registered no hypotheses: the config's are added after its evaluation, so exploratory)."""
+GROWABLE = ("hypotheses",)
+"""Config keys a folder may grow by on resume (a hypothesis added is fixed when added)."""
+
 QUICK: dict[str, Any] = {"episodes": 4, "resolution": 48, "epochs": 20, "conv_epochs": 8, "batch_size": 32,
-                         "warmup": 20}
-"""The `--quick` preset: a couple of minutes on 2 cores (tests, the demo)."""
+                         "warmup": 20, "val_fraction": 0.5}
+"""The `--quick` preset: a couple of minutes on 2 cores (tests, the demo). Two of the 4 episodes
+are validation, so intervals over validation episodes have the 2 clusters they need."""
 
 
 # -- the frames each model sees --------------------------------------------------------------
@@ -263,67 +297,32 @@ def train_models(root: pathlib.Path, cfg: VAEObjectsConfig, lay: VAEObjectsLayou
     return lay.with_params(params)
 
 
-# -- latents into copies of the runs --------------------------------------------------------
-
-
 @torch.no_grad()
-def _latents(models: dict[str, tuple[str, torch.nn.Module]], fs: FrameSet, resolution: int,
-             hashes: dict[str, str]) -> list[list[Latent]]:
-    """Per frame, one Latent per model (mean, log-variance, reconstruction as uint8), each
-    saying which camera, checkpoint (`hashes` by model name) and input it came from."""
-    out: list[list[Latent]] = [[] for _ in range(len(fs))]
-    for kind, (name, net) in models.items():
-        x = foreground_masks(fs, resolution) if kind == "mlp" else to_tensors(fs, resolution, 2.0)[0]
-        source = ModelSource(name, hashes[name], resolution, resolution, "object_mask" if kind == "mlp" else "rgb")
-        res = net(x)
-        recon = (res.reconstruction.permute(0, 2, 3, 1).squeeze(-1).numpy() * 255.0).round().astype(np.uint8)
-        for i in range(len(fs)):
-            out[i].append(Latent(name, res.mean[i].numpy().astype(np.float32),
-                                 res.logvar[i].numpy().astype(np.float32), recon[i], camera=CAMERA, source=source))
-    return out
-
-
-def annotate_run(source: pathlib.Path, out: pathlib.Path, checkpoints: dict[str, tuple[str, pathlib.Path]],
-                 resolution: int) -> None:
-    """Copies every finished episode of `source` into `out` with each model's latent per step
-    (skips episodes already there; refuses a folder annotated by other checkpoints)."""
-    hashes = {name: file_hash(path) for name, path in checkpoints.values()}
-    src = open_run(source)
-    writer = RunWriter(out, {"annotated_from": os.path.relpath(source, out),  # from the run folder: it may move
-                             "experiment": VAE_OBJECTS,
-                             "latents": sorted(hashes), "source_config": (src.manifest or {}).get("config")},
-                       resume=True, checkpoints=hashes)
-    models = {kind: (name, load_checkpoint(path)[0]) for kind, (name, path) in checkpoints.items()}
-    for path in src.episode_paths:
-        if (out / path.name).is_file():
+def evaluate_models(root: pathlib.Path, cfg: VAEObjectsConfig, lay: VAEObjectsLayout) -> None:
+    """Each count's validation losses per frame and model, and each frame's visible object
+    pixels (`analysis.studies.vae_objects_stats`; skipped where the file exists)."""
+    for n in cfg.object_counts:
+        path = root / val_losses_path(n)
+        if path.is_file():
             continue
-        with open_episode(path) as ep:
-            frames = [f for _, f in ep.iter_frames(CAMERA)]
-            steps = list(ep.steps())
-            if len(frames) != len(steps):
-                raise PipelineError(f"{path}: {len(frames)} {CAMERA} frames for {len(steps)} steps")
-            latents = _latents(models, frameset(frames, [0] * len(frames), list(range(len(frames))),
-                                                 [str(path)]), resolution, hashes)
-            info = dataclasses.replace(ep.info, encoder="+".join(name for name, _ in models.values()))
-            index = ep.info.episode_index
-            with EpisodeWriter(writer.episode_path(index), info, ep.scene, image_format="png",
-                               meshes=scene_parts(ep.scene), background=True) as w:
-                for i, step in enumerate(steps):
-                    w.write_step(step, ep.poses(i), [frames[i]])
-                    for latent in latents[i]:
-                        w.write_latent(step.sim_time_ns, latent)
-                assert ep.summary is not None
-                w.finish(ep.summary)
-            writer.add_episode(index, ep.summary, ep.info.seed)
-
-
-def _annotate_one(task: tuple[str, str, dict[str, tuple[str, str]], int, bool]) -> str:
-    source, out, checkpoints, resolution, worker = task
-    if worker:
-        torch.set_num_threads(1)
-    annotate_run(pathlib.Path(source), pathlib.Path(out),
-                 {k: (name, pathlib.Path(p)) for k, (name, p) in checkpoints.items()}, resolution)
-    return pathlib.Path(out).name
+        entry = lay.counts[n]
+        fs = load_split(root, root / entry.frames, "val")
+        masks = foreground_masks(fs, cfg.resolution)
+        doc: dict[str, Any] = {"frames_file": entry.frames, "run": entry.push, "camera": CAMERA,
+                               "resolution": cfg.resolution,
+                               "frames": [[pathlib.Path(fs.sources[e]).name, int(k)] for e, k in zip(fs.episode, fs.step, strict=True)],
+                               "object_pixels": [int(x) for x in masks.sum(dim=(1, 2, 3)).round()], "models": {}}
+        for kind, model in entry.models.items():
+            net, _ = load_checkpoint(root / model.checkpoint)
+            net.eval()
+            x = masks if kind == "mlp" else to_tensors(fs, cfg.resolution, 2.0)[0]
+            out = net(x)
+            bce = torch.nn.functional.binary_cross_entropy(out.reconstruction, x, reduction="none").flatten(1).sum(1)
+            kl = kl_per_dim(out.mean, out.logvar).sum(1)
+            doc["models"][model.name] = {"kind": kind, "checkpoint": model.checkpoint,
+                                         "bce": [float(v) for v in bce], "kl": [float(v) for v in kl]}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, json.dumps(doc) + "\n")
 
 
 def run(args: ExperimentOptions) -> int:
@@ -332,8 +331,12 @@ def run(args: ExperimentOptions) -> int:
         raise UsageError("--backbone is a bc-pour option")
     preset = dict(QUICK) if args.quick else {}
     cfg: VAEObjectsConfig = load_config(VAEObjectsConfig, preset, args.config, {})
-    exp = ExperimentDir(args.out, VAE_OBJECTS, {**dataclasses.asdict(cfg), "preset": args.preset})
+    exp = ExperimentDir(args.out, VAE_OBJECTS, {**dataclasses.asdict(cfg), "preset": args.preset},
+                        growable=GROWABLE, legacy=LEGACY)
     root, lay = exp.path, cfg.layout()
+    reg = exp.manifest.registration  # ExperimentDir fixes the hypotheses too; both calls are idempotent
+    evaluated_before(reg, [root / m.training_run for c in lay.counts.values() for m in c.models.values()])
+    reg.fix(cfg.hypotheses or [])
     with exp.stage("record"):
         for n in cfg.object_counts:
             record_run(root / lay.counts[n].push, cfg.task_config(n), episodes=cfg.episodes,
@@ -347,6 +350,8 @@ def run(args: ExperimentOptions) -> int:
     with exp.stage("frames"):
         draw_frames(root, cfg, lay)
     with exp.stage("train"):
+        reg.begin_evaluation()  # the curves score the validation episodes every epoch
+        exp.set_layout(lay)  # writes the manifest: the evaluation's start is on disk first
         lay = train_models(root, cfg, lay, args.workers)
     exp.set_layout(lay)
     with exp.stage("annotate"):
@@ -356,7 +361,11 @@ def run(args: ExperimentOptions) -> int:
             checkpoints = {k: (m.name, str(root / m.checkpoint)) for k, m in entry.models.items()}
             tasks += [(str(root / src), str(root / dst), checkpoints, cfg.resolution, args.workers > 1)
                       for src, dst in ((entry.push, entry.latents), (entry.goal, entry.goal_latents))]
-        _pool_map(_annotate_one, tasks, args.workers, "annotate")
+        from pipelines.experiments.vae_latents import annotate_one
+
+        _pool_map(annotate_one, tasks, args.workers, "annotate")
+    with exp.stage("evaluate"):
+        evaluate_models(root, cfg, lay)
     with exp.stage("report"):
         from analysis.studies.vae_objects import print_table, write_report
 

@@ -1,4 +1,7 @@
-"""compare's statistics against published values, closed forms, scipy and simulation."""
+"""compare's statistics against published values, closed forms, scipy and simulation.
+
+The older tests (McNemar, Newcombe, Fisher, paired t, Welch, `holm`, `judge`) are still used
+by the studies; compare's own verdicts come from `analysis.stats` (test_compare_layer.py)."""
 
 from __future__ import annotations
 
@@ -102,7 +105,8 @@ def test_compare_pairs_by_seed_and_fails_on_a_regression(tmp_path: Path, capsys:
     b = _metrics(tmp_path / "b.json", [i >= 12 for i in seeds], seeds)
     assert main(["compare", str(a), str(b), "--fail-on", "regressed"]) == 1
     out = capsys.readouterr().out
-    assert "paired by scene seed: 30 pair(s)" in out and "REGRESSED" in out and "exact McNemar" in out
+    assert "paired by scene seed: 30 pair(s)" in out and "REGRESSED" in out and "paired cluster t" in out
+    assert "family: 2 tests, Holm" in out and "unit: episode; paired on scene seed; random levels: episode (top)" in out
     assert main(["compare", str(a), str(b)]) == 0
     capsys.readouterr()
     assert main(["compare", str(a), str(b), "--json"]) == 0

@@ -101,6 +101,14 @@ def test_runs_differing_only_in_seed_range_are_pooled_as_seeds(
     assert [g["runs"] for g in groups] == [[str(runs["A"]), str(runs["C"])], [str(runs["B"])]]
     assert groups[0]["seeds"] == 2 and groups[1]["differs_in"] == ["episode_seconds 12 vs 2.5"]
     assert "Across seeds (one run = one agent seed)" in page
+    design = "unit: episode; random levels: agent seed (2 runs, top), episode"
+    assert groups[0]["design"] == design and design in out and design in page
+    assert groups[0]["intervals"]["success"]["level"] == "agent_seed"
+    assert groups[0]["intervals"]["success"]["n_clusters"] == 2 and groups[0]["intervals"]["success"]["n_units"] == 4
+    for figure, top in (("success", 1.0), ("reward", 100.0)):  # bounded: push reward is a percentage
+        low, high = groups[0][f"{figure}_interval"]
+        assert 0.0 <= low <= high <= top
+    assert doc["runs"][0]["policy_summary"]["design"] == "unit: episode; random levels: episode (top)"
     _, pooled, _ = _report(capsys, tmp_path / "pooled", runs["A"], runs["C"])
     assert len(pooled["groups"]) == 1 and pooled["groups"][0]["seeds"] == 2
 

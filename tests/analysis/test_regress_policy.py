@@ -40,7 +40,8 @@ def test_a_better_reference_makes_the_fixture_regress(
     assert run_regress(RegressOptions(paths=(run,))) == 1
     out = capsys.readouterr().out
     assert "FAIL" in out and "reward REGRESSED against the reference" in out
-    assert "success_rate" in out and "exact McNemar" in out
+    assert "success_rate" in out and "paired cluster t" in out and "family: 8 tests, Holm" in out
+    assert "after Holm over 8 tests" in out
 
 
 def test_suspect_is_held_to_when_asked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

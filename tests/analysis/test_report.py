@@ -79,7 +79,7 @@ def test_workers_only_when_they_pay(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_ray_runs_the_same_work(perception_run: Path) -> None:
     ray = pytest.importorskip("ray", reason="ray (the [ray] extra) is not installed")
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)  # never a leftover cluster
     try:
         paths = sorted(perception_run.glob("*.mcap"))[:2]
         got = evaluate_paths(paths, EvalOptions(perception=False), ray_address="auto")
@@ -156,9 +156,13 @@ def test_compare_command_on_two_fixture_runs(capsys: pytest.CaptureFixture[str])
     code = main(["compare", str(RECORDINGS / "push_1obj"), str(RECORDINGS / "push_3obj"),
                  "--no-progress", "--json"])  # fmt: skip
     assert code == 0
-    rows = {r["figure"]: r for r in json.loads(capsys.readouterr().out)["rows"]}
+    doc = json.loads(capsys.readouterr().out)
+    rows = {r["figure"]: r for r in doc["rows"]}
     assert rows["mean_reward"]["a"] == pytest.approx(84.70386939491425)
     assert rows["mean_reward"]["exceeds"] is None  # one episode a side: no spread to judge by
+    tests, matching = doc["episode_tests"]["tests"], doc["episode_tests"]["matching"]
+    assert matching["family"]["size"] == len(tests) and matching["design"]["top"] == "episode"
+    assert {t["verdict"] for t in tests} == {"UNDERPOWERED"}  # one episode a side: one cluster each
 
 
 def test_report_plots_training_curves(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

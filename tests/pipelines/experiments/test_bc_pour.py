@@ -20,12 +20,32 @@ import torch
 from analysis.links import parse_episode_path
 from analysis.metrics.stats import mean_std
 from analysis.replay import open_episode, open_run
+from analysis.stats import Design, Family, Observations, estimate_mean, paired_difference
 from analysis.studies.bc_pour_merge import merge_figures, row_merges
 from analysis.studies.manifest import read_experiment
 from pipelines.bc_controller import BCController
 from pipelines.encoders import PerceptionOutput
 from pipelines.experiments.bc_pour import QUICK, BCPourConfig
 from pipelines.representations import Encoded, get_spec, vector
+
+DESIGN = Design(levels=("agent_seed", "scene_seed"), unit="scene_seed", paired_on="scene_seed")
+"""The design as this test reads it: rollouts (scenes) within agent seeds, paired on the scene."""
+BOUNDS = {"success": (0.0, 1.0), "reward": (0.0, 100.0)}
+
+
+def _obs(raw: list[tuple[int, int, bool, float]], metric: str) -> Observations:
+    """(agent seed, scene seed, success, reward) rows read from the MCAP files, as observations."""
+    col = 2 if metric == "success" else 3
+    return Observations(np.array([float(r[col]) for r in raw]),
+                        {"agent_seed": np.array([r[0] for r in raw]), "scene_seed": np.array([r[1] for r in raw])},
+                        metric)
+
+
+def _same(stored: float | None, computed: float) -> None:
+    if stored is None:
+        assert not np.isfinite(computed)
+    else:
+        assert stored == pytest.approx(computed)
 
 
 def _rolldeck(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -46,6 +66,7 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
     results = json.loads((experiment / "results.json").read_text())
     names = [e["name"] for e in results["encoders"]]
     assert names == list(cfg.rows) == [*cfg.all_encoders, "slots+ensemble"]
+    raw: dict[str, list[tuple[int, int, bool, float]]] = {}
     for entry in results["encoders"]:
         rates, rewards = [], []
         assert len(entry["seeds"]) == cfg.agents
@@ -63,6 +84,7 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
                     segmented = ep.segmentation(cfg.camera, step=0) is not None
                     assert segmented == (seed["seed"] == 0), (entry["name"], seed["seed"])
             assert sorted(o[2] for o in outcomes) == [cfg.eval_seed + i for i in range(cfg.eval_episodes)]
+            raw.setdefault(entry["name"], []).extend((seed["seed"], o[2], bool(o[0]), float(o[1])) for o in outcomes)
             rates.append(np.mean([o[0] for o in outcomes]))
             rewards.append(np.mean([o[1] for o in outcomes]))
             assert seed["summary"]["success_rate"] == pytest.approx(rates[-1])
@@ -72,6 +94,12 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
         table = entry["table"]
         assert (table["success_mean"], table["reward_mean"]) == pytest.approx((mean_std(rates)[0], mean_std(rewards)[0]))
         assert table["success_std"] == pytest.approx(mean_std(rates)[1])
+        for metric, bounds in BOUNDS.items():  # clustered at the agent seed, inside the metric's range
+            est = estimate_mean(_obs(raw[entry["name"]], metric), DESIGN, bounds=bounds)
+            assert est.n_clusters == cfg.agents and est.estimate == pytest.approx(table[f"{metric}_mean"])
+            for stored, computed in zip(table[f"{metric}_interval"], (est.low, est.high), strict=True):
+                _same(stored, computed)
+            assert "success_ci95" not in table and "reward_ci95" not in table  # the pooled Wilson and t are gone
     sizes = {e["name"]: e["size"] for e in results["encoders"]}
     assert sizes["slots"] == 912 and sizes["slots_what"] == 512 and sizes["slots6"] == 6 * 228
     assert sizes["proprio"] == 0 and sizes["conv_vae"] == 32 and sizes["slots+ensemble"] == 912
@@ -84,11 +112,43 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
     # the merge comparison: the same slots, merged by cosine or by the occupied merge
     assert {(c["a"], c["b"]) for c in results["merge_pairs"]} == {("slots", "slots_occupied")}
     assert by["slots_occupied"]["merge"] == "occupied" and by["slots"]["merge"] == "vector"
-    for c in comparisons + results["fine_tuning"] + results["merge_pairs"]:
-        assert c["n"] == cfg.agents * cfg.eval_episodes
-        if c["figure"] == "success_rate":
-            assert c["mean_a"] == pytest.approx(by[c["a"]]["table"]["success_mean"])
-            assert c["mean_b"] == pytest.approx(by[c["b"]]["table"]["success_mean"])
+    for key, rows in (("main", comparisons), ("fine_tuning", results["fine_tuning"]),
+                      ("merge", results["merge_pairs"])):
+        # every difference recomputed from the recordings: paired on (agent seed, scene seed),
+        # clustered at the agent seed; Holm over the whole table's family
+        tests = []
+        for c in rows:
+            d = paired_difference(_obs(raw[c["b"]], c["figure"]), _obs(raw[c["a"]], c["figure"]), DESIGN,
+                                  compare=f"{c['b']} - {c['a']}")
+            assert (c["n_units"], c["n_clusters"]) == (cfg.agents * cfg.eval_episodes, cfg.agents)
+            assert c["mean_second"] == pytest.approx(by[c["a"]]["table"][f"{c['figure']}_mean"])
+            assert c["mean_first"] == pytest.approx(by[c["b"]]["table"][f"{c['figure']}_mean"])
+            assert c["estimate"] == pytest.approx(d.estimate)
+            for k in ("low", "high", "p", "p_permutation"):
+                _same(c[k], getattr(d, k))
+            tests.append(d)
+        family = results["families"][key]
+        assert family["size"] == len(rows) and family["correction"] == cfg.correction == "holm"
+        adjusted = Family(family["name"], tuple(tests), "holm").adjust()
+        for c, t in zip(rows, adjusted.tests, strict=True):
+            _same(c["p_adjusted"], t.p_adjusted)
+            assert c["resolved"] == t.resolved and c["family"] == family["name"]
+    assert results["families"]["main"]["size"] == 2 * (len(names) - 1)  # every row x success + reward
+    # the pre-registered hypotheses: the preset's claims, tested on the recordings
+    hyp = results["hypotheses"]
+    assert [h["compare"] for h in hyp["hypotheses"]] == [h["compare"] for h in cfg.hypotheses] == [
+        "solv_finetuned - solv_pretrained", "slots - slots_what"]
+    registration = read_experiment(experiment).registration
+    for h in hyp["hypotheses"]:
+        a, b = (p.strip() for p in h["compare"].split(" - "))
+        d = paired_difference(_obs(raw[a], h["metric"]), _obs(raw[b], h["metric"]), DESIGN, compare=h["compare"])
+        assert h["test"]["estimate"] == pytest.approx(d.estimate) and h["test"]["n_clusters"] == cfg.agents
+        verdict = h["verdict"]["verdict"]
+        if registration.evaluated_at is None:  # a folder whose registration was not recorded
+            assert verdict == "exploratory"
+        else:
+            assert h["fixed_at"] <= registration.evaluated_at == hyp["evaluated_at"]
+            assert verdict in ("confirmed", "refuted", "indeterminate")
     assert sizes["solv_finetuned"] == 912
     # merged-mask figures of every main row that records slot sets, from its seed-0 evaluation run
     row_merge = results["row_merge"]
@@ -110,6 +170,16 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
 def test_report_cells_link_to_runs_that_exist(experiment: Path) -> None:
     html = (experiment / "report.html").read_text()
     assert html.count("<img") >= 3
+    text = html_unescape(html)
+    cfg = BCPourConfig(**QUICK)
+    design = (f"unit: rollout (one scene of one agent); random levels: agent seed ({cfg.agents}, top), scene "
+              f"({cfg.eval_episodes} per agent); one encoder seed per row: the ± is over agents; the encoder's own "
+              "seed-to-seed spread is not measured")
+    assert text.count(design) >= 4  # the main table and each comparison table
+    results = json.loads((experiment / "results.json").read_text())
+    for family in results["families"].values():
+        assert f"Family: <b>{family['name']}</b>: {family['size']} tests, holm" in text
+    assert "Pre-registered hypotheses" in text and "solv_finetuned - solv_pretrained" in text
     anchors = set(re.findall(r'href="#(runs-[\w+]+)"', html))
     assert anchors == {f"runs-{n}" for n in BCPourConfig(**QUICK).rows}
     for anchor in anchors:
@@ -265,6 +335,9 @@ def test_pour_hard_with_a_held_out_split(tmp_path: Path) -> None:
     held = results["splits"]["ood-kind"]
     assert [e["name"] for e in held["encoders"]] == ["slots", "proprio"]
     assert [(c["a"], c["b"]) for c in held["comparisons"]] == [("slots", "proprio")] * 2
+    # one family: both splits' comparisons, success and reward, against slots
+    assert results["families"]["main"]["size"] == 4 and "train + ood-kind splits" in results["families"]["main"]["name"]
+    assert results["hypotheses"]["hypotheses"] == []  # no claim's two rows ran
     for split, entry in (("train", results["encoders"][0]), ("ood-kind", held["encoders"][0])):
         run = out / entry["seeds"][0]["run"]
         assert run.parent.parent.name == ("eval" if split == "train" else "eval-ood-kind")

@@ -12,10 +12,31 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from analysis.compare_stats import wilson
-from analysis.studies.manifest import LatentControlLayout, read_layout
+from analysis.stats import Design, Family, Observations, estimate_mean, paired_difference
+from analysis.studies.manifest import LatentControlLayout, read_experiment, read_layout
 from pipelines.experiments.latent_control import QUICK, LatentControlConfig
 from recorder.proto import rolldeck_pb2
+
+DESIGN = Design(levels=("agent_seed", "scene_seed"), unit="scene_seed", paired_on="scene_seed")
+"""The design as this test reads it: rollouts (scenes) within the row's seeds, paired on the scene."""
+
+
+def _obs(raw: list[tuple[int, int, bool, float]], metric: str, seeds: set[int] | None = None) -> Observations:
+    """(seed index, scene seed, success, final distance) rows as observations; a single-seed row
+    (the expert) repeated under each of `seeds` (it pairs with every seed of the other row)."""
+    if seeds is not None and len({r[0] for r in raw}) == 1:
+        raw = [(k, *r[1:]) for k in sorted(seeds) for r in raw]
+    col = 2 if metric == "success" else 3
+    return Observations(np.array([float(r[col]) for r in raw]),
+                        {"agent_seed": np.array([r[0] for r in raw]), "scene_seed": np.array([r[1] for r in raw])},
+                        metric)
+
+
+def _same(stored: float | None, computed: float) -> None:
+    if stored is None:
+        assert not np.isfinite(computed)
+    else:
+        assert stored == pytest.approx(computed)
 
 
 def _rolldeck(*args: str) -> subprocess.CompletedProcess[str]:
@@ -55,18 +76,24 @@ def test_table_is_recomputed_from_the_mcap_files(experiment: Path) -> None:
     results = json.loads((experiment / "results.json").read_text())
     _, lay = read_layout(experiment, LatentControlLayout)
     (count,) = results["counts"]
+    raw: dict[str, list[tuple[int, int, bool, float]]] = {}
     for row in LatentControlLayout.ROWS:
         outcomes = []
-        for run in lay.counts[1].runs[row].values():
+        for k, run in lay.counts[1].runs[row].items():
             files = sorted((experiment / run).glob("episode_*.mcap"))
             assert len(files) == cfg.eval_episodes
             outcomes += [_raw_outcome(p) for p in files]
+            raw.setdefault(row, []).extend((k, o[0], o[1], o[2]) for o in outcomes[-len(files):])
         seeds = sorted({o[0] for o in outcomes})
         assert seeds == [cfg.eval_seed + i for i in range(cfg.eval_episodes)]  # the same scenes for every row
         k = sum(o[1] for o in outcomes)
         summary = count["rows"][row]
         assert summary["success_rate"] == pytest.approx(k / len(outcomes))
-        assert summary["success_wilson"] == pytest.approx(list(wilson(k, len(outcomes))))
+        est = estimate_mean(_obs(raw[row], "success"), DESIGN, bounds=(0.0, 1.0))  # clustered at the seed
+        assert summary["estimates"]["success"]["estimate"] == pytest.approx(est.estimate)
+        for stored, computed in zip(summary["success_interval"], (est.low, est.high), strict=True):
+            _same(stored, computed)
+        assert "success_wilson" not in summary  # the pooled Wilson interval is gone
         assert summary["final_distance"] == pytest.approx(np.mean([o[2] for o in outcomes]))
         assert summary["pushes"] == pytest.approx(np.mean([o[3] for o in outcomes]))
         latent = {"/perception/latent/mlp_vae_1obj", "/perception/latent/mlp_vae_1obj_goal"}
@@ -76,10 +103,36 @@ def test_table_is_recomputed_from_the_mcap_files(experiment: Path) -> None:
             assert set(outcomes[0][4]) == latent
         else:
             assert outcomes[0][4] == []
+    # every comparison recomputed from the recordings, one family over the whole table
+    tests = []
+    for c in count["comparisons"]:
+        seeds = {r[0] for r in raw[c["a"]] + raw[c["b"]]}
+        d = paired_difference(_obs(raw[c["b"]], c["figure"], seeds), _obs(raw[c["a"]], c["figure"], seeds), DESIGN,
+                              compare=f"{c['b']} - {c['a']}")
+        assert c["estimate"] == pytest.approx(d.estimate) and c["n_units"] == d.n_units == cfg.eval_episodes * cfg.seeds
+        for key in ("low", "high", "p"):
+            _same(c[key], getattr(d, key))
+        tests.append(d)
+    family = results["families"]["comparisons"]
+    assert family["size"] == len(tests) == 2 * 6 and family["correction"] == "holm"
+    for c, t in zip(count["comparisons"], Family(family["name"], tuple(tests)).adjust().tests, strict=True):
+        _same(c["p_adjusted"], t.p_adjusted)
+        assert c["resolved"] == t.resolved
+    (h,) = results["hypotheses"]["hypotheses"]
+    assert (h["compare"], h["metric"], h["direction"], h["margin"]) == ("planner - random", "success", ">", 0.05)
+    d = paired_difference(_obs(raw["planner"], "success"), _obs(raw["random"], "success"), DESIGN)
+    assert h["test"]["estimate"] == pytest.approx(d.estimate)
+    registration = read_experiment(experiment).registration
+    if registration.evaluated_at is None:  # a folder whose registration was not recorded
+        assert h["verdict"]["verdict"] == "exploratory"
+    else:  # one seed in the quick preset: nothing to cluster over
+        assert (h["verdict"]["verdict"], h["verdict"]["reason"]) == ("indeterminate", "fewer than 2 clusters")
     assert count["transition"]["val"]["transitions"] >= 1
     assert count["learning"]["rl-latent"] and "train/final_distance" in count["learning"]["rl-latent"][0][0]
     html = (experiment / "report.html").read_text()
     assert "Control table" in html and html.count("<img class='plot'") >= 4
+    assert "Pre-registered hypotheses" in html and f"{family['size']} tests, holm" in html
+    assert html.count("unit: rollout (one scene of one seed of a row); random levels: seed of the row (1, top") == 2
 
 
 def test_recorded_frames_are_the_decisions(experiment: Path) -> None:
