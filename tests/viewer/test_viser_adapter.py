@@ -13,20 +13,9 @@ import msgspec.msgpack
 import viser
 import websockets.sync.client
 
+from tests.viewer.viser_wire import CAMERA as _CAMERA
 from viewer import viser_adapter
 
-_CAMERA = {
-    "type": "ViewerCameraMessage",
-    "wxyz": [1.0, 0.0, 0.0, 0.0],
-    "position": [1.0, 1.0, 1.0],
-    "fov": 1.0,
-    "near": 0.01,
-    "far": 100.0,
-    "image_height": 480,
-    "image_width": 640,
-    "look_at": [0.0, 0.0, 0.0],
-    "up_direction": [0.0, 0.0, 1.0],
-}
 """The first message a browser sends (viser's `ViewerCameraMessage`, msgpack-encoded)."""
 
 

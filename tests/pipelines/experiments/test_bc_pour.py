@@ -20,32 +20,18 @@ import torch
 from analysis.links import parse_episode_path
 from analysis.metrics.stats import mean_std
 from analysis.replay import open_episode, open_run
-from analysis.stats import Design, Family, Observations, estimate_mean, paired_difference
+from analysis.stats import Design, Family, estimate_mean, paired_difference
 from analysis.studies.bc_pour_merge import merge_figures, row_merges
 from analysis.studies.manifest import read_experiment
 from pipelines.bc_controller import BCController
 from pipelines.encoders import PerceptionOutput
 from pipelines.experiments.bc_pour import QUICK, BCPourConfig
 from pipelines.representations import Encoded, get_spec, vector
+from tests.pipelines.experiments.study_checks import rollout_observations, same
 
 DESIGN = Design(levels=("agent_seed", "scene_seed"), unit="scene_seed", paired_on="scene_seed")
 """The design as this test reads it: rollouts (scenes) within agent seeds, paired on the scene."""
 BOUNDS = {"success": (0.0, 1.0), "reward": (0.0, 100.0)}
-
-
-def _obs(raw: list[tuple[int, int, bool, float]], metric: str) -> Observations:
-    """(agent seed, scene seed, success, reward) rows read from the MCAP files, as observations."""
-    col = 2 if metric == "success" else 3
-    return Observations(np.array([float(r[col]) for r in raw]),
-                        {"agent_seed": np.array([r[0] for r in raw]), "scene_seed": np.array([r[1] for r in raw])},
-                        metric)
-
-
-def _same(stored: float | None, computed: float) -> None:
-    if stored is None:
-        assert not np.isfinite(computed)
-    else:
-        assert stored == pytest.approx(computed)
 
 
 def _rolldeck(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -95,10 +81,10 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
         assert (table["success_mean"], table["reward_mean"]) == pytest.approx((mean_std(rates)[0], mean_std(rewards)[0]))
         assert table["success_std"] == pytest.approx(mean_std(rates)[1])
         for metric, bounds in BOUNDS.items():  # clustered at the agent seed, inside the metric's range
-            est = estimate_mean(_obs(raw[entry["name"]], metric), DESIGN, bounds=bounds)
+            est = estimate_mean(rollout_observations(raw[entry["name"]], metric), DESIGN, bounds=bounds)
             assert est.n_clusters == cfg.agents and est.estimate == pytest.approx(table[f"{metric}_mean"])
             for stored, computed in zip(table[f"{metric}_interval"], (est.low, est.high), strict=True):
-                _same(stored, computed)
+                same(stored, computed)
             assert "success_ci95" not in table and "reward_ci95" not in table  # the pooled Wilson and t are gone
     sizes = {e["name"]: e["size"] for e in results["encoders"]}
     assert sizes["slots"] == 912 and sizes["slots_what"] == 512 and sizes["slots6"] == 6 * 228
@@ -118,20 +104,20 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
         # clustered at the agent seed; Holm over the whole table's family
         tests = []
         for c in rows:
-            d = paired_difference(_obs(raw[c["b"]], c["figure"]), _obs(raw[c["a"]], c["figure"]), DESIGN,
+            d = paired_difference(rollout_observations(raw[c["b"]], c["figure"]), rollout_observations(raw[c["a"]], c["figure"]), DESIGN,
                                   compare=f"{c['b']} - {c['a']}")
             assert (c["n_units"], c["n_clusters"]) == (cfg.agents * cfg.eval_episodes, cfg.agents)
             assert c["mean_second"] == pytest.approx(by[c["a"]]["table"][f"{c['figure']}_mean"])
             assert c["mean_first"] == pytest.approx(by[c["b"]]["table"][f"{c['figure']}_mean"])
             assert c["estimate"] == pytest.approx(d.estimate)
             for k in ("low", "high", "p", "p_permutation"):
-                _same(c[k], getattr(d, k))
+                same(c[k], getattr(d, k))
             tests.append(d)
         family = results["families"][key]
         assert family["size"] == len(rows) and family["correction"] == cfg.correction == "holm"
         adjusted = Family(family["name"], tuple(tests), "holm").adjust()
         for c, t in zip(rows, adjusted.tests, strict=True):
-            _same(c["p_adjusted"], t.p_adjusted)
+            same(c["p_adjusted"], t.p_adjusted)
             assert c["resolved"] == t.resolved and c["family"] == family["name"]
     assert results["families"]["main"]["size"] == 2 * (len(names) - 1)  # every row x success + reward
     # the pre-registered hypotheses: the preset's claims, tested on the recordings
@@ -141,7 +127,7 @@ def test_quick_table_is_computed_from_the_recordings(experiment: Path) -> None:
     registration = read_experiment(experiment).registration
     for h in hyp["hypotheses"]:
         a, b = (p.strip() for p in h["compare"].split(" - "))
-        d = paired_difference(_obs(raw[a], h["metric"]), _obs(raw[b], h["metric"]), DESIGN, compare=h["compare"])
+        d = paired_difference(rollout_observations(raw[a], h["metric"]), rollout_observations(raw[b], h["metric"]), DESIGN, compare=h["compare"])
         assert h["test"]["estimate"] == pytest.approx(d.estimate) and h["test"]["n_clusters"] == cfg.agents
         verdict = h["verdict"]["verdict"]
         if registration.evaluated_at is None:  # a folder whose registration was not recorded

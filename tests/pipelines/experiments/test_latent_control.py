@@ -16,6 +16,7 @@ from analysis.stats import Design, Family, Observations, estimate_mean, paired_d
 from analysis.studies.manifest import LatentControlLayout, read_experiment, read_layout
 from pipelines.experiments.latent_control import QUICK, LatentControlConfig
 from recorder.proto import rolldeck_pb2
+from tests.pipelines.experiments.study_checks import rollout_observations, same
 
 DESIGN = Design(levels=("agent_seed", "scene_seed"), unit="scene_seed", paired_on="scene_seed")
 """The design as this test reads it: rollouts (scenes) within the row's seeds, paired on the scene."""
@@ -26,17 +27,7 @@ def _obs(raw: list[tuple[int, int, bool, float]], metric: str, seeds: set[int] |
     (the expert) repeated under each of `seeds` (it pairs with every seed of the other row)."""
     if seeds is not None and len({r[0] for r in raw}) == 1:
         raw = [(k, *r[1:]) for k in sorted(seeds) for r in raw]
-    col = 2 if metric == "success" else 3
-    return Observations(np.array([float(r[col]) for r in raw]),
-                        {"agent_seed": np.array([r[0] for r in raw]), "scene_seed": np.array([r[1] for r in raw])},
-                        metric)
-
-
-def _same(stored: float | None, computed: float) -> None:
-    if stored is None:
-        assert not np.isfinite(computed)
-    else:
-        assert stored == pytest.approx(computed)
+    return rollout_observations(raw, metric)
 
 
 def _rolldeck(*args: str) -> subprocess.CompletedProcess[str]:
@@ -92,7 +83,7 @@ def test_table_is_recomputed_from_the_mcap_files(experiment: Path) -> None:
         est = estimate_mean(_obs(raw[row], "success"), DESIGN, bounds=(0.0, 1.0))  # clustered at the seed
         assert summary["estimates"]["success"]["estimate"] == pytest.approx(est.estimate)
         for stored, computed in zip(summary["success_interval"], (est.low, est.high), strict=True):
-            _same(stored, computed)
+            same(stored, computed)
         assert "success_wilson" not in summary  # the pooled Wilson interval is gone
         assert summary["final_distance"] == pytest.approx(np.mean([o[2] for o in outcomes]))
         assert summary["pushes"] == pytest.approx(np.mean([o[3] for o in outcomes]))
@@ -111,12 +102,12 @@ def test_table_is_recomputed_from_the_mcap_files(experiment: Path) -> None:
                               compare=f"{c['b']} - {c['a']}")
         assert c["estimate"] == pytest.approx(d.estimate) and c["n_units"] == d.n_units == cfg.eval_episodes * cfg.seeds
         for key in ("low", "high", "p"):
-            _same(c[key], getattr(d, key))
+            same(c[key], getattr(d, key))
         tests.append(d)
     family = results["families"]["comparisons"]
     assert family["size"] == len(tests) == 2 * 6 and family["correction"] == "holm"
     for c, t in zip(count["comparisons"], Family(family["name"], tuple(tests)).adjust().tests, strict=True):
-        _same(c["p_adjusted"], t.p_adjusted)
+        same(c["p_adjusted"], t.p_adjusted)
         assert c["resolved"] == t.resolved
     (h,) = results["hypotheses"]["hypotheses"]
     assert (h["compare"], h["metric"], h["direction"], h["margin"]) == ("planner - random", "success", ">", 0.05)
