@@ -19,6 +19,7 @@ from analysis.errors import NotARunError, PathNotFoundError
 from analysis.ray_tasks import RayUnavailableError as RayUnavailableError
 from analysis.ray_tasks import ray_map
 from analysis.replay import open_run
+from recorder.processes import worker_pool
 from recorder.run import MANIFEST_NAME
 
 if TYPE_CHECKING:  # the metrics (scipy) load with the first evaluation, not for `find_runs`
@@ -147,7 +148,7 @@ def _evaluate_processes(
     from analysis.episode_eval import evaluate_episode
 
     results: list[dict[str, Any] | None] = [None] * len(paths)
-    with futures.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context()) as pool:
+    with worker_pool(workers, worker_context()) as pool:
         pending = {pool.submit(evaluate_episode, p, options): i for i, p in enumerate(paths)}
         for done, fut in enumerate(futures.as_completed(pending), start=1):
             results[pending[fut]] = fut.result()

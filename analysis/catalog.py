@@ -20,7 +20,6 @@ import hashlib
 import json
 import os
 import sys
-from concurrent import futures
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +34,7 @@ from analysis.terminal_text import terminal_text
 from analysis.where import filter_table, query_rows
 from recorder import schema
 from recorder.errors import RecorderError
+from recorder.processes import worker_pool
 from recorder.run import MANIFEST_NAME
 
 CATALOG_VERSION = 1
@@ -132,7 +132,7 @@ def read_rows(paths: list[Path], *, workers: int | None = None) -> list[dict[str
     n = min(workers or os.cpu_count() or 1, 8, len(paths))
     if n < 2 or (workers is None and len(paths) < PARALLEL_MIN_FILES):
         return [episode_row(p) for p in paths]
-    with futures.ProcessPoolExecutor(max_workers=n, mp_context=worker_context()) as pool:
+    with worker_pool(n, worker_context()) as pool:
         return list(pool.map(episode_row, paths, chunksize=max(1, len(paths) // (4 * n))))
 
 

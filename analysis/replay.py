@@ -21,6 +21,7 @@ from analysis.episode import nearest_index as nearest_index
 from analysis.errors import NotARunError, PathNotFoundError
 from analysis.mcap_index import McapIndex
 from analysis.mcap_integrity import Verify
+from analysis.terminal_text import terminal_text
 from recorder import schema
 from recorder.errors import NotAnEpisodeError
 from recorder.run import MANIFEST_NAME, read_manifest
@@ -90,7 +91,7 @@ class Run:
         return open_episode(self.episode_paths[i])
 
 
-_warned: set[Path] = set()
+_warned: set[Path | tuple[Path, str]] = set()
 
 
 def open_run(path: str | os.PathLike[str], *, warn: bool = True) -> Run:
@@ -109,8 +110,15 @@ def open_run(path: str | os.PathLike[str], *, warn: bool = True) -> Run:
         raise PathNotFoundError(f"{path}: no such folder")
     if not path.is_dir():
         raise NotARunError(f"{path}: a file, not a run folder")
-    done = sorted(p for p in path.glob("*.mcap") if p.is_file())
-    partial = sorted(p for p in path.glob("*.mcap" + schema.PARTIAL_SUFFIX) if p.is_file())
+    found = [*path.glob("*.mcap"), *path.glob("*.mcap" + schema.PARTIAL_SUFFIX)]
+    linked = sorted(p for p in found if p.is_symlink())
+    if linked and warn and (path.resolve(), "links") not in _warned:
+        _warned.add((path.resolve(), "links"))
+        names = ", ".join(terminal_text(p.name) for p in linked[:3]) + (", ..." if len(linked) > 3 else "")
+        sys.stderr.write(f"warning: {terminal_text(path)}: skipped {len(linked)} symlinked episode(s) ({names}): "
+                         "a run's episodes are never followed out of it\n")  # fmt: skip
+    done = sorted(p for p in found if p.name.endswith(".mcap") and p.is_file() and not p.is_symlink())
+    partial = sorted(p for p in found if p.name.endswith(schema.PARTIAL_SUFFIX) and p.is_file() and not p.is_symlink())
     has_manifest = (path / MANIFEST_NAME).exists()
     if not (done or partial or has_manifest):
         raise NotARunError(f"{path}: not a run folder (no {MANIFEST_NAME}, no episodes)")
@@ -131,5 +139,6 @@ def run_manifest(path: Path, present: set[str], *, warn: bool = True) -> tuple[d
     if missing and warn and path.resolve() not in _warned:
         _warned.add(path.resolve())
         names = ", ".join(p.name for p in missing[:3]) + (", ..." if len(missing) > 3 else "")
-        sys.stderr.write(f"warning: {path}: run.json lists {len(missing)} episode(s) whose file is gone ({names})\n")
+        sys.stderr.write(terminal_text(f"warning: {path}: run.json lists {len(missing)} episode(s) whose file is gone ({names})")
+                         + "\n")  # fmt: skip
     return manifest, missing

@@ -9,9 +9,11 @@ is checked right after, as a parent that died before the request took effect sen
 from __future__ import annotations
 
 import ctypes
+import multiprocessing.context
 import os
 import signal
 import sys
+from concurrent import futures
 
 _PR_SET_PDEATHSIG = 1
 
@@ -35,3 +37,10 @@ def die_with_parent(parent: int) -> None:
         raise OSError(err, f"prctl(PR_SET_PDEATHSIG): {os.strerror(err)}")
     if os.getppid() != parent:  # the parent died before the request took effect
         os._exit(1)
+
+
+def worker_pool(workers: int, context: multiprocessing.context.BaseContext) -> futures.ProcessPoolExecutor:
+    """A process pool of `workers` workers started in `context`, each dying with this process
+    (`die_with_parent`); for pools that need no initializer of their own."""
+    return futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=die_with_parent,
+                                       initargs=(os.getpid(),))  # fmt: skip

@@ -38,6 +38,7 @@ from pipelines.representations import get_spec
 from pipelines.sim.config import SPLITS, TaskConfig, default_config
 from pipelines.training.bc import DemoPairs, demo_pairs, train_bc
 from pipelines.training.common import LoopConfig
+from recorder.processes import worker_pool
 from recorder.run import RunWriter
 
 ENSEMBLE_SUFFIX = "+ensemble"
@@ -274,7 +275,7 @@ def _train_agents(exp: ExperimentDir, cfg: BCPourConfig, pairs: pathlib.Path, de
                 _train_one(task)
                 progress.advance(bar)
         else:
-            with futures.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context()) as pool:
+            with worker_pool(workers, worker_context()) as pool:
                 for _ in futures.as_completed([pool.submit(_train_one, t) for t in tasks]):
                     progress.advance(bar)
 

@@ -51,6 +51,7 @@ from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
 from pipelines.sim.config import TaskConfig
 from pipelines.sim.push_macro import CAMERA, macro_config
 from pipelines.training.rl import RLConfig
+from recorder.processes import worker_pool
 from recorder.run import RunWriter
 
 SPAWN = multiprocessing.get_context("spawn")
@@ -217,7 +218,7 @@ def record_scenes(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentContr
     this process before a later stage forks its workers hangs those workers' renderers."""
     tasks = [(str(root / lay.counts[n].scenes), cfg.task_config(n).as_dict(), cfg.scenes, cfg.scene_seed)
              for n in cfg.object_counts]
-    with futures.ProcessPoolExecutor(max_workers=max(1, min(workers, len(tasks))), mp_context=SPAWN) as pool:
+    with worker_pool(max(1, min(workers, len(tasks))), SPAWN) as pool:
         for name in pool.map(_record_scenes, tasks):
             console.print(f"scenes: {name}")
 
@@ -324,7 +325,7 @@ def train_agents(root: pathlib.Path, cfg: LatentControlConfig, lay: LatentContro
             for task in tasks:
                 progress.update(bar, advance=1, last=_train_agent(task))
         else:
-            with futures.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=SPAWN) as pool:
+            with worker_pool(min(workers, len(tasks)), SPAWN) as pool:
                 for future in futures.as_completed([pool.submit(_train_agent, t) for t in tasks]):
                     progress.update(bar, advance=1, last=future.result())
 

@@ -165,7 +165,7 @@ def test_read_rows_forks_only_when_asked_or_many(monkeypatch: pytest.MonkeyPatch
     serial = catalog_mod.read_rows(paths)  # 12 files: below PARALLEL_MIN_FILES, no pool
     assert len(paths) < catalog_mod.PARALLEL_MIN_FILES
     assert catalog_mod.read_rows(paths, workers=2) == serial  # a real fork pool, same rows
-    monkeypatch.setattr(catalog_mod.futures, "ProcessPoolExecutor", lambda **kw: pytest.fail("forked"))
+    monkeypatch.setattr(catalog_mod, "worker_pool", lambda *a, **kw: pytest.fail("forked"))
     assert catalog_mod.read_rows(paths) == serial
 
 

@@ -331,3 +331,22 @@ def test_a_damaged_message_index_is_one_clear_error(tmp_path: Path) -> None:
                 ep.step(0)
         with pytest.raises(CorruptEpisodeError, match="data section CRC mismatch"):
             open_episode(bad)
+
+
+def test_a_symlinked_episode_is_never_followed_out_of_its_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    from analysis.replay import open_run
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    source = Path(__file__).resolve().parents[2] / "recordings" / "push_1obj"
+    shutil.copyfile(source / "episode_0000.mcap", elsewhere / "victim.mcap")
+    run = tmp_path / "run"
+    shutil.copytree(source, run)
+    (run / "episode_0001.mcap").symlink_to(elsewhere / "victim.mcap")
+    (run / "episode_0002.mcap.partial").symlink_to(elsewhere / "victim.mcap")
+    opened = open_run(run)
+    assert [p.name for p in opened.episode_paths] == ["episode_0000.mcap"] and opened.incomplete_paths == []
+    err = capsys.readouterr().err
+    assert "skipped 2 symlinked episode(s)" in err and err.count("\n") == 1

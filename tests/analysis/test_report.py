@@ -72,7 +72,7 @@ def test_workers_only_when_they_pay(monkeypatch: pytest.MonkeyPatch) -> None:
     assert batch.useful_workers(2, 2 * per - 1) == 1 and batch.useful_workers(2, 2 * per) == 2
     assert batch.useful_workers(8, 100 * per) == 2, "never more workers than CPUs"
     paths = sorted((RECORDINGS / "push_policy").glob("*.mcap"))  # 12 episodes: no pool
-    monkeypatch.setattr(batch.futures, "ProcessPoolExecutor", lambda **kw: pytest.fail("forked"))
+    monkeypatch.setattr(batch, "worker_pool", lambda *a, **kw: pytest.fail("forked"))
     results = evaluate_paths(paths, EvalOptions(perception=False), workers=2)
     assert [r["status"] for r in results] == ["ok"] * 12
 

@@ -46,3 +46,21 @@ def test_a_worker_whose_parent_is_already_gone_exits() -> None:
     code = "from recorder.processes import die_with_parent; die_with_parent(1 << 30); print('running')"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO_ROOT)
     assert proc.returncode == 1 and "running" not in proc.stdout
+
+
+def _death_signal() -> int:
+    import ctypes
+
+    got = ctypes.c_int(0)
+    ctypes.CDLL(None, use_errno=True).prctl(2, ctypes.byref(got), 0, 0, 0)  # PR_GET_PDEATHSIG
+    return got.value
+
+
+def test_worker_pools_workers_die_with_their_parent() -> None:
+    import multiprocessing
+    import signal
+
+    from recorder.processes import worker_pool
+
+    with worker_pool(1, multiprocessing.get_context("spawn")) as pool:
+        assert pool.submit(_death_signal).result(timeout=60) == signal.SIGKILL
