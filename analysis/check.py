@@ -212,13 +212,13 @@ def check_run(path: str | os.PathLike[str], *, deep: bool = False, notes: list[s
     Returns:
         Problems per file (the folder itself for manifest problems); only files with problems.
     """
-    run = open_run(path, warn=False)
+    run = open_run(path, warn=False)  # lists no symbolic link
     out: dict[Path, list[str]] = {}
-    others: set[Path] = set()
-    for p in run.episode_paths + run.incomplete_paths:
+    for p in sorted([*run.path.glob("*.mcap"), *run.path.glob("*.mcap.partial")]):
         if p.is_symlink():
             out[p] = [f"a symbolic link (to {os.readlink(p)}), not an episode of this run; not read"]
-            continue
+    others: set[Path] = set()
+    for p in run.episode_paths + run.incomplete_paths:
         found: list[str] = []
         problems = check_episode(p, deep=deep, notes=found)
         if found:

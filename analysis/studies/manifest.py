@@ -21,6 +21,7 @@ from typing import Any, ClassVar, TypeVar
 
 from analysis.errors import AnalysisError
 from analysis.studies.registration import Registration
+from recorder.safe_files import inside
 
 EXPERIMENT_MANIFEST = "experiment.json"
 """File name of the manifest inside an experiment folder."""
@@ -524,4 +525,30 @@ def read_layout(root: Path, layout_type: type[L]) -> tuple[ExperimentManifest, L
     if manifest.experiment != layout_type.EXPERIMENT or not isinstance(manifest.layout, layout_type):
         raise ExperimentManifestError(f"{root}: not a {layout_type.EXPERIMENT} experiment with "
                                       f"{layout_type.READY} (experiment {manifest.experiment!r})")
+    check_layout_paths(root, manifest.layout.to_json())
     return manifest, manifest.layout
+
+
+def check_layout_paths(root: Path, doc: Any) -> None:
+    """Refuses a layout (its JSON) with a string that is not a relative path inside `root`.
+
+    The layouts hold paths (runs, checkpoints, frames files) and names (encoders, cameras,
+    merges); every name is also a valid relative path, so each string is checked alike: an
+    `experiment.json` from elsewhere never makes a report (or a resume) read outside its folder.
+
+    Raises:
+        ExperimentManifestError: One is absolute or leads out of the folder.
+    """
+    stack = [doc]
+    while stack:
+        item = stack.pop()
+        if isinstance(item, dict):
+            stack += [*item.keys(), *item.values()]
+        elif isinstance(item, list):
+            stack += item
+        elif isinstance(item, str) and item:
+            try:
+                inside(root, item, what="layout path")
+            except ValueError as err:
+                raise ExperimentManifestError(f"{Path(root) / EXPERIMENT_MANIFEST}: {err}; not a manifest this "
+                                              f"rolldeck follows") from None

@@ -24,15 +24,17 @@ from rich.console import Console
 from analysis.studies.manifest import (
     EXPERIMENT_MANIFEST,
     ExperimentManifest,
+    ExperimentManifestError,
     Layout,
     StageTime,
+    check_layout_paths,
     read_experiment,
 )
 from pipelines.errors import PipelineError, UsageError
 from recorder.folder_lock import FolderLock, is_lock_file
 from recorder.provenance import provenance
 from recorder.run import code_version
-from recorder.safe_files import inside, write_atomic
+from recorder.safe_files import write_atomic
 
 console = Console(stderr=True)
 
@@ -172,27 +174,15 @@ class ExperimentDir:
 
 
 def _check_layout(root: pathlib.Path, doc: Any) -> None:
-    """Refuses a layout (its JSON) with a string that is not a relative path inside `root`.
-
-    The layouts hold paths (runs, checkpoints, frames files) and names (encoders, cameras,
-    merges); every name is also a valid relative path, so each string is checked alike.
+    """`check_layout_paths` (the manifest reader's check) as this folder's error.
 
     Raises:
-        ExperimentDirError: One is absolute or leads out of the folder.
+        ExperimentDirError: A layout string is absolute or leads out of the folder.
     """
-    stack = [doc]
-    while stack:
-        item = stack.pop()
-        if isinstance(item, dict):
-            stack += [*item.keys(), *item.values()]
-        elif isinstance(item, list):
-            stack += item
-        elif isinstance(item, str) and item:
-            try:
-                inside(root, item, what="layout path")
-            except ValueError as err:
-                raise ExperimentDirError(f"{root / EXPERIMENT_MANIFEST}: {err}; not a manifest this "
-                                         f"rolldeck follows") from err
+    try:
+        check_layout_paths(root, doc)
+    except ExperimentManifestError as err:
+        raise ExperimentDirError(str(err)) from None
 
 
 def _grows(old: Any, new: Any) -> bool:

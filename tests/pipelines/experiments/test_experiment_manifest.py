@@ -128,3 +128,11 @@ def test_a_folder_older_than_a_config_key_resumes_with_the_value_it_ran_with(tmp
         ExperimentDir(tmp_path, BC_POUR, {**old["config"], "eval_segmentation": "first-agent"}, legacy=legacy)
     ExperimentDir(tmp_path, BC_POUR, {**old["config"], "eval_segmentation": "all"}, legacy=legacy)
     assert read_experiment(tmp_path).config["eval_segmentation"] == "all"
+
+
+def test_a_report_never_reads_a_layout_path_out_of_its_folder(tmp_path: Path) -> None:
+    doc = _old_manifest(VAE_OBJECTS, VAE_LAYOUT)
+    doc["layout"] = json.loads(json.dumps(doc["layout"]).replace('"runs/push_1obj_goal"', '"../../etc/passwd"'))
+    (tmp_path / EXPERIMENT_MANIFEST).write_text(json.dumps(doc))
+    with pytest.raises(ExperimentManifestError, match="not a relative path inside the folder"):
+        read_layout(tmp_path, VAEObjectsLayout)
