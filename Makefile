@@ -10,7 +10,7 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export RERUN_ANALYTICS ?= off
 
-.PHONY: demo demo-full test install lock fixtures bench fuzz clean-venv
+.PHONY: demo demo-full test install lock fixtures bench fuzz docs clean-venv
 
 install: $(STAMP)
 
@@ -77,6 +77,11 @@ bench: $(STAMP)
 	$(PY) bench/merge_bench.py
 	$(PY) bench/push_macro_bench.py
 	$(PY) bench/stats_bench.py
+
+# The docs site (mkdocs-material) into site/; docs/commands.md is regenerated from the CLI first.
+docs: $(STAMP)
+	$(PY) docs/gen_commands.py
+	$(PY) -m mkdocs build --strict --site-dir site
 
 clean-venv:
 	rm -rf $(VENV)
