@@ -2,6 +2,11 @@
 
 The numbers come from `viewer.series.EpisodeSeries` (read once per episode), so scrubbing
 only moves each chart's cursor marker (one extra series, NaN except at the current step).
+
+The y range is sent with the chart, from the finite values: uPlot seeds a series' range with
+its first non-null value, and NaN is not null to it, so a series starting with NaN (the
+marker once it has left step 0, an affordance before the first prediction) makes an
+auto-ranged y scale NaN and blanks the chart, for every browser shown the data after that.
 """
 
 from __future__ import annotations
@@ -60,7 +65,7 @@ class CursorPlot:
             tuple(cfg),
             title=plain_text(title),
             height=height,
-            scales={"x": viser.uplot.Scale(time=False, auto=True)},
+            scales=self._scales(),
         )
 
     @property
@@ -72,6 +77,16 @@ class CursorPlot:
     def labels(self) -> list[str]:
         """The series' labels, in order (the marker sits on the first)."""
         return list(self._labels)
+
+    def _scales(self) -> dict[str, viser.uplot.Scale]:
+        """x auto-ranged; y fixed to the finite values' span, padded (see the module docstring)."""
+        finite = np.concatenate([np.zeros(0), *(v[np.isfinite(v)] for v in self._values)])
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        pad = (hi - lo) * 0.05 if hi > lo else max(abs(hi), 1.0) * 0.05
+        return {
+            "x": viser.uplot.Scale(time=False, auto=True),
+            "y": viser.uplot.Scale(auto=False, range=(lo - pad, hi + pad)),
+        }
 
     def _data(self, step: int) -> tuple[np.ndarray, ...]:
         marker = np.full(len(self._x), np.nan)
@@ -96,6 +111,7 @@ class CursorPlot:
         self._values = [np.asarray(v, np.float64) for v in series.values()]
         if title is not None:
             self.handle.title = plain_text(title)
+        self.handle.scales = self._scales()
         self.handle.data = self._data(self._step)
 
     def remove(self) -> None:
