@@ -3,6 +3,13 @@
 Linear-ReLU-Dropout(0.1)-Linear-ReLU-Dropout(0.1)-Linear. Inputs are normalised with the
 training set's mean and std and outputs de-normalised with the targets', all four kept as
 buffers so that a checkpoint is the whole policy.
+
+A dimension's std has a floor: `STD_FLOOR` times the pooled std of its block (the
+representation's dimensions together, the joint angles together, the targets together).
+Without it a dimension that is almost always zero (a "where" cell of a rarely occupied slot,
+an empty slot's vector) is divided by a tiny std and its rare values explode the input (the
+validation loss of such rows reached 800 to 29,000 against 0.17 for what-only); with it a
+value of a block's typical size is at most 1 / `STD_FLOOR` after normalisation.
 """
 
 from __future__ import annotations
@@ -11,6 +18,9 @@ import dataclasses
 
 import torch
 from torch import nn
+
+STD_FLOOR = 0.1
+"""A dimension's std is at least this fraction of its block's pooled std (see the module doc)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,11 +60,18 @@ class BCPolicy(nn.Module):
         self.register_buffer("out_std", torch.ones(d_out))
 
     def set_normalisation(self, inputs: torch.Tensor, targets: torch.Tensor) -> None:
-        """Stores the training set's statistics (constant dimensions keep std 1)."""
-        for name, x in (("in", inputs.flatten(1)), ("out", targets.flatten(1))):
+        """Stores the training set's statistics: per-dimension mean and std, the std floored at
+        `STD_FLOOR` times its block's pooled std (a block that is constant keeps std 1)."""
+        rep_dim = self.config.rep_dim
+        for name, x, blocks in (("in", inputs.flatten(1), (slice(0, rep_dim), slice(rep_dim, None))),
+                                ("out", targets.flatten(1), (slice(0, None),))):  # fmt: skip
             std = x.std(dim=0)
+            for block in blocks:
+                pooled = x[:, block].std() if x[:, block].numel() > 1 else torch.tensor(0.0)
+                floor = STD_FLOOR * pooled if pooled > 1e-6 else torch.tensor(1.0)
+                std[block] = torch.maximum(std[block], floor)
             getattr(self, f"{name}_mean").copy_(x.mean(dim=0))
-            getattr(self, f"{name}_std").copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
+            getattr(self, f"{name}_std").copy_(std)
 
     def inputs(self, rep: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
         """(B, rep_dim + joints) normalised network input."""
