@@ -2,7 +2,7 @@
 
 Run: `.venv/bin/python bench/open_bench.py [--repeats 15] [--steps 10000] [--decode-steps 2000]`.
 Ours and raw run interleaved (ours, raw, ours, raw, ...) on the same file; the figures
-are medians and ratios ours/raw (lower is better; the targets of issue 16 are <= 1.5x and
+are medians and ratios ours/raw (lower is better; the targets are <= 1.5x and
 <= 1.2x). The page cache is warm for both: "cold" means a fresh open, not a cold disk.
 
 The baselines do what a reader using `mcap` directly would do, no more:

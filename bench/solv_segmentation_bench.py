@@ -6,10 +6,10 @@ segment fixes (colour join of depth pieces, its hue variant, small-piece cleanup
 Scores every step's close-camera frame against the recorded true segmentation (object FG-ARI
 over all frames, with a 95% interval from resampling whole episodes, and over 2+ object
 frames, mIoU, mBO; the robot scored apart); several runs are pooled, `--episodes` keeping
-only those of the first run (a split's test part). Session 13 used
-it on the affordances video split's validation / test episodes and on 20 fresh episodes
-(`rolldeck record --task act --episodes 20 --seed 47000 --camera close --resolution 64 --mesh collision`);
-session 14 the hue join on 20 more (seed 48000).
+only those of the first run (a split's test part). It was used on the affordances video
+split's validation / test episodes and on 20 fresh episodes
+(`rolldeck record --task act --episodes 20 --seed 47000 --camera close --resolution 64 --mesh collision`),
+and for the hue join on 20 more (seed 48000); those sets are recorded as used for selection.
 """
 
 from __future__ import annotations

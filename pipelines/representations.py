@@ -92,7 +92,7 @@ class RepresentationSpec:
     oace: str = ""
 
     def __post_init__(self) -> None:
-        if isinstance(self.oace, bool):  # session 12's first checkpoints stored a flag
+        if isinstance(self.oace, bool):  # the first SOLV BC checkpoints stored a flag
             object.__setattr__(self, "oace", "oace" if self.oace else "")
         if self.family not in FAMILIES:
             raise UsageError(f"unknown representation family {self.family!r} (known: {', '.join(FAMILIES)})")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -54,5 +55,5 @@ def test_site_builds_strict(tmp_path: Path) -> None:
 def test_readme_stays_short_and_self_contained() -> None:
     text = (ROOT / "README.md").read_text()
     assert len(text.splitlines()) <= 200
-    for label in ("DESIGN.md", "session 1", "issue 7", "issue 15"):
-        assert label not in text, label
+    assert "DESIGN.md" not in text  # not in a clone
+    assert re.search(r"(session|issue)s? [0-9]+", text, re.IGNORECASE) is None  # history is CHANGELOG.md's

@@ -90,22 +90,22 @@ class PastChoice:
     seeds: frozenset[int]
 
 
-def _session_seeds(part: str) -> frozenset[int]:
-    """Scene seeds of one part of the video split of sessions 11-14's full preset (60 episodes
+def _earlier_seeds(part: str) -> frozenset[int]:
+    """Scene seeds of one part of the video split of the full preset's earlier runs (60 episodes
     from seed 40000, train_seed 0, validation 0.15, test 0.2)."""
     parts = _video_parts(np.random.default_rng(0), 60, 0.15, 0.2)
     return frozenset(40_000 + i for i in parts[part])
 
 
 HISTORY: tuple[PastChoice, ...] = (
-    PastChoice("the video validation episodes of sessions 11-14", "colour_join and min_piece of the spatial "
-               "binder (session 11)", _session_seeds("val")),
-    PastChoice("the video test episodes of sessions 11-14", "hue_join of the spatial binder (session 14, "
-               "after a bowl in session 13's test episodes)", _session_seeds("test")),
+    PastChoice("the video validation episodes of the full preset's earlier runs", "colour_join and min_piece "
+               "of the spatial binder", _earlier_seeds("val")),
+    PastChoice("the video test episodes of the full preset's earlier runs", "hue_join of the spatial binder "
+               "(added after a bowl split in those test episodes)", _earlier_seeds("test")),
     PastChoice("20 fresh act episodes from seed 47000 (bench/solv_segmentation_bench.py)",
-               "the colour and hue joins, judged on them (sessions 13-14)", frozenset(range(47_000, 47_020))),
+               "the colour and hue joins, judged on them", frozenset(range(47_000, 47_020))),
     PastChoice("20 fresh act episodes from seed 48000 (bench/solv_segmentation_bench.py)",
-               "hue_join, judged on them (session 14)", frozenset(range(48_000, 48_020))),
+               "hue_join, judged on them", frozenset(range(48_000, 48_020))),
 )
 """Choices of the preset's encoder settings made on particular scenes (the config's docstring):
 a folder whose episodes share those scenes records them as used for selection."""

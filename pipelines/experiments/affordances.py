@@ -101,16 +101,16 @@ class AffordancesConfig:
         slot_init, masks_from, token_stride: The slot model of the spatial binder and of the
             supervised row (`SlotConfig`): initial slots pooled over the depth segmenter's
             pieces of each frame (SAVi++-style conditioning, no label; "gaussian": Gaussian
-            draws, session 10's binder), the attention as masks, 32 x 32 tokens at 64 px;
+            draws, the first binder's), the attention as masks, 32 x 32 tokens at 64 px;
             objects lie anywhere, so slots must bind by content.
         colour_join, min_piece: Also `SlotConfig`'s: touching depth pieces of about one
             colour are one segment (a bowl's wall and inside), and a slot's pieces under
             1.25% of the image go to the slot next most likely there at inference. Both
-            chosen on the validation episodes with session 11's binder: object FG-ARI
+            chosen on the validation episodes with an earlier binder: object FG-ARI
             over all frames 0.827 -> 0.871 there (no label enters either).
         hue_join: Also `SlotConfig`'s: touching chromatic pieces within 8 degrees of hue are
             one segment too (a bowl's lit wall and shadowed inside, ~40 apart in CIELAB).
-            Added in session 14 after session 13's test bowl; judged on fresh episodes.
+            Added after a bowl split in an earlier run's test episodes; judged on fresh episodes.
             (Both choices are recorded in the folder's registration where its episodes
             share those scenes: `HISTORY`.)
         hypotheses: Pre-registered hypotheses, each {"compare": "a - spatial" (a a row of

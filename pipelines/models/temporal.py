@@ -1,4 +1,4 @@
-"""Study A's temporal binder and OAcE_SOLV (issue 14's encoder stages after the spatial binder).
+"""Study A's temporal binder and OAcE_SOLV (the encoder stages after the spatial binder).
 
 - `TemporalBinder`: a transformer over the slots of T neighbouring frames (SOLV: 3 layers,
   8 heads, feed-forward 4 x 128), each frame's slots tagged with a learned temporal position

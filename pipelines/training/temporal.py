@@ -1,4 +1,4 @@
-"""Training the temporal binder and OAcE on recorded frames (issue 14's stages after the
+"""Training the temporal binder and OAcE on recorded frames (the stages after the
 spatial binder; `pipelines.models.temporal`).
 
 The spatial binder (a trained `SlotAutoencoder`) stays frozen: its slots of every frame are

@@ -62,7 +62,7 @@ def test_bad_options_are_usage_errors_and_a_closed_pipe_is_quiet(
     assert capsys.readouterr().err == ""
 
 
-# -- bad input found by the outside check (issue 12): one line, non-zero, nothing written ---
+# -- bad input found by an outside check: one line, non-zero, nothing written ---
 
 
 @pytest.mark.parametrize(

@@ -166,6 +166,6 @@ def test_bc_policy_denormalises_and_keeps_its_statistics(tmp_path: Path) -> None
 
 
 def test_solv_specs_stored_with_an_oace_flag_name_the_shipped_oace() -> None:
-    facts = {**get_spec("solv_oace").as_dict(), "oace": True}  # session 12's first BC checkpoints
+    facts = {**get_spec("solv_oace").as_dict(), "oace": True}  # the first SOLV BC checkpoints
     assert RepresentationSpec.from_checkpoint(facts) == get_spec("solv_oace")
     assert RepresentationSpec.from_checkpoint({**facts, "oace": False}).oace == ""

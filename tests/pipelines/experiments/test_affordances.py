@@ -186,7 +186,7 @@ def test_sets_used_for_selection_are_recorded_and_labelled(experiment: Path) -> 
     assert thresholds.set == "validation episodes"
     assert sorted(thresholds.items) == sorted(f"{lay.runs[r]}/{f}" for part in splits.values() for r, f in part["val"])
     results = json.loads((experiment / "results.json").read_text())
-    # the quick preset's video scenes 40002 and 40004 were test scenes of sessions 11-14 (the hue join)
+    # the quick preset's video scenes 40002 and 40004 were test scenes of the full preset's earlier runs (the hue join)
     hue = [s for s in reg.selection if "hue_join" in s.chose]
     assert hue and set(hue[0].items) == {"runs/video/episode_0002.mcap", "runs/video/episode_0004.mcap"}
     tests = {split: {f"{lay.runs[r]}/{f}" for r, f in part["test"]} for split, part in splits.items()}
