@@ -15,11 +15,15 @@ import html
 import math
 from typing import Any
 
+import numpy as np
+
 from analysis.terminal_text import visible_controls
 
 
 def json_safe(obj: Any) -> Any:
-    """NaN and infinities become null (strict JSON); tuples become lists."""
+    """NaN and infinities become null (strict JSON); tuples become lists, numpy scalars plain."""
+    if isinstance(obj, np.generic):
+        obj = obj.item()
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):

@@ -11,22 +11,16 @@ from typing import Any
 
 import numpy as np
 
+from analysis.formatting import json_safe
+
 METHODS: tuple[str, ...] = ("cluster_t", "percentile", "bca", "gee")
 """Interval methods: the cluster-robust t interval (default), the top-level cluster
 bootstrap's percentile and BCa intervals, and statsmodels GEE (estimates only)."""
 
 
-def json_value(value: Any) -> Any:
-    """`value` as plain JSON: floats finite or None, tuples as lists, numpy scalars unboxed."""
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): json_value(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_value(v) for v in value]
-    return value
+json_value = json_safe
+"""`value` as plain JSON (`analysis.formatting.json_safe`): floats finite or None, tuples as
+lists, numpy scalars unboxed."""
 
 
 def _to_json(result: Any) -> dict[str, Any]:

@@ -62,7 +62,6 @@ from pipelines.experiments.affordance_splits import (
     write_splits,
 )
 from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
-from pipelines.experiments.evaluation_start import evaluated_before
 from pipelines.experiments.hypotheses import check_correction, check_hypotheses
 from pipelines.jobs import record_run
 from pipelines.models.registry import load_checkpoint
@@ -288,10 +287,9 @@ def run(args: ExperimentOptions) -> int:
     exp = ExperimentDir(args.out, AFFORDANCES, {**dataclasses.asdict(cfg), "preset": args.preset},
                         growable=GROWABLE, legacy=LEGACY)
     root, lay = exp.path, cfg.layout()
-    reg = exp.manifest.registration  # ExperimentDir fixes the hypotheses too; both calls are idempotent
-    evaluated_before(reg, [root / p for p in lay.predictions.values()]
-                     + [root / a["predictions"] for a in lay.iterations.values()] + [root / "results.json"])
-    reg.fix(cfg.hypotheses or [])
+    reg = exp.manifest.registration
+    exp.register(cfg.hypotheses or [], outputs=[root / p for p in lay.predictions.values()]
+                 + [root / a["predictions"] for a in lay.iterations.values()] + [root / "results.json"])
     with exp.stage("record"):
         for role, n in zip(ROLES, cfg.episodes, strict=True):
             record_run(root / lay.runs[role], cfg.task_config(role), episodes=n, seed=cfg.role_seed(role),
@@ -314,9 +312,8 @@ def run(args: ExperimentOptions) -> int:
     with exp.stage("heads"):
         train_heads(root, cfg, lay, cache)
     with exp.stage("evaluate"):
-        reg.begin_evaluation()  # also ExperimentDir's on this stage (idempotent): before any test prediction
         record_selection(reg, root, lay, splits)
-        exp.set_layout(lay)  # writes the manifest: the evaluation's start is on disk first
+        exp.begin_evaluation()  # on disk before any test prediction
         predict_heads(root, cfg, lay, cache)
     with exp.stage("iterations"):
         train_iteration_heads(root, cfg, lay, splits)

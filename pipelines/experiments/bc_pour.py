@@ -31,7 +31,6 @@ from analysis.batch import worker_context
 from analysis.studies.manifest import BC_POUR, BCPourLayout
 from pipelines.encoders import DEFAULTS
 from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
-from pipelines.experiments.evaluation_start import evaluated_before
 from pipelines.experiments.hypotheses import check_correction, check_hypotheses, compared_rows
 from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
 from pipelines.representations import get_spec
@@ -314,10 +313,9 @@ def run(args: ExperimentOptions) -> int:
     cfg: BCPourConfig = load_config(BCPourConfig, preset, args.config, {"backbone": args.backbone})
     exp = ExperimentDir(args.out, BC_POUR, {**dataclasses.asdict(cfg), "preset": args.preset}, growable=GROWABLE,
                         legacy=LEGACY)
-    reg = exp.manifest.registration  # ExperimentDir fixes the hypotheses too; both calls are idempotent
-    evaluated_before(reg, [p for row in cfg.rows for seed in range(cfg.agents) for split in (None, *cfg.splits)
-                           for p in sorted(_eval_dir(exp.path, row, seed, split).glob("episode_*.mcap"))])
-    reg.fix(cfg.hypotheses or [])
+    exp.register(cfg.hypotheses or [], outputs=[p for row in cfg.rows for seed in range(cfg.agents)
+                                                for split in (None, *cfg.splits)
+                                                for p in sorted(_eval_dir(exp.path, row, seed, split).glob("episode_*.mcap"))])
     demos_dir, pairs = exp.path / "demos", exp.path / "demos" / "pairs.npz"
     with exp.stage("demos"):
         options = {"encoders": ["slots", "vae"], "encoder_camera": cfg.camera, "checkpoints": {}}
@@ -351,7 +349,7 @@ def run(args: ExperimentOptions) -> int:
                                       agent_of={n: e for n, (e, _) in rows.items()}, splits=cfg.splits,
                                       merges={n: get_spec(e).merge for n, (e, _) in rows.items()}))
     with exp.stage("evaluate"):
-        reg.begin_evaluation()  # also ExperimentDir's on this stage (idempotent): before any rollout
+        exp.begin_evaluation()  # on disk before any rollout
         _evaluate(exp, cfg, sizes, args.workers, args.ray)
     with exp.stage("report"):
         from analysis.studies.bc_pour import print_table, write_report

@@ -16,7 +16,7 @@ import dataclasses
 import json
 import pathlib
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 from rich.console import Console
@@ -158,6 +158,28 @@ class ExperimentDir:
         entry = self.manifest.stages.setdefault(name, StageTime())
         entry.seconds = round(entry.seconds + time.perf_counter() - start, 3)
         entry.runs += 1
+        self._write()
+
+    def register(self, hypotheses: list[dict[str, Any]], *, outputs: Iterable[pathlib.Path] = ()) -> None:
+        """Fixes the config's pre-registered hypotheses in the folder's registration (those it
+        has not seen yet, at the current time) and writes the manifest.
+
+        Args:
+            hypotheses: The config's hypotheses.
+            outputs: The experiment's evaluation outputs: a folder that wrote some before
+                registrations existed is marked as evaluated when the first was written
+                (`evaluation_start.evaluated_before`), so hypotheses fixed now are late.
+        """
+        from pipelines.experiments.evaluation_start import evaluated_before
+
+        evaluated_before(self.manifest.registration, outputs)
+        self.manifest.registration.fix(hypotheses)
+        self._write()
+
+    def begin_evaluation(self) -> None:
+        """Marks the evaluation as begun (the first time only) and writes the manifest, so the
+        mark is on disk before the first evaluation output."""
+        self.manifest.registration.begin_evaluation()
         self._write()
 
     def set_layout(self, layout: Layout) -> None:

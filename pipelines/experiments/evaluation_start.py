@@ -1,7 +1,7 @@
 """When an experiment folder's evaluation began, for folders evaluated before it was recorded.
 
-`ExperimentDir` fixes a config's hypotheses when it opens a folder and its registration marks
-the evaluation as begun once (`analysis.studies.registration`). A folder whose evaluation
+An experiment fixes its config's hypotheses when it opens its folder (`ExperimentDir.register`)
+and marks the evaluation as begun once (`ExperimentDir.begin_evaluation`). A folder whose evaluation
 outputs were written before registrations existed has no such mark; resuming it would fix
 the hypotheses now and mark the evaluation afterwards, judging hypotheses written after the
 results as confirmatory. `evaluated_before` marks such a folder's evaluation at the time of

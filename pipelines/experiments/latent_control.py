@@ -45,7 +45,6 @@ from pipelines.experiments.common import (
     console,
     load_config,
 )
-from pipelines.experiments.evaluation_start import evaluated_before
 from pipelines.experiments.hypotheses import check_correction, check_hypotheses
 from pipelines.jobs import EpisodeJob, record_run, resume_jobs, run_jobs
 from pipelines.sim.config import TaskConfig
@@ -374,10 +373,8 @@ def run(args: ExperimentOptions) -> int:
     exp = ExperimentDir(args.out, LATENT_CONTROL, {**dataclasses.asdict(cfg), "preset": args.preset},
                         growable=GROWABLE, legacy=LEGACY)
     root, lay = exp.path, cfg.layout()
-    reg = exp.manifest.registration  # ExperimentDir fixes the hypotheses too; both calls are idempotent
-    evaluated_before(reg, [p for c in lay.counts.values() for runs in c.runs.values() for run in runs.values()
-                           for p in sorted((root / run).glob("episode_*.mcap"))])
-    reg.fix(cfg.hypotheses)
+    exp.register(cfg.hypotheses, outputs=[p for c in lay.counts.values() for runs in c.runs.values()
+                                          for run in runs.values() for p in sorted((root / run).glob("episode_*.mcap"))])
     with exp.stage("collect"):
         for n in cfg.object_counts:
             record_run(root / lay.counts[n].collect, cfg.task_config(n), episodes=cfg.collect_episodes,
@@ -401,7 +398,7 @@ def run(args: ExperimentOptions) -> int:
     with exp.stage("rl"):
         train_agents(root, cfg, lay, args.workers)
     with exp.stage("evaluate"):
-        reg.begin_evaluation()  # also ExperimentDir's on this stage (idempotent): before any rollout
+        exp.begin_evaluation()  # on disk before any rollout
         evaluate(root, cfg, lay, args.workers, args.ray)
     with exp.stage("report"):
         from analysis.studies.latent_control import print_table, write_report

@@ -47,7 +47,6 @@ from analysis.studies.vae_objects_stats import METRICS, val_losses_path
 from pipelines.datasets import FrameSet
 from pipelines.errors import PipelineError, UsageError
 from pipelines.experiments.common import ExperimentDir, ExperimentOptions, console, load_config
-from pipelines.experiments.evaluation_start import evaluated_before
 from pipelines.experiments.goal_episodes import record_goals
 from pipelines.experiments.hypotheses import check_correction, check_hypotheses, compared_rows
 from pipelines.jobs import record_run
@@ -334,9 +333,8 @@ def run(args: ExperimentOptions) -> int:
     exp = ExperimentDir(args.out, VAE_OBJECTS, {**dataclasses.asdict(cfg), "preset": args.preset},
                         growable=GROWABLE, legacy=LEGACY)
     root, lay = exp.path, cfg.layout()
-    reg = exp.manifest.registration  # ExperimentDir fixes the hypotheses too; both calls are idempotent
-    evaluated_before(reg, [root / m.training_run for c in lay.counts.values() for m in c.models.values()])
-    reg.fix(cfg.hypotheses or [])
+    exp.register(cfg.hypotheses or [],
+                 outputs=[root / m.training_run for c in lay.counts.values() for m in c.models.values()])
     with exp.stage("record"):
         for n in cfg.object_counts:
             record_run(root / lay.counts[n].push, cfg.task_config(n), episodes=cfg.episodes,
@@ -350,8 +348,7 @@ def run(args: ExperimentOptions) -> int:
     with exp.stage("frames"):
         draw_frames(root, cfg, lay)
     with exp.stage("train"):
-        reg.begin_evaluation()  # the curves score the validation episodes every epoch
-        exp.set_layout(lay)  # writes the manifest: the evaluation's start is on disk first
+        exp.begin_evaluation()  # the curves score the validation episodes every epoch
         lay = train_models(root, cfg, lay, args.workers)
     exp.set_layout(lay)
     with exp.stage("annotate"):

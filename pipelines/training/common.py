@@ -104,81 +104,64 @@ def train_loop(
     """
     out.parent.mkdir(parents=True, exist_ok=True)
     with FolderLock.of_output(out):
-        return _train_loop(model, n_train=n_train, step_fn=step_fn, eval_fn=eval_fn, cfg=cfg, out=out,
-                           data_hash=data_hash, resume=resume, meta=meta, quiet=quiet)
-
-
-def _train_loop(
-    model: nn.Module,
-    *,
-    n_train: int,
-    step_fn: Callable[[torch.Tensor], dict[str, torch.Tensor]],
-    eval_fn: Callable[[], dict[str, float]],
-    cfg: LoopConfig,
-    out: pathlib.Path,
-    data_hash: str,
-    resume: pathlib.Path | None,
-    meta: dict[str, Any] | None,
-    quiet: bool,
-) -> list[dict[str, float]]:
-    generator = seed_everything(cfg.seed)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    history: list[dict[str, float]] = []
-    start_epoch = 0
-    if resume is not None:
-        loaded, payload = load_checkpoint(resume, expect=model_name(model))
-        model.load_state_dict(loaded.state_dict())
-        if payload.get("optimizer"):
-            optimizer.load_state_dict(payload["optimizer"])
-        history = list(payload.get("history", []))
-        start_epoch = int(payload.get("epoch", 0))
-        for _ in range(start_epoch):  # replay the generator so batch order continues
-            torch.randperm(n_train, generator=generator)
-    steps_per_epoch = max(1, math.ceil(n_train / cfg.batch_size))
-    total = steps_per_epoch * cfg.epochs
-    run_path = out.with_name(out.stem + ".train.mcap")
-    _replace_unfinished_log(run_path, start_epoch, quiet=quiet)
-    facts = {"model": model_name(model), "config": dataclasses.asdict(model.config),  # type: ignore[arg-type]
-             "data_hash": data_hash, "loop": dataclasses.asdict(cfg), **(meta or {})}
-    with TrainingRunWriter(run_path, facts) as log, Progress(
-        TextColumn("[bold]train {task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("epoch {task.fields[epoch]} loss {task.fields[loss]}"), TimeRemainingColumn(),
-        console=console, disable=quiet,
-    ) as progress:
-        for row in history:
-            log.log(int(row["epoch"]), {k: v for k, v in row.items() if k != "epoch"})
-        bar = progress.add_task("", total=total, completed=start_epoch * steps_per_epoch,
-                                name=model_name(model), epoch=start_epoch, loss="-")
-        for epoch in range(start_epoch, cfg.epochs):
-            model.train()
-            order = torch.randperm(n_train, generator=generator)
-            sums: dict[str, float] = {}
-            for b in range(steps_per_epoch):
-                step = epoch * steps_per_epoch + b
-                for group in optimizer.param_groups:
-                    group["lr"] = lr_at(step, total, cfg)
-                losses = step_fn(order[b * cfg.batch_size : (b + 1) * cfg.batch_size])
-                optimizer.zero_grad(set_to_none=True)
-                losses["loss"].backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-                optimizer.step()
-                for key, value in losses.items():
-                    sums[key] = sums.get(key, 0.0) + float(value.detach())
-                progress.update(bar, advance=1, epoch=epoch + 1, loss=f"{float(losses['loss'].detach()):.4f}")
-            model.eval()
-            with torch.no_grad():
-                row = {f"train/{k}": v / steps_per_epoch for k, v in sums.items()}
-                row.update(eval_fn())
-            row["epoch"] = float(epoch + 1)
-            history.append(row)
-            log.log(epoch + 1, {k: v for k, v in row.items() if k != "epoch"})
-            _save(out, model, data_hash=data_hash, epoch=epoch + 1, optimizer=optimizer,
-                  history=history, extra=meta)
-            if not quiet:
-                console.print("epoch " + str(epoch + 1) + ": " + ", ".join(
-                    f"{k} {v:.4f}" for k, v in row.items() if k != "epoch"))
-        log.finish()
-    return history
+        generator = seed_everything(cfg.seed)
+        optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        history: list[dict[str, float]] = []
+        start_epoch = 0
+        if resume is not None:
+            loaded, payload = load_checkpoint(resume, expect=model_name(model))
+            model.load_state_dict(loaded.state_dict())
+            if payload.get("optimizer"):
+                optimizer.load_state_dict(payload["optimizer"])
+            history = list(payload.get("history", []))
+            start_epoch = int(payload.get("epoch", 0))
+            for _ in range(start_epoch):  # replay the generator so batch order continues
+                torch.randperm(n_train, generator=generator)
+        steps_per_epoch = max(1, math.ceil(n_train / cfg.batch_size))
+        total = steps_per_epoch * cfg.epochs
+        run_path = out.with_name(out.stem + ".train.mcap")
+        _replace_unfinished_log(run_path, start_epoch, quiet=quiet)
+        facts = {"model": model_name(model), "config": dataclasses.asdict(model.config),  # type: ignore[arg-type]
+                 "data_hash": data_hash, "loop": dataclasses.asdict(cfg), **(meta or {})}
+        with TrainingRunWriter(run_path, facts) as log, Progress(
+            TextColumn("[bold]train {task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("epoch {task.fields[epoch]} loss {task.fields[loss]}"), TimeRemainingColumn(),
+            console=console, disable=quiet,
+        ) as progress:
+            for row in history:
+                log.log(int(row["epoch"]), {k: v for k, v in row.items() if k != "epoch"})
+            bar = progress.add_task("", total=total, completed=start_epoch * steps_per_epoch,
+                                    name=model_name(model), epoch=start_epoch, loss="-")
+            for epoch in range(start_epoch, cfg.epochs):
+                model.train()
+                order = torch.randperm(n_train, generator=generator)
+                sums: dict[str, float] = {}
+                for b in range(steps_per_epoch):
+                    step = epoch * steps_per_epoch + b
+                    for group in optimizer.param_groups:
+                        group["lr"] = lr_at(step, total, cfg)
+                    losses = step_fn(order[b * cfg.batch_size : (b + 1) * cfg.batch_size])
+                    optimizer.zero_grad(set_to_none=True)
+                    losses["loss"].backward()
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+                    optimizer.step()
+                    for key, value in losses.items():
+                        sums[key] = sums.get(key, 0.0) + float(value.detach())
+                    progress.update(bar, advance=1, epoch=epoch + 1, loss=f"{float(losses['loss'].detach()):.4f}")
+                model.eval()
+                with torch.no_grad():
+                    row = {f"train/{k}": v / steps_per_epoch for k, v in sums.items()}
+                    row.update(eval_fn())
+                row["epoch"] = float(epoch + 1)
+                history.append(row)
+                log.log(epoch + 1, {k: v for k, v in row.items() if k != "epoch"})
+                _save(out, model, data_hash=data_hash, epoch=epoch + 1, optimizer=optimizer,
+                      history=history, extra=meta)
+                if not quiet:
+                    console.print("epoch " + str(epoch + 1) + ": " + ", ".join(
+                        f"{k} {v:.4f}" for k, v in row.items() if k != "epoch"))
+            log.finish()
+        return history
 
 
 def _save(out: pathlib.Path, model: nn.Module, **payload: Any) -> None:
